@@ -1,0 +1,184 @@
+"""The `recon-grasp` command line: parse, load the pipeline, call `pipelines`, print with rich."""
+
+from __future__ import annotations
+
+import json
+import sys
+from pathlib import Path
+from typing import Annotated, NoReturn
+
+import typer
+from rich.table import Table
+
+from pipelines.config import iter_keys
+from pipelines.console import RichProgress, console
+from pipelines.errors import BadInput
+from pipelines.inspect_file import describe_file
+from pipelines.jobs import EXIT_BAD_INPUT, EXIT_INTERRUPTED, ExecOptions, JobResult, generate, resume
+from pipelines.rundir import RunDir
+from pipelines.stages import GENERATION_STAGES
+from pipelines.status import problem_shards, run_status
+
+app = typer.Typer(
+    help="Learned-reconstruction and grasp datasets (PointSDF, ICRA 2020) as resumable sharded jobs.",
+    no_args_is_help=True,
+    add_completion=False,
+    pretty_exceptions_enable=False,
+)
+
+Workers = Annotated[int | None, typer.Option(help="Local worker processes (default: all cores).")]
+Executor = Annotated[str, typer.Option(help="Where shards run: 'local' (process pool) or 'ray'.")]
+RayAddress = Annotated[str | None, typer.Option(help="Ray cluster address (default: start a local Ray).")]
+Slice = Annotated[
+    str | None, typer.Option(help="Make only shards i with i % N == I, for I/N (e.g. one Slurm array task).")
+]
+Retries = Annotated[int, typer.Option(help="Extra attempts for a failed shard within this invocation.")]
+
+
+def _fail(message: str, code: int = EXIT_BAD_INPUT) -> NoReturn:
+    console.print(f"[red]error:[/red] {message}", highlight=False, soft_wrap=True)
+    raise typer.Exit(code)
+
+
+def _finish(result: JobResult) -> NoReturn:
+    for note in result.notes:
+        console.print(f"[yellow]{note}")
+    for s in result.stages:
+        colour = "red" if s.failed else "green"
+        console.print(
+            f"[{colour}]{s.stage}[/]: {s.done} done, {s.skipped} skipped, {s.failed} failed "
+            f"of {s.shards} shards; {s.samples} samples" + (f"; {s.remade} remade" if s.remade else ""),
+            highlight=False,
+        )
+        for index, what, reason in problem_shards(result.run, s.stage, ("failed",)):
+            console.print(f"  [red]failed[/] shard {index} {what}: {reason}", highlight=False)
+    raise typer.Exit(result.exit_code)
+
+
+def _job(fn, *args, **kwargs) -> NoReturn:  # type: ignore[no-untyped-def]
+    try:
+        result = fn(*args, **kwargs, progress=RichProgress())
+    except BadInput as err:
+        _fail(str(err))
+    except KeyboardInterrupt:
+        console.print("[yellow]interrupted: finished shards are kept; run the same command to resume")
+        raise typer.Exit(EXIT_INTERRUPTED) from None
+    _finish(result)
+
+
+@app.command("generate")
+def generate_cmd(
+    pipeline: Annotated[
+        str, typer.Argument(help="Pipeline TOML file, or a preset name (quickstart, paper).")
+    ],
+    run: Annotated[Path, typer.Option("--run", help="Run directory (created, or continued).")],
+    stage: Annotated[str | None, typer.Option(help="Run only this stage (default: all, in order).")] = None,
+    workers: Workers = None,
+    executor: Executor = "local",
+    ray_address: RayAddress = None,
+    shard_slice: Slice = None,
+    retries: Retries = 1,
+    set_: Annotated[
+        list[str] | None,
+        typer.Option(
+            "--set", help="Override a key, section.key=value (value in TOML); see `recon-grasp keys`."
+        ),
+    ] = None,
+) -> None:
+    """Make the generation stages of a run; running the same command again resumes it."""
+    opts = ExecOptions(workers, executor, ray_address, shard_slice, retries)
+    _job(generate, pipeline, run, set_ or [], stage, opts)
+
+
+@app.command("resume")
+def resume_cmd(
+    run: Annotated[Path, typer.Argument(help="Run directory.")],
+    workers: Workers = None,
+    executor: Executor = "local",
+    ray_address: RayAddress = None,
+    shard_slice: Slice = None,
+    retries: Retries = 1,
+) -> None:
+    """Continue a run from its directory alone (its frozen pipeline.toml)."""
+    _job(resume, run, ExecOptions(workers, executor, ray_address, shard_slice, retries))
+
+
+@app.command("status")
+def status_cmd(
+    run: Annotated[Path, typer.Argument(help="Run directory.")],
+    as_json: Annotated[bool, typer.Option("--json", help="Print machine-readable counts on stdout.")] = False,
+) -> None:
+    """Shards done, failed, skipped and pending per stage, with samples and rate."""
+    rd = RunDir(run)
+    if not rd.exists():
+        _fail(f"{run} is not a recon-grasp run (no pipeline.toml)")
+    stages = run_status(rd, list(GENERATION_STAGES))
+    if as_json:
+        print(json.dumps({"stages": {k: v.counts() for k, v in stages.items()}}, indent=1))
+        return
+    table = Table(title=f"run {run}")
+    for col in ("stage", "shards", "done", "failed", "skipped", "pending", "samples", "elapsed", "rate"):
+        table.add_column(col, justify="left" if col == "stage" else "right")
+    for name in GENERATION_STAGES:
+        st = stages.get(name)
+        if st is None:
+            table.add_row(name, "[dim]not planned", *[""] * 7)
+            continue
+        table.add_row(
+            name,
+            str(st.shards),
+            f"[green]{st.done}",
+            f"[red]{st.failed}" if st.failed else "0",
+            str(st.skipped),
+            str(st.pending),
+            str(st.samples),
+            f"{st.elapsed:.1f} s",
+            f"{st.rate:.1f}/s",
+        )
+    console.print(table)
+    for name in stages:
+        for index, what, reason in problem_shards(rd, name, ("skipped", "failed")):
+            console.print(f"  {name} shard {index} {what}: {reason}", highlight=False, soft_wrap=True)
+
+
+@app.command("inspect")
+def inspect_cmd(file: Annotated[Path, typer.Argument(help="An .h5 shard or .mcap log.")]) -> None:
+    """Summarise a shard (schema version, attributes, datasets) or a log (topics and message counts)."""
+    try:
+        info = describe_file(file)
+    except BadInput as err:
+        _fail(str(err))
+    console.print(f"[bold]{file}[/] ({info['kind']})")
+    if info["kind"] == "hdf5 shard":
+        console.print(f"rows: {info['rows']}")
+        for key, value in info["attrs"].items():
+            console.print(f"  @{key} = {value}", highlight=False)
+        table = Table("dataset", "shape", "dtype", "compression")
+        for name, d in info["datasets"].items():
+            table.add_row(name, str(tuple(d["shape"])), d["dtype"], d["compression"])
+    else:
+        console.print(f"messages: {info['messages']}")
+        table = Table("topic", "schema", "messages")
+        for topic, t in info["topics"].items():
+            table.add_row(topic, t["schema"], str(t["messages"]))
+    console.print(table)
+
+
+@app.command("keys")
+def keys_cmd(
+    section: Annotated[str | None, typer.Argument(help="Only keys under this section.")] = None,
+) -> None:
+    """Every pipeline key with its type, default and meaning (what --set and the TOML files take)."""
+    table = Table("key", "type", "default", "meaning")
+    for key, type_name, default, doc in iter_keys():
+        if section is None or key.startswith(section + "."):
+            table.add_row(key, type_name, json.dumps(default), doc)
+    console.print(table)
+
+
+def main() -> None:
+    app()
+
+
+if __name__ == "__main__":
+    sys.exit(main())

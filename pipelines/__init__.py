@@ -1,0 +1,1 @@
+"""Orchestration for recon-grasp: typed pipeline config, run directories, shards, locks, executors, stages."""

@@ -1,0 +1,368 @@
+"""The typed pipeline config: one dataclass per TOML section, attribute docstrings as help text.
+
+A pipeline file is read, `--set` overrides are applied to the raw tables, and the result is checked
+against these dataclasses: an unknown key names the nearest valid one, a wrong type names the key, the expected
+type and the value. Stages not built yet have their section here as typed defaults only.
+"""
+
+from __future__ import annotations
+
+import ast
+import dataclasses
+import difflib
+import hashlib
+import inspect
+import itertools
+import json
+import textwrap
+import tomllib
+import types
+import typing
+from dataclasses import dataclass, field
+from functools import cache, partial
+from pathlib import Path
+from typing import Any, Literal, get_args, get_origin
+
+import tomli_w
+
+from pipelines.errors import BadInput
+
+
+class ConfigError(BadInput):
+    """A pipeline file, key or value that cannot be used; the message is one line for the user."""
+
+
+@dataclass
+class RunConfig:
+    name: str = "quickstart"
+    """Name of the run, shown in status and reports."""
+    seed: int = 0
+    """Pipeline seed: each shard's seed is derived from it, the stage name and the shard index."""
+
+
+@dataclass
+class MeshSource:
+    kind: Literal["builtin", "dir"] = "builtin"
+    """'builtin' for pybullet_data's meshes, 'dir' for a folder of mesh files (YCB, Grasp Database, any)."""
+    path: str = ""
+    """dir: the folder to search recursively; builtin: '' for all, 'random_urdfs' or 'named'."""
+    limit: int = 0
+    """Use at most this many meshes of the source, the first by id (0 = all)."""
+    split: Literal["auto", "train", "val", "test"] = "auto"
+    """'auto': each mesh by a hash of its id; train/val/test pins the whole source (the paper pins YCB)."""
+    name: str = ""
+    """Prefix of the source's mesh ids; default 'builtin', or the folder's name for dir sources."""
+    unit_scale: float = 1.0
+    """Metres per file unit for dir sources (YCB and the Grasp Database are in metres)."""
+
+
+@dataclass
+class SplitFractions:
+    train: float = 0.8
+    """Fraction of 'auto' meshes in the training split."""
+    val: float = 0.1
+    """Fraction of 'auto' meshes in the validation split."""
+    test: float = 0.1
+    """Fraction of 'auto' meshes in the test split."""
+
+
+@dataclass
+class MeshesConfig:
+    sources: list[MeshSource] = field(default_factory=lambda: [MeshSource()])
+    """Mesh sources, a list of tables {kind, path, limit, split, name, unit_scale}."""
+    split: SplitFractions = field(default_factory=SplitFractions)
+    """Object-level train/val/test fractions; a mesh's split depends only on its id."""
+    max_faces: int = 200_000
+    """Meshes with more faces than this (after repair) are skipped."""
+    surface_samples: int = 2048
+    """Surface points per mesh written to its MCAP log, to view the catalog in Foxglove."""
+
+
+@dataclass
+class ViewsConfig:
+    views_per_mesh: int = 200
+    """Views per mesh at uniformly random orientations (the paper: 200)."""
+    points_per_cloud: int = 1000
+    """Points per back-projected cloud (the paper: 1000)."""
+    sdf_points: int = 3072
+    """Labelled SDF query points per view (the authors: 3072, 2/3 near the surface)."""
+    noise: Literal["kinect_v1", "gaussian", "none"] = "kinect_v1"
+    """Depth noise model: Kinect v1 disparity model, i.i.d. 1 mm Gaussian, or none."""
+    camera: Literal["kinect_v1", "kinect_v2", "ideal"] = "kinect_v1"
+    """Camera preset for intrinsics and resolution."""
+    distance: float = 1.5
+    """Camera to object distance in metres (the authors: 1.5 m)."""
+
+
+@dataclass
+class GraspsConfig:
+    grasps_per_mesh: int = 20
+    """Grasp attempts per mesh by the heuristic planner."""
+
+
+@dataclass
+class ModelTrainConfig:
+    epochs: int = 100
+    """Training epochs."""
+    batch_size: int = 16
+    """Clouds per optimisation step."""
+    lr: float = 1e-5
+    """Adam learning rate."""
+
+
+@dataclass
+class TrainConfig:
+    pointsdf: ModelTrainConfig = field(default_factory=partial(ModelTrainConfig, 100, 16, 1e-5))
+    """PointSDF (PointConv encoder + SDF decoder)."""
+    voxelcnn: ModelTrainConfig = field(default_factory=partial(ModelTrainConfig, 100, 16, 1e-4))
+    """VoxelCNN baseline."""
+    grasp_pointsdf_scratch: ModelTrainConfig = field(default_factory=partial(ModelTrainConfig, 90, 128, 1e-3))
+    """Grasp classifier, PointConv encoder trained from scratch."""
+    grasp_pointsdf_fixed: ModelTrainConfig = field(default_factory=partial(ModelTrainConfig, 90, 128, 1e-3))
+    """Grasp classifier on the frozen PointSDF encoder."""
+    grasp_voxelcnn_scratch: ModelTrainConfig = field(default_factory=partial(ModelTrainConfig, 90, 128, 1e-3))
+    """Grasp classifier, voxel encoder trained from scratch."""
+    grasp_voxelcnn_fixed: ModelTrainConfig = field(default_factory=partial(ModelTrainConfig, 90, 128, 1e-3))
+    """Grasp classifier on the frozen VoxelCNN encoder."""
+
+
+@dataclass
+class EvaluateConfig:
+    resolution: int = 128
+    """Final MISE grid resolution for mesh extraction (the paper: 512)."""
+
+
+@dataclass
+class PipelineConfig:
+    run: RunConfig = field(default_factory=RunConfig)
+    """Run identity and seed."""
+    meshes: MeshesConfig = field(default_factory=MeshesConfig)
+    """The meshes stage: sources, repair limits and the object-level split."""
+    views: ViewsConfig = field(default_factory=ViewsConfig)
+    """The views stage: rendered, noised clouds and SDF labels."""
+    grasps: GraspsConfig = field(default_factory=GraspsConfig)
+    """The grasps stage: heuristic Allegro grasps in pybullet."""
+    train: TrainConfig = field(default_factory=TrainConfig)
+    """Training of each model."""
+    evaluate: EvaluateConfig = field(default_factory=EvaluateConfig)
+    """Reconstruction and grasp evaluation."""
+
+
+# ---------------------------------------------------------------- docs
+
+
+@cache
+def field_docs(cls: type) -> dict[str, str]:
+    """The attribute docstrings of a dataclass (the string literal under each field)."""
+    tree = ast.parse(textwrap.dedent(inspect.getsource(cls)))
+    body = tree.body[0].body  # type: ignore[attr-defined]
+    docs: dict[str, str] = {}
+    for node, nxt in itertools.pairwise(body):
+        is_field = isinstance(node, ast.AnnAssign) and isinstance(node.target, ast.Name)
+        if is_field and isinstance(nxt, ast.Expr) and isinstance(nxt.value, ast.Constant):
+            docs[node.target.id] = str(nxt.value.value).strip()
+    return docs
+
+
+def _hints(cls: type) -> dict[str, Any]:
+    return typing.get_type_hints(cls)
+
+
+def type_name(tp: Any) -> str:
+    origin = get_origin(tp)
+    if origin is Literal:
+        return " | ".join(repr(a) for a in get_args(tp))
+    if origin is list:
+        return f"list of {type_name(get_args(tp)[0])}"
+    if dataclasses.is_dataclass(tp):
+        return "table"
+    return getattr(tp, "__name__", str(tp))
+
+
+def iter_keys(cls: type = PipelineConfig, prefix: str = "") -> list[tuple[str, str, Any, str]]:
+    """Every leaf key as (dotted key, type name, default, doc), for `recon-grasp keys` and suggestions."""
+    rows = []
+    defaults = cls()
+    docs = field_docs(cls)
+    for f in dataclasses.fields(cls):
+        tp = _hints(cls)[f.name]
+        key = f"{prefix}{f.name}"
+        value = getattr(defaults, f.name)
+        if dataclasses.is_dataclass(tp):
+            rows += iter_keys(tp, key + ".")
+        else:
+            shown = [dataclasses.asdict(v) for v in value] if get_origin(tp) is list and value else value
+            rows.append((key, type_name(tp), shown, docs.get(f.name, "")))
+    return rows
+
+
+# ---------------------------------------------------------------- building
+
+
+def _nearest(prefix: str, key: str, valid: list[str]) -> str:
+    match = difflib.get_close_matches(key, valid, n=1, cutoff=0.5)
+    if match:
+        return f"; did you mean '{prefix}{match[0]}'?"
+    return f"; valid keys under '{prefix or '(top level)'}': {', '.join(valid)}"
+
+
+def _coerce(value: Any, tp: Any, key: str) -> Any:
+    origin = get_origin(tp)
+    if dataclasses.is_dataclass(tp):
+        if not isinstance(value, dict):
+            raise ConfigError(f"{key}: expected a table, got {value!r}")
+        return build(tp, value, key + ".")
+    if origin is Literal:
+        if value not in get_args(tp):
+            raise ConfigError(f"{key}: expected one of {type_name(tp)}, got {value!r}")
+        return value
+    if origin is list:
+        if not isinstance(value, list):
+            raise ConfigError(f"{key}: expected {type_name(tp)}, got {value!r} ({type(value).__name__})")
+        (item,) = get_args(tp)
+        return [_coerce(v, item, f"{key}[{i}]") for i, v in enumerate(value)]
+    if origin in (types.UnionType, typing.Union):
+        raise TypeError(f"unions are not supported in config fields ({key})")
+    ok = {
+        bool: isinstance(value, bool),
+        int: isinstance(value, int) and not isinstance(value, bool),
+        float: isinstance(value, int | float) and not isinstance(value, bool),
+        str: isinstance(value, str),
+    }[tp]
+    if not ok:
+        raise ConfigError(f"{key}: expected {type_name(tp)}, got {value!r} ({type(value).__name__})")
+    return float(value) if tp is float else value
+
+
+def build(cls: type, raw: dict[str, Any], prefix: str = "") -> Any:
+    """Build dataclass `cls` from a raw TOML table, rejecting unknown keys and wrong types."""
+    hints = _hints(cls)
+    names = [f.name for f in dataclasses.fields(cls)]
+    for key in raw:
+        if key not in hints:
+            raise ConfigError(f"unknown key '{prefix}{key}'{_nearest(prefix, key, names)}")
+    return cls(**{k: _coerce(v, hints[k], prefix + k) for k, v in raw.items()})
+
+
+def _check_values(cfg: PipelineConfig) -> None:
+    """Range checks that types alone cannot express."""
+    s = cfg.meshes.split
+    fractions = {"train": s.train, "val": s.val, "test": s.test}
+    if any(v < 0 for v in fractions.values()) or abs(sum(fractions.values()) - 1.0) > 1e-6:
+        raise ConfigError(f"meshes.split: fractions must be >= 0 and sum to 1, got {fractions}")
+    if not cfg.meshes.sources:
+        raise ConfigError("meshes.sources: at least one source is needed")
+    for i, src in enumerate(cfg.meshes.sources):
+        if src.kind == "dir" and not src.path:
+            raise ConfigError(f"meshes.sources[{i}].path: a dir source needs a path")
+        if src.kind == "builtin" and src.path not in ("", "random_urdfs", "named"):
+            raise ConfigError(
+                f"meshes.sources[{i}].path: builtin takes '', 'random_urdfs' or 'named', got {src.path!r}"
+            )
+        if src.limit < 0 or src.unit_scale <= 0:
+            raise ConfigError(f"meshes.sources[{i}]: limit must be >= 0 and unit_scale > 0")
+    positive = {
+        "meshes.max_faces": cfg.meshes.max_faces,
+        "views.views_per_mesh": cfg.views.views_per_mesh,
+        "views.points_per_cloud": cfg.views.points_per_cloud,
+        "views.sdf_points": cfg.views.sdf_points,
+        "grasps.grasps_per_mesh": cfg.grasps.grasps_per_mesh,
+        "evaluate.resolution": cfg.evaluate.resolution,
+    }
+    for key, value in positive.items():
+        if value <= 0:
+            raise ConfigError(f"{key}: must be positive, got {value}")
+
+
+# ---------------------------------------------------------------- files and overrides
+
+
+def parse_override(text: str) -> tuple[list[str], Any]:
+    """`section.key=value`, the value parsed as TOML, or taken as a bare string when it is not TOML."""
+    if "=" not in text:
+        raise ConfigError(f"--set {text!r}: expected section.key=value")
+    key, value = text.split("=", 1)
+    parts = key.strip().split(".")
+    if not all(parts):
+        raise ConfigError(f"--set {text!r}: empty key segment")
+    try:
+        parsed = tomllib.loads(f"v = {value.strip()}")["v"]
+    except tomllib.TOMLDecodeError:
+        parsed = value.strip()
+    return parts, parsed
+
+
+def apply_overrides(raw: dict[str, Any], overrides: list[str]) -> dict[str, Any]:
+    for text in overrides:
+        parts, value = parse_override(text)
+        table = raw
+        for i, part in enumerate(parts[:-1]):
+            nxt = table.setdefault(part, {})
+            if not isinstance(nxt, dict):
+                raise ConfigError(f"--set {text!r}: '{'.'.join(parts[: i + 1])}' is not a table")
+            table = nxt
+        table[parts[-1]] = value
+    return raw
+
+
+PRESET_DIR = Path(__file__).parent
+
+
+def resolve_pipeline_path(path: str | Path | None) -> Path:
+    """A pipeline file path, or a preset name ('quickstart', 'paper') found in the installed package."""
+    if path is None:
+        return PRESET_DIR / "quickstart.toml"
+    p = Path(path)
+    if p.is_file():
+        return p
+    preset = PRESET_DIR / f"{p.stem}.toml"
+    if p.parent == Path(".") and preset.is_file():
+        return preset
+    raise ConfigError(f"pipeline file not found: {p}")
+
+
+def load_pipeline(path: str | Path | None, overrides: list[str] | None = None) -> PipelineConfig:
+    """Read a pipeline file (or preset name), apply `--set` overrides and check every key and type."""
+    file = resolve_pipeline_path(path)
+    try:
+        raw = tomllib.loads(file.read_text())
+    except tomllib.TOMLDecodeError as err:
+        raise ConfigError(f"pipeline file {file} is not valid TOML: {err}") from None
+    except (OSError, UnicodeDecodeError) as err:
+        raise ConfigError(f"pipeline file {file} cannot be read: {err}") from None
+    return from_dict(apply_overrides(raw, overrides or []))
+
+
+def from_dict(raw: dict[str, Any]) -> PipelineConfig:
+    cfg = build(PipelineConfig, raw)
+    _check_values(cfg)
+    return cfg
+
+
+def to_dict(cfg: PipelineConfig) -> dict[str, Any]:
+    return dataclasses.asdict(cfg)
+
+
+def to_toml(cfg: PipelineConfig) -> str:
+    return tomli_w.dumps(to_dict(cfg))
+
+
+def config_hash(cfg: PipelineConfig) -> str:
+    """16 hex digits naming the resolved config: equal configs, equal hashes."""
+    blob = json.dumps(to_dict(cfg), sort_keys=True, separators=(",", ":"))
+    return hashlib.sha256(blob.encode()).hexdigest()[:16]
+
+
+def flatten(d: dict[str, Any], prefix: str = "") -> dict[str, Any]:
+    out: dict[str, Any] = {}
+    for k, v in d.items():
+        if isinstance(v, dict):
+            out.update(flatten(v, f"{prefix}{k}."))
+        else:
+            out[f"{prefix}{k}"] = v
+    return out
+
+
+def changed_keys(old: PipelineConfig, new: PipelineConfig) -> list[str]:
+    a, b = flatten(to_dict(old)), flatten(to_dict(new))
+    return sorted(k for k in a.keys() | b.keys() if a.get(k) != b.get(k))

@@ -1,0 +1,58 @@
+"""The one rich console (stderr, so stdout stays clean for --json) and the stage progress bar."""
+
+from __future__ import annotations
+
+from rich.console import Console
+from rich.progress import (
+    BarColumn,
+    MofNCompleteColumn,
+    Progress,
+    TaskID,
+    TextColumn,
+    TimeElapsedColumn,
+    TimeRemainingColumn,
+)
+
+from pipelines.worker import ShardResult
+
+console = Console(stderr=True)
+
+
+class RichProgress:
+    """A progress bar per stage: shards done of total, samples, samples per second, elapsed and ETA."""
+
+    def __init__(self) -> None:
+        self._bar: Progress | None = None
+        self._task: TaskID | None = None
+        self._start_samples = 0
+
+    def begin(self, stage: str, total: int, completed: int, samples: int) -> None:
+        self._bar = Progress(
+            TextColumn("[bold]{task.description:<8}"),
+            BarColumn(),
+            MofNCompleteColumn(),
+            TextColumn("shards · {task.fields[samples]} samples · {task.fields[rate]}/s"),
+            TimeElapsedColumn(),
+            TextColumn("ETA"),
+            TimeRemainingColumn(),
+            console=console,
+            transient=False,
+        )
+        self._bar.start()
+        self._task = self._bar.add_task(stage, total=total, completed=completed, samples=samples, rate="-")
+        self._start_samples = samples
+
+    def advance(self, result: ShardResult, completed: int, samples: int) -> None:
+        if self._bar is None or self._task is None:
+            return
+        elapsed = self._bar.tasks[0].elapsed or 0.0
+        rate = f"{(samples - self._start_samples) / elapsed:.1f}" if elapsed > 0 else "-"
+        self._bar.update(self._task, completed=completed, samples=samples, rate=rate)
+
+    def note(self, text: str) -> None:
+        (self._bar.console if self._bar else console).print(f"[yellow]{text}")
+
+    def end(self) -> None:
+        if self._bar is not None:
+            self._bar.stop()
+            self._bar = None

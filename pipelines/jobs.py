@@ -1,0 +1,87 @@
+"""Jobs the CLI starts: generate (create or continue a run) and resume (from the run directory alone)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from pipelines.config import PipelineConfig, load_pipeline
+from pipelines.driver import Progress, StageRun, drive_stage, parse_slice
+from pipelines.errors import BadInput
+from pipelines.executors import make_executor
+from pipelines.lock import RunLock
+from pipelines.rundir import RunDir
+from pipelines.stages import select_stages
+
+EXIT_OK, EXIT_FAILED_SHARDS, EXIT_BAD_INPUT, EXIT_INTERRUPTED = 0, 1, 2, 130
+
+
+@dataclass
+class ExecOptions:
+    workers: int | None = None
+    """Local worker processes (default: all cores)."""
+    executor: str = "local"
+    ray_address: str | None = None
+    shard_slice: str | None = None
+    retries: int = 1
+
+
+@dataclass
+class JobResult:
+    run: RunDir
+    stages: list[StageRun] = field(default_factory=list)
+    notes: list[str] = field(default_factory=list)
+
+    @property
+    def exit_code(self) -> int:
+        return EXIT_FAILED_SHARDS if any(s.failed for s in self.stages) else EXIT_OK
+
+
+def _drive(
+    run: RunDir, cfg: PipelineConfig, stage: str | None, opts: ExecOptions, progress: Progress | None
+) -> JobResult:
+    """Validate everything, then lock the run, freeze the config if new, and drive the stages in order."""
+    stages = select_stages(stage)
+    shard_slice = parse_slice(opts.shard_slice)
+    if opts.retries < 0:
+        raise BadInput("--retries must be >= 0")
+    if opts.workers is not None and opts.workers < 1:
+        raise BadInput("--workers must be >= 1")
+    for s in stages:
+        s.check(cfg)
+    if run.exists():
+        run.check_same_config(cfg)
+    result = JobResult(run)
+    executor = make_executor(opts.executor, opts.workers, opts.ray_address)
+    try:
+        with RunLock(run.root, shard_slice) as lock:
+            if lock.note:
+                result.notes.append(lock.note)
+            if not run.exists():
+                run.freeze_config(cfg)
+            for s in stages:
+                result.stages.append(drive_stage(run, s, cfg, executor, shard_slice, opts.retries, progress))
+    finally:
+        executor.shutdown()
+    return result
+
+
+def generate(
+    pipeline: str | Path | None,
+    run_root: str | Path,
+    overrides: list[str],
+    stage: str | None = None,
+    opts: ExecOptions | None = None,
+    progress: Progress | None = None,
+) -> JobResult:
+    """Create the run (or continue it, refusing a changed config) and make the requested stages."""
+    cfg = load_pipeline(pipeline, overrides)
+    return _drive(RunDir(run_root), cfg, stage, opts or ExecOptions(), progress)
+
+
+def resume(
+    run_root: str | Path, opts: ExecOptions | None = None, progress: Progress | None = None
+) -> JobResult:
+    """Continue every generation stage of a run from its frozen config alone."""
+    run = RunDir(run_root)
+    return _drive(run, run.load_config(), None, opts or ExecOptions(), progress)

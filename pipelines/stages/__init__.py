@@ -1,0 +1,22 @@
+"""The generation stages, in the order `recon-grasp generate` runs them."""
+
+from __future__ import annotations
+
+import difflib
+
+from pipelines.errors import BadInput
+from pipelines.stage import Stage
+from pipelines.stages.meshes import MESHES
+
+GENERATION_STAGES: dict[str, Stage] = {MESHES.name: MESHES}
+
+
+def select_stages(name: str | None) -> list[Stage]:
+    """All generation stages in order, or the one named."""
+    if name is None:
+        return list(GENERATION_STAGES.values())
+    if name not in GENERATION_STAGES:
+        near = difflib.get_close_matches(name, list(GENERATION_STAGES), n=1)
+        hint = f"; did you mean '{near[0]}'?" if near else ""
+        raise BadInput(f"unknown stage {name!r}{hint} (stages: {', '.join(GENERATION_STAGES)})")
+    return [GENERATION_STAGES[name]]

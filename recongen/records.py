@@ -1,0 +1,120 @@
+"""Shard files and their completion records: the on-disk protocol every stage shares.
+
+A shard is written to a private temporary name, flushed, fsynced and renamed into place; only then is its
+completion record written (temporary file + rename). A shard counts as done only when its record says so and
+the file's checksum matches the record.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import dataclasses
+import hashlib
+import json
+import os
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Literal
+
+State = Literal["done", "failed", "skipped"]
+
+
+@dataclass
+class ShardRecord:
+    shard: int
+    state: State
+    samples: int = 0
+    sha256: str | None = None
+    bytes: int = 0
+    attempts: int = 1
+    error: str | None = None
+    traceback: str | None = None
+    started: float = 0.0
+    finished: float = 0.0
+    seconds: float = 0.0
+    worker: str = ""
+    details: dict[str, Any] = field(default_factory=dict)
+
+
+def shard_path(stage_dir: Path, index: int) -> Path:
+    return stage_dir / f"shard-{index:05d}.h5"
+
+
+def record_path(stage_dir: Path, index: int) -> Path:
+    return stage_dir / f"shard-{index:05d}.json"
+
+
+def partial_path(final: Path) -> Path:
+    """A temporary name private to this process, so two writers of one shard never share a file."""
+    return final.with_name(f"{final.name}.partial-{os.uname().nodename}-{os.getpid()}")
+
+
+def fsync_path(path: Path) -> None:
+    fd = os.open(path, os.O_RDONLY)
+    try:
+        os.fsync(fd)
+    finally:
+        os.close(fd)
+
+
+def commit_file(partial: Path, final: Path) -> None:
+    """Make a fully written temporary file the shard: fsync it, then rename it into place atomically."""
+    fsync_path(partial)
+    os.replace(partial, final)
+
+
+def write_json_atomic(path: Path, obj: Any) -> None:
+    tmp = partial_path(path)
+    tmp.write_text(json.dumps(obj, indent=1, sort_keys=True))
+    os.replace(tmp, path)
+
+
+def write_record(stage_dir: Path, record: ShardRecord) -> None:
+    write_json_atomic(record_path(stage_dir, record.shard), dataclasses.asdict(record))
+
+
+def read_record(stage_dir: Path, index: int) -> ShardRecord | None:
+    """The shard's record, or None when it has none (or an unreadable one, which counts as none)."""
+    try:
+        raw = json.loads(record_path(stage_dir, index).read_text())
+        return ShardRecord(**raw)
+    except (OSError, ValueError, TypeError):
+        return None
+
+
+def sha256_file(path: Path) -> str:
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        while chunk := f.read(1 << 20):
+            h.update(chunk)
+    return h.hexdigest()
+
+
+def is_intact(stage_dir: Path, record: ShardRecord, full: bool = True) -> bool:
+    """Whether a done record's file is there and unaltered (full: by checksum; else by size)."""
+    path = shard_path(stage_dir, record.shard)
+    try:
+        if path.stat().st_size != record.bytes:
+            return False
+    except OSError:
+        return False
+    return not full or sha256_file(path) == record.sha256
+
+
+def record_indices(stage_dir: Path) -> list[int]:
+    """Indices of every shard with a record file, in order."""
+    out = []
+    for p in stage_dir.glob("shard-*.json"):
+        with contextlib.suppress(ValueError):
+            out.append(int(p.stem.split("-", 1)[1]))
+    return sorted(out)
+
+
+def done_shard_paths(stage_dir: Path) -> list[Path]:
+    """Files of the stage's done shards (size-checked; the driver verifies checksums on resume)."""
+    paths = []
+    for i in record_indices(stage_dir):
+        rec = read_record(stage_dir, i)
+        if rec is not None and rec.state == "done" and is_intact(stage_dir, rec, full=False):
+            paths.append(shard_path(stage_dir, i))
+    return paths
