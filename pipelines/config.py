@@ -1,8 +1,8 @@
 """The typed pipeline config: one dataclass per TOML section, attribute docstrings as help text.
 
 A pipeline file is read, `--set` overrides are applied to the raw tables, and the result is checked
-against these dataclasses: an unknown key names the nearest valid one, a wrong type names the key, the expected
-type and the value. Stages not built yet have their section here as typed defaults only.
+against these dataclasses: an unknown key names the nearest valid one, a wrong type names the key, the
+expected type and the value. Stages not built yet have their section here as typed defaults only.
 """
 
 from __future__ import annotations

@@ -11,7 +11,7 @@ from pipelines.rundir import RunDir
 
 
 class ShardSkipped(Exception):
-    """The shard's input cannot be used (e.g. a bad mesh): recorded as skipped with the reason, not retried."""
+    """The shard's input cannot be used (e.g. a bad mesh): skipped with the reason, never retried."""
 
     def __init__(self, reason: str, details: dict[str, Any] | None = None):
         super().__init__(reason)

@@ -26,7 +26,7 @@ class Column:
 
 STAGE_COLUMNS: dict[str, dict[str, Column]] = {
     # One row per catalog mesh; vertices/faces are concatenated: row i owns
-    # vertices[vertex_start[i]: vertex_start[i] + vertex_count[i]], faces likewise (indices local to the mesh).
+    # vertices[vertex_start[i]: vertex_start[i] + vertex_count[i]], faces likewise (local indices).
     "meshes": {
         "mesh_id": Column("str"),
         "source": Column("str"),
