@@ -11,7 +11,7 @@ import typer
 from rich.table import Table
 
 from pipelines.config import iter_keys
-from pipelines.console import RichProgress, console
+from pipelines.console import RichProgress, console, out
 from pipelines.errors import BadInput
 from pipelines.inspect_file import describe_file
 from pipelines.jobs import EXIT_BAD_INPUT, EXIT_INTERRUPTED, ExecOptions, JobResult, generate, resume
@@ -118,7 +118,7 @@ def status_cmd(
         return
     table = Table(title=f"run {run}")
     for col in ("stage", "shards", "done", "failed", "skipped", "pending", "samples", "elapsed", "rate"):
-        table.add_column(col, justify="left" if col == "stage" else "right")
+        table.add_column(col, justify="left" if col == "stage" else "right", no_wrap=True)
     for name in GENERATION_STAGES:
         st = stages.get(name)
         if st is None:
@@ -135,10 +135,10 @@ def status_cmd(
             f"{st.elapsed:.1f} s",
             f"{st.rate:.1f}/s",
         )
-    console.print(table)
+    out.print(table)
     for name in stages:
         for index, what, reason in problem_shards(rd, name, ("skipped", "failed")):
-            console.print(f"  {name} shard {index} {what}: {reason}", highlight=False, soft_wrap=True)
+            out.print(f"  {name} shard {index} {what}: {reason}", highlight=False, soft_wrap=True)
 
 
 @app.command("inspect")
@@ -148,20 +148,21 @@ def inspect_cmd(file: Annotated[Path, typer.Argument(help="An .h5 shard or .mcap
         info = describe_file(file)
     except BadInput as err:
         _fail(str(err))
-    console.print(f"[bold]{file}[/] ({info['kind']})")
+    out.print(f"[bold]{file}[/] ({info['kind']})")
     if info["kind"] == "hdf5 shard":
-        console.print(f"rows: {info['rows']}")
+        out.print(f"rows: {info['rows']}")
         for key, value in info["attrs"].items():
-            console.print(f"  @{key} = {value}", highlight=False)
+            out.print(f"  @{key} = {value}", highlight=False)
         table = Table("dataset", "shape", "dtype", "compression")
+        table.columns[0].no_wrap = True
         for name, d in info["datasets"].items():
             table.add_row(name, str(tuple(d["shape"])), d["dtype"], d["compression"])
     else:
-        console.print(f"messages: {info['messages']}")
+        out.print(f"messages: {info['messages']}")
         table = Table("topic", "schema", "messages")
         for topic, t in info["topics"].items():
             table.add_row(topic, t["schema"], str(t["messages"]))
-    console.print(table)
+    out.print(table)
 
 
 @app.command("keys")
@@ -170,10 +171,11 @@ def keys_cmd(
 ) -> None:
     """Every pipeline key with its type, default and meaning (what --set and the TOML files take)."""
     table = Table("key", "type", "default", "meaning")
+    table.columns[0].no_wrap = True
     for key, type_name, default, doc in iter_keys():
         if section is None or key.startswith(section + "."):
             table.add_row(key, type_name, json.dumps(default), doc)
-    console.print(table)
+    out.print(table)
 
 
 def main() -> None:

@@ -19,12 +19,12 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).parent))
 
-from noop_stage import NOOP  # noqa: E402
+from noop_stage import NOOP
 
-from pipelines.config import PipelineConfig  # noqa: E402
-from pipelines.driver import drive_stage  # noqa: E402
-from pipelines.executors import LocalExecutor  # noqa: E402
-from pipelines.rundir import RunDir  # noqa: E402
+from pipelines.config import PipelineConfig
+from pipelines.driver import drive_stage
+from pipelines.executors import LocalExecutor
+from pipelines.rundir import RunDir
 
 
 def naive_manifest(shards: int, folder: Path) -> float:

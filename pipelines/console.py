@@ -16,6 +16,9 @@ from rich.progress import (
 from pipelines.worker import ShardResult
 
 console = Console(stderr=True)
+"""Progress, notes and errors."""
+out = Console()
+"""Results a user may pipe: tables of status, inspect and keys."""
 
 
 class RichProgress:

@@ -13,9 +13,9 @@ from recongen import __version__
 from recongen.records import commit_file, done_shard_paths, partial_path
 from recongen.schema import KNOWN_VERSIONS, REQUIRED_ATTRS, SCHEMA_VERSION, STAGE_COLUMNS, check_columns
 
-# Chosen by benchmarks/storage.py (figures in its docstring): gzip 4 with byte shuffle is within a few percent
-# of gzip 9's size at a fraction of its write time, and much smaller than lzf on float32 geometry.
-COMPRESSION: dict[str, Any] = {"compression": "gzip", "compression_opts": 4, "shuffle": True}
+# Chosen by benchmarks/storage.py: gzip 1 + byte shuffle is within 4% of gzip 9's size on both a mesh (2.8x)
+# and a views-shaped shard (1.13x), at half gzip 9's write time; lzf is 7% larger on meshes; no shuffle, 20%.
+COMPRESSION: dict[str, Any] = {"compression": "gzip", "compression_opts": 1, "shuffle": True}
 
 # Rows at least this large get a chunk each, so a DataLoader reading one sample decompresses one chunk.
 ROW_CHUNK_BYTES = 16 * 1024
@@ -37,20 +37,26 @@ def write_shard(path: Path, stage: str, attrs: Mapping[str, Any], columns: Mappi
     """Write one shard atomically (temporary file, fsync, rename); returns its row count."""
     arrays = {k: _as_array(stage, k, v) for k, v in columns.items()}
     rows = check_columns(stage, arrays)
+    all_attrs = {
+        "schema_version": SCHEMA_VERSION,
+        "stage": stage,
+        "recon_grasp_version": __version__,
+        **attrs,
+    }
+    missing = [a for a in REQUIRED_ATTRS if a not in all_attrs]
+    if missing:
+        raise ValueError(f"shard attributes missing: {missing}")
     tmp = partial_path(path)
-    with h5py.File(tmp, "w") as f:
-        f.attrs["schema_version"] = SCHEMA_VERSION
-        f.attrs["stage"] = stage
-        f.attrs["recon_grasp_version"] = __version__
-        for key, value in attrs.items():
-            f.attrs[key] = value
-        missing = [a for a in REQUIRED_ATTRS if a not in f.attrs]
-        if missing:
-            raise ValueError(f"shard attributes missing: {missing}")
-        for name, arr in arrays.items():
-            # track_times=False keeps the file's bytes a function of its content, so checksums repeat.
-            f.create_dataset(name, data=arr, track_times=False, **_dataset_kwargs(arr))
-    commit_file(tmp, path)
+    try:
+        with h5py.File(tmp, "w") as f:
+            for key, value in all_attrs.items():
+                f.attrs[key] = value
+            for name, arr in arrays.items():
+                # track_times=False keeps the file's bytes a function of its content, so checksums repeat.
+                f.create_dataset(name, data=arr, track_times=False, **_dataset_kwargs(arr))
+        commit_file(tmp, path)
+    finally:
+        tmp.unlink(missing_ok=True)
     return rows
 
 

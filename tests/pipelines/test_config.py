@@ -31,8 +31,13 @@ def test_paper_preset_has_the_paper_scale() -> None:
 def test_overrides_are_parsed_as_toml_and_typed() -> None:
     cfg = load_pipeline(
         "quickstart",
-        ["views.views_per_mesh=7", "views.noise=gaussian", "run.seed=3", "train.pointsdf.epochs=2",
-         'meshes.sources=[{kind="dir", path="/data/ycb", split="test"}]'],
+        [
+            "views.views_per_mesh=7",
+            "views.noise=gaussian",
+            "run.seed=3",
+            "train.pointsdf.epochs=2",
+            'meshes.sources=[{kind="dir", path="/data/ycb", split="test"}]',
+        ],
     )
     assert cfg.views.views_per_mesh == 7 and cfg.views.noise == "gaussian" and cfg.run.seed == 3
     assert cfg.train.pointsdf.epochs == 2
@@ -40,9 +45,13 @@ def test_overrides_are_parsed_as_toml_and_typed() -> None:
 
 
 def test_unknown_key_names_the_nearest_valid_key() -> None:
-    with pytest.raises(ConfigError, match=r"unknown key 'views.view_per_mesh'; did you mean 'views.views_per_mesh'"):
+    with pytest.raises(
+        ConfigError, match=r"unknown key 'views.view_per_mesh'; did you mean 'views.views_per_mesh'"
+    ):
         load_pipeline("quickstart", ["views.view_per_mesh=3"])
-    with pytest.raises(ConfigError, match=r"'meshes.sources\[0\].limt'; did you mean 'meshes.sources\[0\].limit'"):
+    with pytest.raises(
+        ConfigError, match=r"'meshes.sources\[0\].limt'; did you mean 'meshes.sources\[0\].limit'"
+    ):
         load_pipeline("quickstart", ['meshes.sources=[{kind="builtin", limt=3}]'])
 
 
@@ -74,8 +83,15 @@ def test_hash_names_the_config_and_changed_keys_are_listed() -> None:
 
 def test_every_key_has_a_doc() -> None:
     keys = iter_keys()
-    assert {"run.seed", "meshes.sources", "meshes.max_faces", "views.noise", "grasps.grasps_per_mesh",
-            "train.pointsdf.epochs", "evaluate.resolution"} <= {k for k, *_ in keys}
+    assert {
+        "run.seed",
+        "meshes.sources",
+        "meshes.max_faces",
+        "views.noise",
+        "grasps.grasps_per_mesh",
+        "train.pointsdf.epochs",
+        "evaluate.resolution",
+    } <= {k for k, *_ in keys}
     assert all(doc for *_, doc in keys), [k for k, *_, doc in keys if not doc]
 
 

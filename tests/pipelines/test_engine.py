@@ -12,7 +12,7 @@ from pathlib import Path
 
 import pytest
 
-from pipelines.config import PipelineConfig, load_pipeline
+from pipelines.config import PipelineConfig
 from pipelines.driver import drive_stage, parse_slice
 from pipelines.errors import BadInput, LockHeld
 from pipelines.executors import LocalExecutor
@@ -63,7 +63,9 @@ def test_stage_makes_every_shard_with_records(tmp_path: Path, toy: ToyStage, poo
     assert (st.shards, st.done, st.skipped, st.pending, st.samples) == (12, 11, 1, 0, report.samples)
 
 
-def test_arrays_do_not_depend_on_workers_or_attempts(tmp_path: Path, toy: ToyStage, pool: LocalExecutor) -> None:
+def test_arrays_do_not_depend_on_workers_or_attempts(
+    tmp_path: Path, toy: ToyStage, pool: LocalExecutor
+) -> None:
     one = LocalExecutor(1)
     a, cfg = new_run(tmp_path / "a")
     b, _ = new_run(tmp_path / "b")
@@ -80,12 +82,21 @@ def test_arrays_do_not_depend_on_workers_or_attempts(tmp_path: Path, toy: ToySta
 
 
 def test_kill_minus_9_then_resume_equals_an_uninterrupted_run(tmp_path: Path) -> None:
-    args = ["--stage", "meshes", "--workers", "1", *sum((["--set", s] for s in builtin_set(30)), [])]
+    args = ["--stage", "meshes", "--workers", "1", *[arg for s in builtin_set(30) for arg in ("--set", s)]]
     ref = recon_grasp("generate", "quickstart", "--run", str(tmp_path / "ref"), *args)
     assert ref.returncode == 0, ref.stderr
 
     run_dir = tmp_path / "killed"
-    cmd = [sys.executable, "-c", "from cli import app; app()", "generate", "quickstart", "--run", str(run_dir), *args]
+    cmd = [
+        sys.executable,
+        "-c",
+        "from cli import app; app()",
+        "generate",
+        "quickstart",
+        "--run",
+        str(run_dir),
+        *args,
+    ]
     proc = subprocess.Popen(cmd, cwd=REPO, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     deadline = time.time() + 120
     while time.time() < deadline and len(list((run_dir / "meshes").glob("shard-*.json"))) < 6:
@@ -112,7 +123,9 @@ def test_kill_minus_9_then_resume_equals_an_uninterrupted_run(tmp_path: Path) ->
     assert not list(run_dir.rglob("*.partial-*")), "temporary files were left behind"
 
 
-def test_altered_or_truncated_done_shard_is_made_again(tmp_path: Path, toy: ToyStage, pool: LocalExecutor) -> None:
+def test_altered_or_truncated_done_shard_is_made_again(
+    tmp_path: Path, toy: ToyStage, pool: LocalExecutor
+) -> None:
     run, cfg = new_run(tmp_path / "run")
     drive_stage(run, toy, cfg, pool)
     good = {i: sha256_file(run.shard_path("toy", i)) for i in (2, 7)}

@@ -1,0 +1,116 @@
+"""The CLI as a user meets it: one-line errors with exit 2 and nothing written, status, inspect, keys."""
+
+from __future__ import annotations
+
+import json
+import os
+from pathlib import Path
+
+from pipelines.lock import RunLock
+from tests.conftest import builtin_set, recon_grasp
+
+
+def _sets(items: list[str]) -> list[str]:
+    return [arg for s in items for arg in ("--set", s)]
+
+
+def assert_one_line_error(proc, *needles: str) -> None:  # type: ignore[no-untyped-def]
+    assert proc.returncode == 2, proc.stderr
+    lines = [ln for ln in proc.stderr.splitlines() if ln.strip()]
+    assert len(lines) == 1 and lines[0].startswith("error:"), proc.stderr
+    for needle in needles:
+        assert needle in lines[0]
+
+
+def test_generate_status_inspect(tmp_path: Path) -> None:
+    run = tmp_path / "run"
+    proc = recon_grasp(
+        "generate", "quickstart", "--run", str(run), "--stage", "meshes", *_sets(builtin_set(4))
+    )
+    assert proc.returncode == 0, proc.stderr
+    status = recon_grasp("status", str(run), "--json")
+    counts = json.loads(status.stdout)["stages"]["meshes"]
+    assert counts == {"shards": 4, "done": 4, "failed": 0, "skipped": 0, "pending": 0, "samples": 4}
+    table = recon_grasp("status", str(run))
+    assert table.returncode == 0 and "meshes" in table.stdout
+    shard = recon_grasp("inspect", str(run / "meshes" / "shard-00000.h5"))
+    assert shard.returncode == 0 and "schema_version = 1" in shard.stdout and "vertices" in shard.stdout
+    log = recon_grasp("inspect", str(run / "logs" / "meshes-00000.mcap"))
+    assert log.returncode == 0 and "foxglove.PointCloud" in log.stdout and "/job/events" in log.stdout
+    again = recon_grasp("resume", str(run))
+    assert again.returncode == 0 and "4 done" in again.stderr
+
+
+def test_bad_key_gives_one_line_and_writes_nothing(tmp_path: Path) -> None:
+    run = tmp_path / "run"
+    proc = recon_grasp("generate", "quickstart", "--run", str(run), "--set", "views.view_per_mesh=2")
+    assert_one_line_error(proc, "views.view_per_mesh", "views.views_per_mesh")
+    assert not run.exists()
+
+
+def test_wrong_type_and_missing_pipeline(tmp_path: Path) -> None:
+    run = tmp_path / "run"
+    assert_one_line_error(
+        recon_grasp("generate", "quickstart", "--run", str(run), "--set", "run.seed=x"),
+        "run.seed",
+        "expected int",
+    )
+    assert_one_line_error(
+        recon_grasp("generate", str(tmp_path / "none.toml"), "--run", str(run)), "not found"
+    )
+    assert_one_line_error(
+        recon_grasp("generate", "quickstart", "--run", str(run), "--stage", "mesh"), "did you mean 'meshes'"
+    )
+    assert not run.exists()
+
+
+def test_missing_or_empty_dir_source(tmp_path: Path) -> None:
+    run = tmp_path / "run"
+    missing = f'meshes.sources=[{{kind="dir", path="{tmp_path / "absent"}"}}]'
+    assert_one_line_error(
+        recon_grasp("generate", "quickstart", "--run", str(run), "--set", missing), "does not exist"
+    )
+    (tmp_path / "empty").mkdir()
+    (tmp_path / "empty" / "readme.txt").write_text("no meshes here")
+    empty = f'meshes.sources=[{{kind="dir", path="{tmp_path / "empty"}"}}]'
+    assert_one_line_error(recon_grasp("generate", "quickstart", "--run", str(run), "--set", empty), "no mesh")
+    assert not run.exists()
+
+
+def test_locked_run_is_refused(tmp_path: Path) -> None:
+    run = tmp_path / "run"
+    first = recon_grasp(
+        "generate", "quickstart", "--run", str(run), "--stage", "meshes", *_sets(builtin_set(2))
+    )
+    assert first.returncode == 0
+    before = sorted(p.name for p in (run / "meshes").iterdir())
+    with RunLock(run):
+        proc = recon_grasp(
+            "generate", "quickstart", "--run", str(run), "--stage", "meshes", *_sets(builtin_set(2))
+        )
+    assert_one_line_error(proc, "locked by pid", str(os.getpid()))
+    assert sorted(p.name for p in (run / "meshes").iterdir()) == before
+
+
+def test_changed_config_on_resume_names_the_keys(tmp_path: Path) -> None:
+    run = tmp_path / "run"
+    recon_grasp("generate", "quickstart", "--run", str(run), "--stage", "meshes", *_sets(builtin_set(2)))
+    toml_before = (run / "pipeline.toml").read_text()
+    proc = recon_grasp(
+        "generate",
+        "quickstart",
+        "--run",
+        str(run),
+        "--stage",
+        "meshes",
+        *_sets([*builtin_set(2), "views.views_per_mesh=3"]),
+    )
+    assert_one_line_error(proc, "changed: views.views_per_mesh")
+    assert (run / "pipeline.toml").read_text() == toml_before
+
+
+def test_keys_lists_every_key_with_its_doc() -> None:
+    proc = recon_grasp("keys", "views")
+    assert (
+        proc.returncode == 0 and "views.views_per_mesh" in proc.stdout and "meshes.sources" not in proc.stdout
+    )
