@@ -8,6 +8,7 @@ from pathlib import Path
 from typing import Annotated, NoReturn
 
 import typer
+from rich import box
 from rich.table import Table
 
 from pipelines.config import iter_keys
@@ -116,9 +117,15 @@ def status_cmd(
     if as_json:
         print(json.dumps({"stages": {k: v.counts() for k, v in stages.items()}}, indent=1))
         return
-    table = Table(title=f"run {run}")
-    for col in ("stage", "shards", "done", "failed", "skipped", "pending", "samples", "elapsed", "rate"):
-        table.add_column(col, justify="left" if col == "stage" else "right", no_wrap=True)
+    table = Table(
+        title=f"run {run}",
+        box=box.SIMPLE_HEAD,
+        pad_edge=False,
+        collapse_padding=True,
+        caption="rate: samples per second",
+    )
+    for col in ("stage", "shards", "done", "failed", "skipped", "pending", "samples", "time", "rate"):
+        table.add_column(col, justify="left" if col == "stage" else "right")
     for name in GENERATION_STAGES:
         st = stages.get(name)
         if st is None:
@@ -133,7 +140,7 @@ def status_cmd(
             str(st.pending),
             str(st.samples),
             f"{st.elapsed:.1f} s",
-            f"{st.rate:.1f}/s",
+            f"{st.rate:.1f}",
         )
     out.print(table)
     for name in stages:

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import contextlib
-import os
 import socket
 from collections import deque
 from dataclasses import dataclass
@@ -13,7 +12,7 @@ from typing import Any, Protocol
 from pipelines.config import PipelineConfig
 from pipelines.errors import BadInput
 from pipelines.executors import Executor
-from pipelines.lock import _pid_alive
+from pipelines.lock import pid_alive
 from pipelines.rundir import RunDir
 from pipelines.seeds import shard_seed
 from pipelines.stage import ShardTask, Stage
@@ -86,7 +85,7 @@ def _remove_stale_partials(folder: Path) -> None:
     for p in folder.glob("*.partial-*"):
         owner = p.name.rsplit(".partial-", 1)[1]
         h, _, pid = owner.rpartition("-")
-        if h == host and pid.isdigit() and not _pid_alive(int(pid)):
+        if h == host and pid.isdigit() and not pid_alive(int(pid)):
             with contextlib.suppress(OSError):
                 p.unlink()
 
@@ -179,7 +178,3 @@ def drive_stage(
     finally:
         progress.end()
     return report
-
-
-def worker_count(requested: int | None) -> int:
-    return requested if requested and requested > 0 else (os.cpu_count() or 1)

@@ -15,7 +15,7 @@ from pipelines.errors import LockHeld
 WHOLE = ".lock"
 
 
-def _pid_alive(pid: int) -> bool:
+def pid_alive(pid: int) -> bool:
     try:
         os.kill(pid, 0)
     except ProcessLookupError:
@@ -57,7 +57,7 @@ class RunLock:
             return None
 
     def _is_stale(self, holder: dict[str, Any]) -> bool:
-        return holder.get("host") == self.info["host"] and not _pid_alive(int(holder.get("pid", -1)))
+        return holder.get("host") == self.info["host"] and not pid_alive(int(holder.get("pid", -1)))
 
     def _refuse(self, path: Path, holder: dict[str, Any]) -> LockHeld:
         return LockHeld(
