@@ -9,6 +9,7 @@ from typing import Annotated, NoReturn
 
 import typer
 from rich import box
+from rich.markup import escape
 from rich.table import Table
 
 from pipelines.config import iter_keys
@@ -37,13 +38,13 @@ Retries = Annotated[int, typer.Option(help="Extra attempts for a failed shard wi
 
 
 def _fail(message: str, code: int = EXIT_BAD_INPUT) -> NoReturn:
-    console.print(f"[red]error:[/red] {message}", highlight=False, soft_wrap=True)
+    console.print(f"[red]error:[/red] {escape(message)}", highlight=False, soft_wrap=True)
     raise typer.Exit(code)
 
 
 def _finish(result: JobResult) -> NoReturn:
     for note in result.notes:
-        console.print(f"[yellow]{note}")
+        console.print(f"[yellow]{escape(note)}")
     for s in result.stages:
         colour = "red" if s.failed else "green"
         console.print(
@@ -52,7 +53,7 @@ def _finish(result: JobResult) -> NoReturn:
             highlight=False,
         )
         for index, what, reason in problem_shards(result.run, s.stage, ("failed",)):
-            console.print(f"  [red]failed[/] shard {index} {what}: {reason}", highlight=False)
+            console.print(f"  [red]failed[/] shard {index} {escape(what)}: {escape(reason)}", highlight=False)
     raise typer.Exit(result.exit_code)
 
 
@@ -145,7 +146,9 @@ def status_cmd(
     out.print(table)
     for name in stages:
         for index, what, reason in problem_shards(rd, name, ("skipped", "failed")):
-            out.print(f"  {name} shard {index} {what}: {reason}", highlight=False, soft_wrap=True)
+            out.print(
+                f"  {name} shard {index} {escape(what)}: {escape(reason)}", highlight=False, soft_wrap=True
+            )
 
 
 @app.command("inspect")
@@ -155,11 +158,11 @@ def inspect_cmd(file: Annotated[Path, typer.Argument(help="An .h5 shard or .mcap
         info = describe_file(file)
     except BadInput as err:
         _fail(str(err))
-    out.print(f"[bold]{file}[/] ({info['kind']})")
+    out.print(f"[bold]{escape(str(file))}[/] ({info['kind']})")
     if info["kind"] == "hdf5 shard":
         out.print(f"rows: {info['rows']}")
         for key, value in info["attrs"].items():
-            out.print(f"  @{key} = {value}", highlight=False)
+            out.print(f"  @{key} = {escape(str(value))}", highlight=False)
         table = Table("dataset", "shape", "dtype", "compression")
         table.columns[0].no_wrap = True
         for name, d in info["datasets"].items():

@@ -26,6 +26,7 @@ from typing import Any, Literal, get_args, get_origin
 import tomli_w
 
 from pipelines.errors import BadInput
+from recongen.kinect_noise import KinectNoise
 
 
 class ConfigError(BadInput):
@@ -92,6 +93,22 @@ class ViewsConfig:
     """Camera preset for intrinsics and resolution."""
     distance: float = 1.5
     """Camera to object distance in metres (the authors: 1.5 m)."""
+    cloud_sampling: Literal["random", "farthest"] = "random"
+    """How a view's pixels are drawn down to points_per_cloud (with replacement only when there are fewer)."""
+    min_cloud_points: int = 64
+    """Views with fewer valid pixels are kept but marked valid = false (training skips them)."""
+    sdf_near_fractions: list[float] = field(default_factory=lambda: [1 / 3, 1 / 3])
+    """Fractions of SDF points near the surface, one per variance below; the rest are uniform."""
+    sdf_near_variances: list[float] = field(default_factory=lambda: [0.0025, 0.00025])
+    """Variances of the Gaussian offsets of the near-surface SDF points (object-frame units)."""
+    sdf_uniform_half: float = 0.6
+    """Uniform SDF points fill the box +-this (object frame)."""
+    winding_grid: int = 64
+    """Lattice size of the per-mesh winding-number grid that the 32^3 occupancy is interpolated from."""
+    log_every: int = 20
+    """Every k-th view's depth image, cloud and camera pose go to the shard's MCAP log."""
+    kinect: KinectNoise = field(default_factory=KinectNoise)
+    """Parameters of the kinect_v1 noise model."""
 
 
 @dataclass
@@ -191,7 +208,11 @@ def iter_keys(cls: type = PipelineConfig, prefix: str = "") -> list[tuple[str, s
         if dataclasses.is_dataclass(tp):
             rows += iter_keys(tp, key + ".")
         else:
-            shown = [dataclasses.asdict(v) for v in value] if get_origin(tp) is list and value else value
+            shown = (
+                [dataclasses.asdict(v) if dataclasses.is_dataclass(v) else v for v in value]
+                if get_origin(tp) is list
+                else value
+            )
             rows.append((key, type_name(tp), shown, docs.get(f.name, "")))
     return rows
 
@@ -261,7 +282,15 @@ def _check_values(cfg: PipelineConfig) -> None:
             )
         if src.limit < 0 or src.unit_scale <= 0:
             raise ConfigError(f"meshes.sources[{i}]: limit must be >= 0 and unit_scale > 0")
+    v = cfg.views
+    if len(v.sdf_near_fractions) != len(v.sdf_near_variances) or sum(v.sdf_near_fractions) > 1:
+        raise ConfigError("views.sdf_near_fractions: one per views.sdf_near_variances, summing to at most 1")
+    if min(v.sdf_near_fractions + v.sdf_near_variances, default=0) < 0 or v.kinect.edge_window % 2 == 0:
+        raise ConfigError("views: fractions and variances must be >= 0 and kinect.edge_window odd")
     positive = {
+        "views.distance": cfg.views.distance,
+        "views.log_every": cfg.views.log_every,
+        "views.winding_grid": cfg.views.winding_grid - 8,
         "meshes.max_faces": cfg.meshes.max_faces,
         "views.views_per_mesh": cfg.views.views_per_mesh,
         "views.points_per_cloud": cfg.views.points_per_cloud,

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from rich.console import Console
+from rich.markup import escape
 from rich.progress import (
     BarColumn,
     MofNCompleteColumn,
@@ -53,7 +54,7 @@ class RichProgress:
         self._bar.update(self._task, completed=completed, samples=samples, rate=rate)
 
     def note(self, text: str) -> None:
-        (self._bar.console if self._bar else console).print(f"[yellow]{text}")
+        (self._bar.console if self._bar else console).print(f"[yellow]{escape(text)}")
 
     def end(self) -> None:
         if self._bar is not None:

@@ -11,7 +11,9 @@ from pipelines.errors import BadInput
 from pipelines.executors import make_executor
 from pipelines.lock import RunLock
 from pipelines.rundir import RunDir
+from pipelines.stage import Stage
 from pipelines.stages import select_stages
+from pipelines.status import stage_status
 
 EXIT_OK, EXIT_FAILED_SHARDS, EXIT_BAD_INPUT, EXIT_INTERRUPTED = 0, 1, 2, 130
 
@@ -31,10 +33,26 @@ class JobResult:
     run: RunDir
     stages: list[StageRun] = field(default_factory=list)
     notes: list[str] = field(default_factory=list)
+    blocked: bool = False
+    """A stage could not start because an earlier one is unfinished (failed shards, or other slices)."""
 
     @property
     def exit_code(self) -> int:
-        return EXIT_FAILED_SHARDS if any(s.failed for s in self.stages) else EXIT_OK
+        return EXIT_FAILED_SHARDS if self.blocked or any(s.failed for s in self.stages) else EXIT_OK
+
+
+def _unfinished_requirements(run: RunDir, stage: Stage) -> str:
+    """'' when every stage this one needs is complete, else what is missing, for the user."""
+    if run.read_plan(stage.name) is not None:
+        return ""
+    missing = []
+    for name in stage.requires:
+        st = stage_status(run, name)
+        if st is None:
+            missing.append(f"{name} (not generated: run --stage {name})")
+        elif st.pending or st.failed:
+            missing.append(f"{name} ({st.pending} shards pending, {st.failed} failed)")
+    return ", ".join(missing)
 
 
 def _drive(
@@ -60,6 +78,11 @@ def _drive(
             if not run.exists():
                 run.freeze_config(cfg)
             for s in stages:
+                waiting = _unfinished_requirements(run, s)
+                if waiting:
+                    result.notes.append(f"{s.name} waits for {waiting}; run again when it is complete")
+                    result.blocked = True
+                    break
                 result.stages.append(drive_stage(run, s, cfg, executor, shard_slice, opts.retries, progress))
     finally:
         executor.shutdown()

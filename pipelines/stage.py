@@ -40,6 +40,8 @@ class Stage(ABC):
 
     name: str = ""
     ref: str = ""
+    requires: tuple[str, ...] = ()
+    """Stages that must be complete (nothing pending or failed) before this one is planned."""
 
     def check(self, cfg: PipelineConfig) -> None:  # noqa: B027 - optional hook
         """Validate the inputs the config names, before anything is written; raise BadInput."""

@@ -8,7 +8,7 @@ from pathlib import Path
 
 import numpy as np
 
-from recongen.shards import StageReader
+from recongen.shards import ShardFile, StageReader
 
 SPLITS = ("train", "val", "test")
 
@@ -40,8 +40,13 @@ class CatalogMesh:
 
 def read_catalog(meshes_dir: Path | str) -> list[CatalogMesh]:
     """Every mesh of the done shards of a meshes stage directory, in shard order."""
+    return [mesh for path in StageReader(meshes_dir).paths for mesh in read_catalog_shard(path)]
+
+
+def read_catalog_shard(path: Path | str) -> list[CatalogMesh]:
+    """The meshes of one meshes-stage shard."""
     out = []
-    for shard in StageReader(meshes_dir):
+    with ShardFile(path) as shard:
         cols = {k: shard[k] for k in shard.keys()}  # noqa: SIM118 - ShardFile is not a dict
         for i in range(len(cols["mesh_id"])):
             v0, nv = int(cols["vertex_start"][i]), int(cols["vertex_count"][i])

@@ -18,8 +18,8 @@ REQUIRED_ATTRS = ("schema_version", "stage", "shard_index", "seed", "pipeline_ha
 class Column:
     dtype: str
     """numpy dtype name, or 'str' for variable-length UTF-8 strings."""
-    shape: tuple[int, ...] = ()
-    """Trailing shape after the row axis."""
+    shape: tuple[int | None, ...] = ()
+    """Trailing shape after the row axis; None where a config sets the size (e.g. points per cloud)."""
     ragged: bool = False
     """Concatenated over rows (its own length), indexed by a start column, rather than one entry per row."""
 
@@ -48,6 +48,23 @@ STAGE_COLUMNS: dict[str, dict[str, Column]] = {
         "vertices": Column("float32", (3,), ragged=True),
         "faces": Column("int32", (3,), ragged=True),
     },
+    # One row per view; object = (camera - center) * scale, camera = rotation @ mesh + (0, 0, distance).
+    "views": {
+        "mesh_id": Column("str"),
+        "mesh_file": Column("str"),
+        "view_index": Column("int32"),
+        "points": Column("float32", (None, 3)),
+        "extent": Column("float32", (3,)),
+        "center": Column("float32", (3,)),
+        "scale": Column("float32"),
+        "rotation": Column("float32", (3, 3)),
+        "mesh_to_object": Column("float32", (4, 4)),
+        "sdf_points": Column("float32", (None, 3)),
+        "sdf": Column("float32", (None,)),
+        "occupancy": Column("uint8", (4096,)),
+        "cloud_pixels": Column("int32"),
+        "valid": Column("bool"),
+    },
 }
 
 
@@ -65,6 +82,10 @@ def check_columns(stage: str, columns: dict[str, np.ndarray]) -> int:
         raise ValueError(f"{stage} shard columns disagree on the row count: {sorted(rows)}")
     for name, col in spec.items():
         arr = columns[name]
-        if col.dtype != "str" and tuple(arr.shape[1:]) != col.shape:
-            raise ValueError(f"{stage}.{name}: trailing shape {tuple(arr.shape[1:])}, expected {col.shape}")
+        shape = tuple(arr.shape[1:])
+        if col.dtype != "str" and (
+            len(shape) != len(col.shape)
+            or any(want is not None and got != want for got, want in zip(shape, col.shape, strict=True))
+        ):
+            raise ValueError(f"{stage}.{name}: trailing shape {shape}, expected {col.shape}")
     return rows.pop()

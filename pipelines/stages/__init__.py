@@ -7,8 +7,9 @@ import difflib
 from pipelines.errors import BadInput
 from pipelines.stage import Stage
 from pipelines.stages.meshes import MESHES
+from pipelines.stages.views import VIEWS
 
-GENERATION_STAGES: dict[str, Stage] = {MESHES.name: MESHES}
+GENERATION_STAGES: dict[str, Stage] = {s.name: s for s in (MESHES, VIEWS)}
 
 
 def select_stages(name: str | None) -> list[Stage]:

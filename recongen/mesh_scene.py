@@ -1,0 +1,55 @@
+"""One mesh's acceleration structures, built once and queried for all of its views.
+
+Embree ray casts and closest-point distances (Open3D), and signs from generalised winding numbers (libigl),
+which stay right on meshes that are not watertight.
+"""
+
+from __future__ import annotations
+
+import igl
+import numpy as np
+import open3d as o3d
+
+# Exact winding numbers cost O(faces) per query; libigl's fast (Barnes-Hut) version wins above about this size
+# (measured: 474 faces, exact 2.0 us vs fast 6.1 us per query; 20k faces, exact 16 us vs fast 3.0 us).
+EXACT_WINDING_MAX_FACES = 1500
+
+
+class MeshScene:
+    """A triangle mesh in its own frame, ready for batched ray, distance and inside queries."""
+
+    def __init__(self, vertices: np.ndarray, faces: np.ndarray):
+        self.vertices = np.ascontiguousarray(vertices, dtype=np.float64)
+        self.faces = np.ascontiguousarray(faces, dtype=np.int64)
+        self.scene = o3d.t.geometry.RaycastingScene()
+        self.scene.add_triangles(
+            o3d.core.Tensor(self.vertices.astype(np.float32)), o3d.core.Tensor(self.faces.astype(np.uint32))
+        )
+
+    def cast(self, origins: np.ndarray, directions: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Ray parameter of the first hit (inf on a miss) and the hit face's unit normal, for [..., 3] rays"""
+        shape = origins.shape[:-1]
+        rays = np.concatenate([origins, directions], axis=-1).reshape(-1, 6).astype(np.float32)
+        hit = self.scene.cast_rays(o3d.core.Tensor(rays))
+        t = hit["t_hit"].numpy().reshape(shape)
+        normals = hit["primitive_normals"].numpy().reshape(*shape, 3)
+        return t, normals
+
+    def distance(self, points: np.ndarray) -> np.ndarray:
+        """Unsigned distance to the surface."""
+        q = o3d.core.Tensor(np.ascontiguousarray(points, dtype=np.float32).reshape(-1, 3))
+        return self.scene.compute_distance(q).numpy().astype(np.float64).reshape(points.shape[:-1])
+
+    def winding_number(self, points: np.ndarray) -> np.ndarray:
+        """Generalised winding number: about 1 inside, 0 outside, 0.5 on an open mesh's missing face."""
+        q = np.ascontiguousarray(points, dtype=np.float64).reshape(-1, 3)
+        if len(self.faces) <= EXACT_WINDING_MAX_FACES:
+            w = igl.winding_number(self.vertices, self.faces, q)
+        else:
+            w = igl.fast_winding_number(self.vertices, self.faces, q)
+        return np.asarray(w).reshape(points.shape[:-1])
+
+    def signed_distance(self, points: np.ndarray) -> np.ndarray:
+        """Distance to the surface, negative inside (winding number above 1/2)."""
+        d = self.distance(points)
+        return np.where(self.winding_number(points) > 0.5, -d, d)

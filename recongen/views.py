@@ -1,0 +1,322 @@
+"""Views of one mesh: random orientations, ray-cast depth, noise, the object-frame cloud, SDF labels and the
+32^3 occupancy, all batched over the mesh's views against one set of acceleration structures.
+
+Frames: P is the catalog mesh in metres (canonical * scale, centred on its bounding box); the camera sees P
+rotated by R and moved to t = (0, 0, distance); the view's object frame is (camera - center) * scale with the
+cloud's bounding-box centre and (1/1.03) / its longest side, axes of the camera (REFERENCE.md).
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass, field
+from typing import Any
+
+import numpy as np
+import open3d as o3d
+import trimesh
+from scipy.ndimage import map_coordinates
+from scipy.spatial.transform import Rotation
+
+from recongen.camera import CAMERAS, Camera
+from recongen.kinect_noise import KinectNoise, apply_noise
+from recongen.mesh_repair import UnusableMesh
+from recongen.mesh_scene import MeshScene
+
+UNIT_BOX_MARGIN = 1.03  # clouds are scaled to fit a box of side 1/1.03 (the authors' margin)
+OCCUPANCY_RES = 32  # VoxelCNN's grid over the unit box of the object frame
+LATERAL_MARGIN_PX = 6  # crop margin for the lateral shift (about 4 sigma at normal incidence)
+VIEW_CHUNK = 25  # views per occupancy batch, to bound memory
+
+
+@dataclass(frozen=True)
+class ViewSettings:
+    views: int = 200
+    points: int = 1000
+    sdf_points: int = 3072
+    distance: float = 1.5
+    camera: Camera = field(default_factory=lambda: CAMERAS["kinect_v1"])
+    noise: str = "kinect_v1"
+    kinect: KinectNoise = field(default_factory=KinectNoise)
+    cloud_sampling: str = "random"
+    min_cloud_points: int = 64
+    sdf_near_fractions: tuple[float, float] = (1 / 3, 1 / 3)
+    sdf_near_variances: tuple[float, float] = (0.0025, 0.00025)
+    sdf_uniform_half: float = 0.6
+    winding_grid: int = 64
+
+    def attrs(self) -> dict[str, Any]:
+        """Everything that made the shard, as HDF5 attributes."""
+        out: dict[str, Any] = {**self.camera.attrs(), **self.kinect.attrs()}
+        for key, value in asdict(self).items():
+            if key not in ("camera", "kinect"):
+                out[key] = list(value) if isinstance(value, tuple) else value
+        out["noise"] = self.noise
+        out["cloud_sampling"] = (
+            f"{self.cloud_sampling}: without replacement, with replacement when a view has fewer valid "
+            f"pixels than points (see cloud_pixels)"
+        )
+        out["occupancy_grid"] = (
+            f"{OCCUPANCY_RES}^3 voxel centres ((i + 0.5) / {OCCUPANCY_RES} - 0.5) in the object frame, "
+            "bit-packed in C order [x, y, z]; inside by generalised winding number, plus voxels the surface "
+            "passes through"
+        )
+        return out
+
+
+def random_rotations(n: int, rng: np.random.Generator) -> np.ndarray:
+    """n rotations uniform on SO(3) (normalised Gaussian quaternions)."""
+    return Rotation.random(n, random_state=rng).as_matrix()
+
+
+@dataclass
+class DepthCrop:
+    """Depth images of the pixels around the object, one per view; pixels outside it see no object."""
+
+    depth: np.ndarray
+    """[V, h, w] metres, NaN without a return."""
+    theta: np.ndarray
+    """[V, h, w] angle between the ray and the surface normal."""
+    row0: int
+    col0: int
+
+    def full_frame(self, view: int, camera: Camera) -> np.ndarray:
+        """The whole image of one view (0 where there is no return, as Kinect drivers report)."""
+        img = np.zeros((camera.height, camera.width), dtype=np.float32)
+        h, w = self.depth.shape[1:]
+        img[self.row0 : self.row0 + h, self.col0 : self.col0 + w] = np.nan_to_num(self.depth[view], nan=0.0)
+        return img
+
+
+def _crop_window(camera: Camera, radius: float, distance: float) -> tuple[int, int, int, int]:
+    """Pixel rows and columns that can see a sphere of `radius` centred on the optical axis."""
+    half_angle = np.arcsin(radius / distance)
+    r_px = int(np.ceil(max(camera.fx, camera.fy) * np.tan(half_angle))) + LATERAL_MARGIN_PX
+    r0, r1 = max(0, int(camera.cy) - r_px), min(camera.height, int(camera.cy) + r_px + 2)
+    c0, c1 = max(0, int(camera.cx) - r_px), min(camera.width, int(camera.cx) + r_px + 2)
+    return r0, r1, c0, c1
+
+
+def render_depth(
+    scene: MeshScene,
+    camera: Camera,
+    rotations: np.ndarray,
+    distance: float,
+    mesh_scale: float,
+    shadows: bool,
+) -> DepthCrop:
+    """Ideal depth of the canonical mesh at physical size, by Embree ray casts in the mesh's own frame.
+
+    Rays are mapped into the canonical frame (rotated back, divided by `mesh_scale`): a hit's ray parameter is
+    still the depth, so one acceleration structure serves every view.
+    """
+    radius = float(np.linalg.norm(scene.vertices, axis=1).max()) * mesh_scale
+    r0, r1, c0, c1 = _crop_window(camera, radius, distance)
+    rows, cols = np.meshgrid(np.arange(r0, r1), np.arange(c0, c1), indexing="ij")
+    dirs_cam = camera.rays(rows, cols)  # [h, w, 3], z = 1
+    t = np.array([0.0, 0.0, distance])
+    h, w = rows.shape
+    dirs = (dirs_cam.reshape(-1, 3) @ rotations).reshape(-1, h, w, 3) / mesh_scale  # R^T d, as row vectors
+    origins = np.broadcast_to((-t @ rotations)[:, None, None, :] / mesh_scale, dirs.shape)
+    depth, normals = scene.cast(origins, dirs)
+    depth[~np.isfinite(depth)] = np.nan
+    normals_cam = (normals.reshape(len(rotations), -1, 3) @ rotations.transpose(0, 2, 1)).reshape(
+        normals.shape
+    )
+    unit = dirs_cam / np.linalg.norm(dirs_cam, axis=-1, keepdims=True)
+    theta = np.arccos(np.clip(np.abs((normals_cam * unit).sum(-1)), 0.0, 1.0))
+    if shadows and camera.baseline > 0:
+        shadow = _in_projector_shadow(scene, depth, dirs_cam, rotations, t, camera.baseline, mesh_scale)
+        depth[shadow] = np.nan
+    return DepthCrop(depth, theta, r0, c0)
+
+
+def _in_projector_shadow(
+    scene: MeshScene,
+    depth: np.ndarray,
+    dirs_cam: np.ndarray,
+    rotations: np.ndarray,
+    t: np.ndarray,
+    baseline: float,
+    mesh_scale: float,
+) -> np.ndarray:
+    """Hit points that the projector, `baseline` along +x, cannot see (its ray to them hits first)."""
+    valid = np.isfinite(depth)
+    v_idx, r_idx, c_idx = np.nonzero(valid)
+    points = dirs_cam[r_idx, c_idx] * depth[valid][:, None]
+    projector = np.array([baseline, 0.0, 0.0])
+    rot = rotations[v_idx]
+    origins = ((projector - t) @ rot) / mesh_scale
+    dirs = ((points - projector)[:, None, :] @ rot)[:, 0] / mesh_scale
+    t_hit, _ = scene.cast(origins, dirs)
+    shadow = np.zeros_like(valid)
+    # The point itself is at t = 1; anything hit clearly before it (2 mm) blocks the projector.
+    shadow[valid] = t_hit < 1.0 - 0.002 / np.linalg.norm(points - projector, axis=1)
+    return shadow
+
+
+def _sample_cloud(points: np.ndarray, count: int, how: str, rng: np.random.Generator) -> np.ndarray:
+    n = len(points)
+    if n == 0:
+        return np.zeros((count, 3))
+    if how == "farthest" and n > count:
+        pcd = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(points[rng.permutation(n)]))
+        return np.asarray(pcd.farthest_point_down_sample(count).points)
+    return points[rng.choice(n, count, replace=n < count)]
+
+
+@dataclass
+class ViewFrames:
+    points: np.ndarray  # [V, P, 3] object frame
+    center: np.ndarray  # [V, 3] camera frame
+    extent: np.ndarray  # [V, 3] metres
+    scale: np.ndarray  # [V]
+    cloud_pixels: np.ndarray  # [V]
+    valid: np.ndarray  # [V]
+
+
+def make_clouds(
+    crop: DepthCrop, camera: Camera, s: ViewSettings, fallback_scale: float, rng: np.random.Generator
+) -> ViewFrames:
+    """Back-project each view's valid pixels, draw the cloud and put it in its object frame."""
+    v = crop.depth.shape[0]
+    out = ViewFrames(
+        np.zeros((v, s.points, 3)),
+        np.zeros((v, 3)),
+        np.zeros((v, 3)),
+        np.zeros(v),
+        np.zeros(v, np.int64),
+        np.zeros(v, bool),
+    )
+    for i in range(v):
+        rr, cc = np.nonzero(np.isfinite(crop.depth[i]))
+        cam = camera.back_project(rr + crop.row0, cc + crop.col0, crop.depth[i, rr, cc])
+        cloud = _sample_cloud(cam, s.points, s.cloud_sampling, rng)
+        out.cloud_pixels[i], out.valid[i] = len(cam), len(cam) >= s.min_cloud_points
+        if len(cam) == 0:  # no frame to take from the cloud: the object's own centre and size
+            out.center[i], out.scale[i] = (0.0, 0.0, s.distance), fallback_scale
+            continue
+        lo, hi = cloud.min(0), cloud.max(0)
+        out.center[i], out.extent[i] = (lo + hi) / 2, hi - lo
+        out.scale[i] = 1.0 / UNIT_BOX_MARGIN / max(float(out.extent[i].max()), 1e-9)
+        out.points[i] = (cloud - out.center[i]) * out.scale[i]
+    return out
+
+
+def canonical_to_object(
+    rotations: np.ndarray, mesh_scale: float, distance: float, f: ViewFrames
+) -> np.ndarray:
+    """[V, 4, 4]: catalog canonical frame -> each view's object frame (a similarity)."""
+    m = np.zeros((len(rotations), 4, 4))
+    m[:, :3, :3] = (f.scale * mesh_scale)[:, None, None] * rotations
+    m[:, :3, 3] = f.scale[:, None] * (np.array([0.0, 0.0, distance]) - f.center)
+    m[:, 3, 3] = 1.0
+    return m
+
+
+def apply_transforms(transforms: np.ndarray, points: np.ndarray) -> np.ndarray:
+    """Per-view 4x4 transforms [V, 4, 4] applied to points [V, N, 3] (or [N, 3], shared by all views)."""
+    return points @ transforms[:, :3, :3].transpose(0, 2, 1) + transforms[:, None, :3, 3]
+
+
+def sample_sdf_queries(
+    tm: trimesh.Trimesh, to_object: np.ndarray, s: ViewSettings, rng: np.random.Generator
+) -> np.ndarray:
+    """[V, Q, 3] object-frame queries: surface samples + N(0, var_k) noise, then uniform in the +-half box."""
+    v = len(to_object)
+    counts = [round(f * s.sdf_points) for f in s.sdf_near_fractions]
+    n_near = sum(counts)
+    surface, _ = trimesh.sample.sample_surface(tm, v * n_near, seed=int(rng.integers(2**31)))
+    surface = apply_transforms(to_object, surface.reshape(v, n_near, 3))
+    sigma = np.concatenate(
+        [np.full(c, np.sqrt(var)) for c, var in zip(counts, s.sdf_near_variances, strict=True)]
+    )
+    near = surface + rng.normal(0.0, 1.0, surface.shape) * sigma[None, :, None]
+    uniform = rng.uniform(-s.sdf_uniform_half, s.sdf_uniform_half, (v, s.sdf_points - n_near, 3))
+    return np.concatenate([near, uniform], axis=1)
+
+
+def label_sdf(scene: MeshScene, queries: np.ndarray, to_object: np.ndarray) -> np.ndarray:
+    """Signed distances in object-frame units: queried in the canonical frame, times each view's scale."""
+    canonical = apply_transforms(np.linalg.inv(to_object), queries)
+    factor = np.cbrt(np.linalg.det(to_object[:, :3, :3]))  # the similarity's scale
+    return scene.signed_distance(canonical) * factor[:, None]
+
+
+def _winding_grid(scene: MeshScene, res: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Winding numbers on a res^3 lattice over the mesh's padded bounding box: (grid, origin, spacing)."""
+    lo, hi = scene.vertices.min(0), scene.vertices.max(0)
+    spacing = (hi - lo) / (res - 5)
+    origin = lo - 2 * spacing
+    axes = [origin[k] + spacing[k] * np.arange(res) for k in range(3)]
+    lattice = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1)
+    return scene.winding_number(lattice), origin, spacing
+
+
+def occupancy_grids(
+    scene: MeshScene, tm: trimesh.Trimesh, to_object: np.ndarray, winding_res: int, rng: np.random.Generator
+) -> np.ndarray:
+    """[V, 4096] bit-packed 32^3 occupancy of the true mesh in each view's object frame.
+
+    A voxel is occupied when its centre is inside (winding number, trilinear from a per-mesh lattice) or the
+    surface passes through it, like a filled voxelisation of the mesh.
+    """
+    grid, origin, spacing = _winding_grid(scene, winding_res)
+    n = OCCUPANCY_RES
+    centres = (np.stack(np.meshgrid(*[np.arange(n)] * 3, indexing="ij"), -1).reshape(-1, 3) + 0.5) / n - 0.5
+    factor = np.cbrt(np.linalg.det(to_object[:, :3, :3]))
+    voxel = 1.0 / (n * float(factor.max()))  # the finest voxel, in canonical units
+    count = int(min(40_000, max(1_000, 2 * tm.area / voxel**2)))  # about two surface samples per voxel face
+    surface, _ = trimesh.sample.sample_surface(tm, count, seed=int(rng.integers(2**31)))
+    from_object = np.linalg.inv(to_object)
+    packed = np.zeros((len(to_object), n**3 // 8), np.uint8)
+    for a in range(0, len(to_object), VIEW_CHUNK):
+        sl = slice(a, a + VIEW_CHUNK)
+        coords = ((apply_transforms(from_object[sl], centres) - origin) / spacing).reshape(-1, 3).T
+        inside = map_coordinates(grid, coords, order=1, cval=0.0).reshape(-1, n**3) > 0.5
+        idx = np.floor((apply_transforms(to_object[sl], surface) + 0.5) * n).astype(np.int64)
+        ok = ((idx >= 0) & (idx < n)).all(-1)
+        inside[np.nonzero(ok)[0], idx[ok] @ np.array([n * n, n, 1])] = True
+        packed[sl] = np.packbits(inside, axis=1)
+    return packed
+
+
+def label_views(
+    vertices: np.ndarray,
+    faces: np.ndarray,
+    mesh_scale: float,
+    s: ViewSettings,
+    rng: np.random.Generator,
+) -> tuple[dict[str, np.ndarray], DepthCrop, np.ndarray]:
+    """All views of one catalog mesh (canonical vertices, longest side 1, `mesh_scale` metres per unit).
+
+    Returns the shard columns (without the mesh's identity columns), the depth crops for logging, and the
+    canonical-to-object transforms [V, 4, 4].
+    """
+    radius = float(np.linalg.norm(vertices, axis=1).max()) * mesh_scale
+    if radius >= s.distance - s.camera.min_depth:
+        raise UnusableMesh(
+            f"object too large for the camera: bounding radius {radius:.3f} m at views.distance "
+            f"{s.distance} m"
+        )
+    scene = MeshScene(vertices, faces)
+    tm = trimesh.Trimesh(vertices, faces, process=False)
+    rotations = random_rotations(s.views, rng)
+    crop = render_depth(scene, s.camera, rotations, s.distance, mesh_scale, s.kinect.projector_shadows)
+    crop.depth = apply_noise(crop.depth, crop.theta, s.camera, s.noise, s.kinect, rng)
+    frames = make_clouds(crop, s.camera, s, 1.0 / UNIT_BOX_MARGIN / mesh_scale, rng)
+    to_object = canonical_to_object(rotations, mesh_scale, s.distance, frames)
+    queries = sample_sdf_queries(tm, to_object, s, rng)
+    columns = {
+        "points": frames.points,
+        "extent": frames.extent,
+        "center": frames.center,
+        "scale": frames.scale,
+        "rotation": rotations,
+        "sdf_points": queries,
+        "sdf": label_sdf(scene, queries, to_object),
+        "occupancy": occupancy_grids(scene, tm, to_object, s.winding_grid, rng),
+        "cloud_pixels": frames.cloud_pixels,
+        "valid": frames.valid,
+        "view_index": np.arange(s.views),
+    }
+    return columns, crop, to_object
