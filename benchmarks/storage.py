@@ -74,6 +74,10 @@ def main() -> None:
             for name, opts in CANDIDATES.items():
                 write, read, size = measure(arrays, opts, Path(tmp), row_chunks)
                 print(f"  {name:<15}{size / 1e6:>9.2f}{raw / size:>7.2f}{write:>9.3f}{read:>8.3f}")
+            print("  per column, gzip1+shuffle (ratio, write s):")
+            for col, arr in arrays.items():
+                write, _, size = measure({col: arr}, CANDIDATES["gzip1+shuffle"], Path(tmp), row_chunks)
+                print(f"    {col:<12} {arr.dtype!s:<8} {arr.nbytes / size:6.2f}x {write:7.3f}")
 
 
 if __name__ == "__main__":

@@ -49,7 +49,17 @@ class MeshScene:
             w = igl.fast_winding_number(self.vertices, self.faces, q)
         return np.asarray(w).reshape(points.shape[:-1])
 
+    def inside(self, points: np.ndarray) -> np.ndarray:
+        """Winding number above 1/2. Points outside the bounding box are outside without a query: the mesh
+        lies beyond a plane from them, so a single-layer surface subtends under half the sphere."""
+        pts = np.asarray(points).reshape(-1, 3)
+        lo, hi = self.vertices.min(0), self.vertices.max(0)
+        in_box = ((pts >= lo) & (pts <= hi)).all(axis=1)
+        out = np.zeros(len(pts), dtype=bool)
+        out[in_box] = self.winding_number(pts[in_box]) > 0.5
+        return out.reshape(np.shape(points)[:-1])
+
     def signed_distance(self, points: np.ndarray) -> np.ndarray:
-        """Distance to the surface, negative inside (winding number above 1/2)."""
+        """Distance to the surface, negative inside."""
         d = self.distance(points)
-        return np.where(self.winding_number(points) > 0.5, -d, d)
+        return np.where(self.inside(points), -d, d)

@@ -15,10 +15,11 @@ from recongen.schema import KNOWN_VERSIONS, REQUIRED_ATTRS, SCHEMA_VERSION, STAG
 
 # Chosen by benchmarks/storage.py: gzip 1 + byte shuffle is within 4% of gzip 9's size on both a mesh (2.8x)
 # and a views-shaped shard (1.13x), at half gzip 9's write time; lzf is 7% larger on meshes; no shuffle, 20%.
+# Per-view float rows (noisy clouds, SDF points and values) gain only 1.11x, so they are stored raw.
 COMPRESSION: dict[str, Any] = {"compression": "gzip", "compression_opts": 1, "shuffle": True}
 
 # Rows at least this large get a chunk each, so a DataLoader reading one sample decompresses one chunk.
-ROW_CHUNK_BYTES = 16 * 1024
+ROW_CHUNK_BYTES = 4096
 
 
 class SchemaError(ValueError):
@@ -29,8 +30,10 @@ def _dataset_kwargs(arr: np.ndarray) -> dict[str, Any]:
     if arr.size == 0:
         return {}
     row_bytes = arr.itemsize * int(np.prod(arr.shape[1:], dtype=np.int64)) if arr.ndim > 1 else arr.itemsize
-    chunks: Any = (1, *arr.shape[1:]) if arr.ndim > 1 and row_bytes >= ROW_CHUNK_BYTES else True
-    return {"chunks": chunks, **COMPRESSION}
+    big_rows = arr.ndim > 1 and row_bytes >= ROW_CHUNK_BYTES
+    if arr.dtype.kind == "f" and big_rows:
+        return {"chunks": (1, *arr.shape[1:])}
+    return {"chunks": (1, *arr.shape[1:]) if big_rows else True, **COMPRESSION}
 
 
 def write_shard(path: Path, stage: str, attrs: Mapping[str, Any], columns: Mapping[str, Any]) -> int:

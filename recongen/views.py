@@ -8,6 +8,7 @@ cloud's bounding-box centre and (1/1.03) / its longest side, axes of the camera 
 
 from __future__ import annotations
 
+import time
 from dataclasses import asdict, dataclass, field
 from typing import Any
 
@@ -249,7 +250,7 @@ def _winding_grid(scene: MeshScene, res: int) -> tuple[np.ndarray, np.ndarray, n
     origin = lo - 2 * spacing
     axes = [origin[k] + spacing[k] * np.arange(res) for k in range(3)]
     lattice = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1)
-    return scene.winding_number(lattice), origin, spacing
+    return scene.inside(lattice).astype(np.float32), origin, spacing
 
 
 def occupancy_grids(
@@ -261,6 +262,7 @@ def occupancy_grids(
     surface passes through it, like a filled voxelisation of the mesh.
     """
     grid, origin, spacing = _winding_grid(scene, winding_res)
+    lo, hi = scene.vertices.min(0), scene.vertices.max(0)
     n = OCCUPANCY_RES
     centres = (np.stack(np.meshgrid(*[np.arange(n)] * 3, indexing="ij"), -1).reshape(-1, 3) + 0.5) / n - 0.5
     factor = np.cbrt(np.linalg.det(to_object[:, :3, :3]))
@@ -271,13 +273,29 @@ def occupancy_grids(
     packed = np.zeros((len(to_object), n**3 // 8), np.uint8)
     for a in range(0, len(to_object), VIEW_CHUNK):
         sl = slice(a, a + VIEW_CHUNK)
-        coords = ((apply_transforms(from_object[sl], centres) - origin) / spacing).reshape(-1, 3).T
-        inside = map_coordinates(grid, coords, order=1, cval=0.0).reshape(-1, n**3) > 0.5
+        canonical = apply_transforms(from_object[sl], centres)
+        in_box = ((canonical >= lo) & (canonical <= hi)).all(-1)  # outside the box is outside the mesh
+        inside = np.zeros(in_box.shape, dtype=bool)
+        coords = ((canonical[in_box] - origin) / spacing).T
+        inside[in_box] = map_coordinates(grid, coords, order=1, cval=0.0) > 0.5
         idx = np.floor((apply_transforms(to_object[sl], surface) + 0.5) * n).astype(np.int64)
         ok = ((idx >= 0) & (idx < n)).all(-1)
         inside[np.nonzero(ok)[0], idx[ok] @ np.array([n * n, n, 1])] = True
         packed[sl] = np.packbits(inside, axis=1)
     return packed
+
+
+class StepTimer:
+    """Seconds spent per named step, for the shard record and the benchmark's breakdown."""
+
+    def __init__(self) -> None:
+        self.seconds: dict[str, float] = {}
+        self._last = time.perf_counter()
+
+    def lap(self, step: str) -> None:
+        now = time.perf_counter()
+        self.seconds[step] = self.seconds.get(step, 0.0) + now - self._last
+        self._last = now
 
 
 def label_views(
@@ -286,12 +304,14 @@ def label_views(
     mesh_scale: float,
     s: ViewSettings,
     rng: np.random.Generator,
+    timer: StepTimer | None = None,
 ) -> tuple[dict[str, np.ndarray], DepthCrop, np.ndarray]:
     """All views of one catalog mesh (canonical vertices, longest side 1, `mesh_scale` metres per unit).
 
     Returns the shard columns (without the mesh's identity columns), the depth crops for logging, and the
     canonical-to-object transforms [V, 4, 4].
     """
+    timer = timer or StepTimer()
     radius = float(np.linalg.norm(vertices, axis=1).max()) * mesh_scale
     if radius >= s.distance - s.camera.min_depth:
         raise UnusableMesh(
@@ -301,11 +321,19 @@ def label_views(
     scene = MeshScene(vertices, faces)
     tm = trimesh.Trimesh(vertices, faces, process=False)
     rotations = random_rotations(s.views, rng)
+    timer.lap("setup")
     crop = render_depth(scene, s.camera, rotations, s.distance, mesh_scale, s.kinect.projector_shadows)
+    timer.lap("ray_cast")
     crop.depth = apply_noise(crop.depth, crop.theta, s.camera, s.noise, s.kinect, rng)
+    timer.lap("noise")
     frames = make_clouds(crop, s.camera, s, 1.0 / UNIT_BOX_MARGIN / mesh_scale, rng)
     to_object = canonical_to_object(rotations, mesh_scale, s.distance, frames)
+    timer.lap("cloud")
     queries = sample_sdf_queries(tm, to_object, s, rng)
+    sdf = label_sdf(scene, queries, to_object)
+    timer.lap("sdf")
+    occupancy = occupancy_grids(scene, tm, to_object, s.winding_grid, rng)
+    timer.lap("occupancy")
     columns = {
         "points": frames.points,
         "extent": frames.extent,
@@ -313,8 +341,8 @@ def label_views(
         "scale": frames.scale,
         "rotation": rotations,
         "sdf_points": queries,
-        "sdf": label_sdf(scene, queries, to_object),
-        "occupancy": occupancy_grids(scene, tm, to_object, s.winding_grid, rng),
+        "sdf": sdf,
+        "occupancy": occupancy,
         "cloud_pixels": frames.cloud_pixels,
         "valid": frames.valid,
         "view_index": np.arange(s.views),

@@ -16,7 +16,7 @@ from recongen.mcap_log import McapLog
 from recongen.mesh_repair import UnusableMesh
 from recongen.records import read_record, record_indices
 from recongen.shards import write_shard
-from recongen.views import DepthCrop, ViewSettings, label_views
+from recongen.views import DepthCrop, StepTimer, ViewSettings, label_views
 
 
 def view_settings(cfg: PipelineConfig) -> ViewSettings:
@@ -74,9 +74,10 @@ class ViewsStage(Stage):
     def run_shard(self, cfg: PipelineConfig, run: RunDir, task: ShardTask) -> ShardOutput:
         (mesh,) = read_catalog_shard(run.shard_path("meshes", task.spec["mesh_shard"]))
         s = view_settings(cfg)
+        timer = StepTimer()
         try:
             columns, crop, to_object = label_views(
-                mesh.vertices, mesh.faces, mesh.scale, s, np.random.default_rng(task.seed)
+                mesh.vertices, mesh.faces, mesh.scale, s, np.random.default_rng(task.seed), timer
             )
         except UnusableMesh as err:
             raise ShardSkipped(str(err), {"mesh_id": mesh.mesh_id}) from None
@@ -92,9 +93,12 @@ class ViewsStage(Stage):
             "mesh_shard": task.spec["mesh_shard"],
             **s.attrs(),
         }
+        timer.lap("log")
         write_shard(run.shard_path(self.name, task.index), self.name, attrs, columns)
+        timer.lap("write")
         invalid = int((~columns["valid"]).sum())
-        return ShardOutput(n, {"mesh_id": mesh.mesh_id, "invalid_views": invalid})
+        seconds = {k: round(v, 4) for k, v in timer.seconds.items()}
+        return ShardOutput(n, {"mesh_id": mesh.mesh_id, "invalid_views": invalid, "step_seconds": seconds})
 
 
 VIEWS = ViewsStage()

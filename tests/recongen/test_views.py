@@ -53,7 +53,7 @@ def test_rotations_are_uniform_on_so3() -> None:
 @pytest.fixture(scope="module")
 def sphere_views():
     sphere = trimesh.creation.icosphere(subdivisions=4, radius=0.5)
-    cols, crop, to_object = label_views(sphere.vertices, sphere.faces, 0.1, SMALL, np.random.default_rng(5))
+    cols, _, to_object = label_views(sphere.vertices, sphere.faces, 0.1, SMALL, np.random.default_rng(5))
     return sphere, cols, to_object
 
 
