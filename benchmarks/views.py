@@ -137,7 +137,8 @@ def main() -> None:
         folder = Path(tmp) / "meshes"
         folder.mkdir()
         bumpy_sphere(folder / "bumpy_20k.obj")
-        sources = f'meshes.sources=[{{kind="builtin", path="random_urdfs", limit=1}}, {{kind="dir", path="{folder}"}}]'
+        builtin = '{kind="builtin", path="random_urdfs", limit=1}'
+        sources = f'meshes.sources=[{builtin}, {{kind="dir", path="{folder}"}}]'
         sets = [sources, "views.views_per_mesh=200", "views.sdf_points=3072", "views.noise=kinect_v1"]
         run_root = Path(tmp) / "run"
         generate("quickstart", run_root, sets, "meshes", ExecOptions(workers=1))
@@ -161,7 +162,8 @@ def main() -> None:
             print(f"  ours   {ours:6.2f} s  {rate:7.1f} labelled views/s")
             print(f"  bare   {bare:6.2f} s  (ray cast + SDF queries only)  ours/bare = {ours / bare:.2f}x")
             print(
-                f"  naive  {naive:6.2f} s per view  {1 / naive:7.3f} views/s  ours/naive = {rate * naive:.0f}x"
+                f"  naive  {naive:6.2f} s per view  {1 / naive:7.3f} views/s  "
+                f"ours/naive = {rate * naive:.0f}x"
             )
             steps = ", ".join(f"{k} {v:.2f}" for k, v in out.details["step_seconds"].items())
             print(f"  steps (s): {steps}")
