@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import signal
 import sys
 from pathlib import Path
 from typing import Annotated, NoReturn
@@ -16,7 +17,15 @@ from pipelines.config import iter_keys
 from pipelines.console import RichProgress, console, out
 from pipelines.errors import BadInput
 from pipelines.inspect_file import describe_file
-from pipelines.jobs import EXIT_BAD_INPUT, EXIT_INTERRUPTED, ExecOptions, JobResult, generate, resume
+from pipelines.jobs import (
+    EXIT_BAD_INPUT,
+    EXIT_INTERRUPTED,
+    EXIT_TERMINATED,
+    ExecOptions,
+    JobResult,
+    generate,
+    resume,
+)
 from pipelines.rundir import RunDir
 from pipelines.stages import GENERATION_STAGES
 from pipelines.status import problem_shards, run_status
@@ -57,14 +66,23 @@ def _finish(result: JobResult) -> NoReturn:
     raise typer.Exit(result.exit_code)
 
 
+class Terminated(KeyboardInterrupt):
+    """SIGTERM (a scheduler's pre-emption), unwound like Ctrl-C: workers stopped, the lock released."""
+
+
+def _on_sigterm(signum: int, frame: object) -> None:
+    raise Terminated
+
+
 def _job(fn, *args, **kwargs) -> NoReturn:  # type: ignore[no-untyped-def]
+    signal.signal(signal.SIGTERM, _on_sigterm)
     try:
         result = fn(*args, **kwargs, progress=RichProgress())
     except BadInput as err:
         _fail(str(err))
-    except KeyboardInterrupt:
+    except KeyboardInterrupt as stop:
         console.print("[yellow]interrupted: finished shards are kept; run the same command to resume")
-        raise typer.Exit(EXIT_INTERRUPTED) from None
+        raise typer.Exit(EXIT_TERMINATED if isinstance(stop, Terminated) else EXIT_INTERRUPTED) from None
     _finish(result)
 
 

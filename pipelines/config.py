@@ -14,6 +14,7 @@ import hashlib
 import inspect
 import itertools
 import json
+import math
 import textwrap
 import tomllib
 import types
@@ -252,6 +253,8 @@ def _coerce(value: Any, tp: Any, key: str) -> Any:
     }[tp]
     if not ok:
         raise ConfigError(f"{key}: expected {type_name(tp)}, got {value!r} ({type(value).__name__})")
+    if tp is float and not math.isfinite(value):
+        raise ConfigError(f"{key}: expected a finite float, got {value!r}")
     return float(value) if tp is float else value
 
 
@@ -298,6 +301,10 @@ def _check_values(cfg: PipelineConfig) -> None:
         "grasps.grasps_per_mesh": cfg.grasps.grasps_per_mesh,
         "evaluate.resolution": cfg.evaluate.resolution,
     }
+    for name in (f.name for f in dataclasses.fields(TrainConfig)):
+        model = getattr(cfg.train, name)
+        positive.update({f"train.{name}.epochs": model.epochs, f"train.{name}.batch_size": model.batch_size})
+        positive[f"train.{name}.lr"] = model.lr
     for key, value in positive.items():
         if value <= 0:
             raise ConfigError(f"{key}: must be positive, got {value}")

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import contextlib
+import os
 import socket
 from collections import deque
 from dataclasses import dataclass
@@ -12,7 +13,6 @@ from typing import Any, Protocol
 from pipelines.config import PipelineConfig
 from pipelines.errors import BadInput
 from pipelines.executors import Executor
-from pipelines.lock import pid_alive
 from pipelines.rundir import RunDir
 from pipelines.seeds import shard_seed
 from pipelines.stage import ShardTask, Stage
@@ -79,6 +79,20 @@ def ensure_plan(run: RunDir, stage: Stage, cfg: PipelineConfig) -> list[dict[str
     return plan
 
 
+def pid_alive(pid: int) -> bool:
+    """Whether a process of this host is running (a zombie counts as gone)."""
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    try:
+        return Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0] != "Z"
+    except (OSError, IndexError):
+        return True
+
+
 def _remove_stale_partials(folder: Path) -> None:
     """Temporary files of this host's dead processes (e.g. after kill -9) are garbage."""
     host = socket.gethostname()
@@ -113,6 +127,8 @@ def _scan(run: RunDir, stage: str, indices: range, report: StageRun, progress: P
 
 
 def _record(run: RunDir, stage: str, result: ShardResult, attempts: int) -> None:
+    if result.state != "done":  # a file from an earlier attempt must not outlive a skip or failure
+        run.shard_path(stage, result.index).unlink(missing_ok=True)
     rec = ShardRecord(
         shard=result.index,
         state=result.state,  # type: ignore[arg-type]

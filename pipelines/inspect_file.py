@@ -17,6 +17,8 @@ def describe_shard(path: Path) -> dict[str, Any]:
 
 def describe_file(path: str | Path) -> dict[str, Any]:
     path = Path(path)
+    if path.is_dir():
+        raise BadInput(f"{path} is a directory; inspect takes one .h5 shard or .mcap log")
     if not path.is_file():
         raise BadInput(f"no such file: {path}")
     try:
@@ -26,6 +28,6 @@ def describe_file(path: str | Path) -> dict[str, Any]:
             return {"kind": "mcap log", **summarize_mcap(path)}
     except SchemaError as err:
         raise BadInput(str(err)) from None
-    except (OSError, ValueError) as err:
-        raise BadInput(f"{path}: cannot be read ({type(err).__name__}: {err})") from None
+    except Exception as err:  # h5py and mcap raise their own types for damaged files
+        raise BadInput(f"{path}: cannot be read ({type(err).__name__}: {err})".splitlines()[0]) from None
     raise BadInput(f"{path}: inspect reads .h5 shards and .mcap logs")

@@ -15,7 +15,7 @@ from pipelines.stage import Stage
 from pipelines.stages import select_stages
 from pipelines.status import stage_status
 
-EXIT_OK, EXIT_FAILED_SHARDS, EXIT_BAD_INPUT, EXIT_INTERRUPTED = 0, 1, 2, 130
+EXIT_OK, EXIT_FAILED_SHARDS, EXIT_BAD_INPUT, EXIT_INTERRUPTED, EXIT_TERMINATED = 0, 1, 2, 130, 143
 
 
 @dataclass
@@ -66,16 +66,17 @@ def _drive(
     if opts.workers is not None and opts.workers < 1:
         raise BadInput("--workers must be >= 1")
     for s in stages:
-        s.check(cfg)
+        if run.read_plan(s.name) is None:  # a planned stage needs nothing but the run directory
+            s.check(cfg)
     if run.exists():
         run.check_same_config(cfg)
     result = JobResult(run)
     executor = make_executor(opts.executor, opts.workers, opts.ray_address)
     try:
-        with RunLock(run.root, shard_slice) as lock:
-            if lock.note:
-                result.notes.append(lock.note)
-            if not run.exists():
+        with RunLock(run.root, shard_slice):
+            if run.exists():  # again under the lock: another driver may have created the run meanwhile
+                run.check_same_config(cfg)
+            else:
                 run.freeze_config(cfg)
             for s in stages:
                 waiting = _unfinished_requirements(run, s)

@@ -1,10 +1,19 @@
-"""The run lock: one driver per run, or per slice of it; refusals name the holder."""
+"""The run lock: one driver per run, or per slice of it; refusals name the holder.
+
+Each driver holds an flock on its lock file for its lifetime. The kernel (or the NFS server) drops it when the
+process ends, however it ends (kill -9, a lost node), so there is no stale lock to detect or break. The file
+keeps the holder's host and pid, to name in a refusal. A whole-run driver excludes every slice driver; two
+slice drivers exclude each other when their slices share a shard (I = I' mod gcd(N, N')).
+"""
 
 from __future__ import annotations
 
 import contextlib
+import fcntl
 import json
+import math
 import os
+import re
 import socket
 import time
 from pathlib import Path
@@ -13,21 +22,7 @@ from typing import Any
 from pipelines.errors import LockHeld
 
 WHOLE = ".lock"
-
-
-def pid_alive(pid: int) -> bool:
-    try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return False
-    except PermissionError:
-        return True
-    # A killed child nobody has reaped yet is a zombie: it holds nothing.
-    try:
-        state = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0]
-    except (OSError, IndexError):
-        return True
-    return state != "Z"
+SLICE_RE = re.compile(r"^\.lock\.slice-(\d+)-of-(\d+)$")
 
 
 def lock_name(shard_slice: tuple[int, int] | None) -> str:
@@ -36,76 +31,84 @@ def lock_name(shard_slice: tuple[int, int] | None) -> str:
     return f".lock.slice-{shard_slice[0]}-of-{shard_slice[1]}"
 
 
-class RunLock:
-    """An O_EXCL lock file in the run directory; a stale one (same host, dead pid) is taken over."""
+def _slice_of(name: str) -> tuple[int, int] | None:
+    """(I, N) of a lock file name; None for the whole-run lock."""
+    m = SLICE_RE.match(name)
+    return (int(m.group(1)), int(m.group(2))) if m else None
 
+
+def overlaps(a: tuple[int, int] | None, b: tuple[int, int] | None) -> bool:
+    """Whether two slices (None = the whole stage) share a shard index."""
+    if a is None or b is None:
+        return True
+    return (a[0] - b[0]) % math.gcd(a[1], b[1]) == 0
+
+
+def _try_flock(path: Path) -> int | None:
+    """An fd holding an exclusive flock on `path`, or None when another holder has it."""
+    fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o644)
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except OSError:
+        os.close(fd)
+        return None
+    return fd
+
+
+class RunLock:
     def __init__(self, root: Path, shard_slice: tuple[int, int] | None = None):
         self.root = root
         self.path = root / lock_name(shard_slice)
         self.info: dict[str, Any] = {
             "host": socket.gethostname(),
             "pid": os.getpid(),
-            "started": time.strftime("%Y-%m-%d %H:%M:%S"),
             "slice": self.path.name,
         }
-        self.note = ""
+        self._fd: int | None = None
 
-    def _holder(self, path: Path) -> dict[str, Any] | None:
+    def _refuse(self, path: Path) -> LockHeld:
         try:
-            return json.loads(path.read_text())
+            holder = json.loads(path.read_text())
         except (OSError, ValueError):
-            return None
-
-    def _is_stale(self, holder: dict[str, Any]) -> bool:
-        return holder.get("host") == self.info["host"] and not pid_alive(int(holder.get("pid", -1)))
-
-    def _refuse(self, path: Path, holder: dict[str, Any]) -> LockHeld:
+            holder = {}
         return LockHeld(
-            f"run {self.root} is locked by pid {holder.get('pid')} on {holder.get('host')} "
-            f"(since {holder.get('started')}, {path.name}); wait for it, "
-            f"or delete {path} if that process is gone"
+            f"run {self.root} is locked by pid {holder.get('pid', '?')} on {holder.get('host', '?')} "
+            f"(since {holder.get('started', '?')}, {path.name}); wait for it to finish or stop it"
         )
-
-    def _create(self) -> bool:
-        try:
-            fd = os.open(self.path, os.O_CREAT | os.O_EXCL | os.O_WRONLY, 0o644)
-        except FileExistsError:
-            return False
-        with os.fdopen(fd, "w") as f:
-            json.dump(self.info, f)
-        return True
 
     def acquire(self) -> RunLock:
         self.root.mkdir(parents=True, exist_ok=True)
-        if not self._create():
-            holder = self._holder(self.path) or {}
-            if not self._is_stale(holder):
-                raise self._refuse(self.path, holder)
-            self.note = f"took over the stale lock of pid {holder.get('pid')} (no longer running)"
-            self.path.unlink(missing_ok=True)
-            if not self._create():
-                raise self._refuse(self.path, self._holder(self.path) or {})
+        fd = _try_flock(self.path)
+        if fd is None:
+            raise self._refuse(self.path)
+        self._fd = fd
+        info = {**self.info, "started": time.strftime("%Y-%m-%d %H:%M:%S")}
+        os.ftruncate(fd, 0)
+        os.pwrite(fd, json.dumps(info).encode(), 0)
         self._check_conflicts()
         return self
 
     def _check_conflicts(self) -> None:
-        """A whole-run driver excludes every slice driver and the reverse (created first, then checked)."""
-        others = list(self.root.glob(".lock.slice-*")) if self.path.name == WHOLE else [self.root / WHOLE]
-        for other in others:
-            if other == self.path or not other.exists():
+        """Held first, checked second: two overlapping drivers starting together both back off."""
+        mine = _slice_of(self.path.name)
+        for other in self.root.glob(".lock*"):
+            if other.name == self.path.name or not (other.name == WHOLE or SLICE_RE.match(other.name)):
                 continue
-            holder = self._holder(other) or {}
-            if holder and self._is_stale(holder):
-                with contextlib.suppress(OSError):
-                    other.unlink()
+            if not overlaps(mine, _slice_of(other.name)):
                 continue
-            self.release()
-            raise self._refuse(other, holder)
+            probe = _try_flock(other)
+            if probe is None:
+                self.release()
+                raise self._refuse(other)
+            fcntl.flock(probe, fcntl.LOCK_UN)
+            os.close(probe)
 
     def release(self) -> None:
-        holder = self._holder(self.path)
-        if holder and holder.get("pid") == self.info["pid"] and holder.get("host") == self.info["host"]:
-            self.path.unlink(missing_ok=True)
+        if self._fd is not None:
+            with contextlib.suppress(OSError):
+                fcntl.flock(self._fd, fcntl.LOCK_UN)
+            os.close(self._fd)
+            self._fd = None
 
     def __enter__(self) -> RunLock:
         return self.acquire()

@@ -62,6 +62,10 @@ def test_wrong_type_names_key_expected_type_and_value() -> None:
         load_pipeline("quickstart", ['meshes.sources=[{kind="web"}]'])
     with pytest.raises(ConfigError, match="fractions must be >= 0 and sum to 1"):
         load_pipeline("quickstart", ["meshes.split.train=0.9"])
+    with pytest.raises(ConfigError, match=r"meshes.split.train: expected a finite float, got nan"):
+        load_pipeline("quickstart", ["meshes.split={train=nan, val=0.5, test=0.5}"])
+    with pytest.raises(ConfigError, match=r"train.pointsdf.epochs: must be positive"):
+        load_pipeline("quickstart", ["train.pointsdf.epochs=-1"])
 
 
 def test_malformed_or_missing_file(tmp_path: Path) -> None:

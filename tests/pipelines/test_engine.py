@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import json
 import os
 import signal
 import subprocess
@@ -16,7 +15,7 @@ from pipelines.config import PipelineConfig
 from pipelines.driver import drive_stage, parse_slice
 from pipelines.errors import BadInput, LockHeld
 from pipelines.executors import LocalExecutor
-from pipelines.lock import RunLock
+from pipelines.lock import RunLock, overlaps
 from pipelines.rundir import RunDir
 from pipelines.status import stage_status
 from recongen.records import read_record, sha256_file
@@ -108,7 +107,6 @@ def test_kill_minus_9_then_resume_equals_an_uninterrupted_run(tmp_path: Path) ->
 
     resumed = recon_grasp("generate", "quickstart", "--run", str(run_dir), *args)
     assert resumed.returncode == 0, resumed.stderr
-    assert "stale lock" in resumed.stderr
     killed, reference = RunDir(run_dir), RunDir(tmp_path / "ref")
     for i in range(30):
         rec = read_record(killed.stage_dir("meshes"), i)
@@ -184,22 +182,37 @@ def test_lock_refuses_a_second_driver_and_names_the_holder(tmp_path: Path) -> No
     with RunLock(root, (0, 2)):
         with pytest.raises(LockHeld, match="slice-0-of-2"):
             RunLock(root, (0, 2)).acquire()
-        with RunLock(root, (1, 2)):  # a disjoint slice may run beside it
+        with pytest.raises(LockHeld, match="slice-0-of-2"):
+            RunLock(root, (2, 4)).acquire()  # 2/4 makes shards 2, 6, ... which 0/2 makes too
+        with RunLock(root, (1, 2)):  # disjoint slices run side by side
+            pass
+        with RunLock(root, (1, 4)), RunLock(root, (3, 4)):
             pass
         with pytest.raises(LockHeld):
             RunLock(root).acquire()
-    assert not list(root.glob(".lock*"))
+    RunLock(root).acquire().release()  # every lock released: the run is free again
 
 
-def test_stale_lock_of_a_dead_process_is_taken_over(tmp_path: Path) -> None:
+def test_lock_of_a_killed_driver_does_not_block(tmp_path: Path) -> None:
     root = tmp_path / "run"
-    root.mkdir()
-    dead = subprocess.Popen([sys.executable, "-c", "pass"])
-    dead.wait()
-    (root / ".lock").write_text(json.dumps({"host": os.uname().nodename, "pid": dead.pid, "started": "x"}))
-    lock = RunLock(root).acquire()
-    assert "stale lock" in lock.note
-    lock.release()
+    code = (
+        "import sys, time; from pathlib import Path; from pipelines.lock import RunLock; "
+        "RunLock(Path(sys.argv[1])).acquire(); print('held', flush=True); time.sleep(60)"
+    )
+    holder = subprocess.Popen(
+        [sys.executable, "-c", code, str(root)], cwd=REPO, stdout=subprocess.PIPE, text=True
+    )
+    assert holder.stdout.readline().strip() == "held"
+    with pytest.raises(LockHeld, match=f"pid {holder.pid}"):
+        RunLock(root).acquire()
+    holder.kill()
+    holder.wait()
+    RunLock(root).acquire().release()
+
+
+def test_overlapping_slices() -> None:
+    assert overlaps((0, 2), (2, 4)) and not overlaps((1, 2), (2, 4)) and overlaps(None, (3, 5))
+    assert not overlaps((0, 3), (1, 3)) and overlaps((1, 6), (3, 4))
 
 
 def test_ray_executor_on_a_local_cluster(tmp_path: Path) -> None:
