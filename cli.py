@@ -92,7 +92,9 @@ def generate_cmd(
         str, typer.Argument(help="Pipeline TOML file, or a preset name (quickstart, paper).")
     ],
     run: Annotated[Path, typer.Option("--run", help="Run directory (created, or continued).")],
-    stage: Annotated[str | None, typer.Option(help="Run only this stage (default: all, in order).")] = None,
+    stage: Annotated[
+        str | None, typer.Option(help="Run this stage and the stages it needs (default: all, in order).")
+    ] = None,
     workers: Workers = None,
     executor: Executor = "local",
     ray_address: RayAddress = None,

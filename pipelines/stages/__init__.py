@@ -13,11 +13,15 @@ GENERATION_STAGES: dict[str, Stage] = {s.name: s for s in (MESHES, VIEWS)}
 
 
 def select_stages(name: str | None) -> list[Stage]:
-    """All generation stages in order, or the one named."""
+    """All generation stages in order, or the one named after the stages it needs (no-ops when complete)."""
     if name is None:
         return list(GENERATION_STAGES.values())
     if name not in GENERATION_STAGES:
         near = difflib.get_close_matches(name, list(GENERATION_STAGES), n=1)
         hint = f"; did you mean '{near[0]}'?" if near else ""
         raise BadInput(f"unknown stage {name!r}{hint} (stages: {', '.join(GENERATION_STAGES)})")
-    return [GENERATION_STAGES[name]]
+    needed = {name}
+    for stage in reversed(GENERATION_STAGES.values()):  # stages only need earlier ones
+        if stage.name in needed:
+            needed.update(stage.requires)
+    return [s for s in GENERATION_STAGES.values() if s.name in needed]

@@ -111,8 +111,16 @@ def test_mcap_log_holds_depth_images_clouds_and_poses(tmp_path: Path) -> None:
     assert (depth["width"], depth["height"], depth["encoding"]) == (640, 480, "32FC1")
 
 
-def test_views_wait_for_the_meshes_stage(tmp_path: Path) -> None:
-    result = generate("quickstart", tmp_path / "run", SMALL, "views", ExecOptions(workers=1))
-    assert result.blocked and result.exit_code == 1
-    assert "views waits for meshes (not generated" in result.notes[0]
-    assert RunDir(tmp_path / "run").read_plan("views") is None
+def test_views_stage_makes_its_meshes_first_and_waits_for_other_slices(tmp_path: Path) -> None:
+    folder = tmp_path / "objs"
+    for i in range(3):
+        write_mesh(folder / f"box{i}.obj", trimesh.creation.box((0.05, 0.06 + 0.01 * i, 0.07)))
+    sets = [f'meshes.sources=[{{kind="dir", path="{folder}"}}]', *SMALL]
+    half = generate("quickstart", tmp_path / "run", sets, "views", ExecOptions(workers=1, shard_slice="0/2"))
+    assert [s.stage for s in half.stages] == ["meshes"] and half.blocked and half.exit_code == 1
+    assert "views waits for meshes (1 shards pending, 0 failed)" in half.notes[0]
+    run = RunDir(tmp_path / "run")
+    assert run.read_plan("views") is None
+    generate("quickstart", tmp_path / "run", sets, "views", ExecOptions(workers=1, shard_slice="1/2"))
+    whole = generate("quickstart", tmp_path / "run", sets, "views", ExecOptions(workers=2))
+    assert whole.exit_code == 0 and stage_status(run, "views").done == 3
