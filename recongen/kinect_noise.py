@@ -2,6 +2,10 @@
 and lateral noise, dropout at depth discontinuities, projector shadows), i.i.d. Gaussian, or none.
 
 Depth images here are float arrays [V, H, W] with NaN for pixels without a return.
+
+Order, as in simkinect: lateral shift, discontinuity test, axial noise, then disparity quantisation. Nguyen's
+sigma_z was measured on a real (quantising) sensor, so quantising after it adds sqrt(step^2 / 12) on top:
+measured std / sigma_z is about 1.10 at 1 m and 1.14 at 1.5 m with every part on.
 """
 
 from __future__ import annotations

@@ -74,6 +74,9 @@ def repair_mesh(mesh: trimesh.Trimesh) -> trimesh.Trimesh:
     mesh.remove_unreferenced_vertices()
     if len(mesh.faces) == 0:
         raise UnusableMesh("empty: every triangle is degenerate")
+    trimesh.repair.fix_winding(mesh)  # consistent face order, so winding numbers do not cancel
+    if mesh.is_watertight:
+        trimesh.repair.fix_inversion(mesh)  # outward normals, positive volume
     return mesh
 
 

@@ -50,13 +50,13 @@ class MeshScene:
         return np.asarray(w).reshape(points.shape[:-1])
 
     def inside(self, points: np.ndarray) -> np.ndarray:
-        """Winding number above 1/2. Points outside the bounding box are outside without a query: the mesh
+        """|Winding number| above 1/2. Points outside the bounding box are outside without a query: the mesh
         lies beyond a plane from them, so a single-layer surface subtends under half the sphere."""
         pts = np.asarray(points).reshape(-1, 3)
         lo, hi = self.vertices.min(0), self.vertices.max(0)
         in_box = ((pts >= lo) & (pts <= hi)).all(axis=1)
         out = np.zeros(len(pts), dtype=bool)
-        out[in_box] = self.winding_number(pts[in_box]) > 0.5
+        out[in_box] = np.abs(self.winding_number(pts[in_box])) > 0.5  # |w|: inside-out meshes count too
         return out.reshape(np.shape(points)[:-1])
 
     def signed_distance(self, points: np.ndarray) -> np.ndarray:

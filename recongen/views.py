@@ -52,6 +52,10 @@ class ViewSettings:
             if key not in ("camera", "kinect"):
                 out[key] = list(value) if isinstance(value, tuple) else value
         out["noise"] = self.noise
+        out["rotation_frame"] = (
+            "rotation maps the catalog mesh frame (canonical * catalog scale: metres, centred on its box) "
+            "to the camera; mesh_to_object maps the source mesh file to the object frame"
+        )
         out["cloud_sampling"] = (
             f"{self.cloud_sampling}: without replacement, with replacement when a view has fewer valid "
             f"pixels than points (see cloud_pixels)"
@@ -125,6 +129,7 @@ def render_depth(
     )
     unit = dirs_cam / np.linalg.norm(dirs_cam, axis=-1, keepdims=True)
     theta = np.arccos(np.clip(np.abs((normals_cam * unit).sum(-1)), 0.0, 1.0))
+    theta[~np.isfinite(depth)] = np.nan  # a miss has no surface (Open3D reports a zero normal)
     if shadows and camera.baseline > 0:
         shadow = _in_projector_shadow(scene, depth, dirs_cam, rotations, t, camera.baseline, mesh_scale)
         depth[shadow] = np.nan
@@ -224,8 +229,9 @@ def sample_sdf_queries(
 ) -> np.ndarray:
     """[V, Q, 3] object-frame queries: surface samples + N(0, var_k) noise, then uniform in the +-half box."""
     v = len(to_object)
-    counts = [round(f * s.sdf_points) for f in s.sdf_near_fractions]
-    n_near = sum(counts)
+    bounds = np.rint(np.cumsum(s.sdf_near_fractions) * s.sdf_points).astype(int)  # never more than Q
+    counts = np.diff(bounds, prepend=0).tolist()
+    n_near = int(bounds[-1]) if len(bounds) else 0
     surface, _ = trimesh.sample.sample_surface(tm, v * n_near, seed=int(rng.integers(2**31)))
     surface = apply_transforms(to_object, surface.reshape(v, n_near, 3))
     sigma = np.concatenate(
@@ -322,7 +328,8 @@ def label_views(
     tm = trimesh.Trimesh(vertices, faces, process=False)
     rotations = random_rotations(s.views, rng)
     timer.lap("setup")
-    crop = render_depth(scene, s.camera, rotations, s.distance, mesh_scale, s.kinect.projector_shadows)
+    shadows = s.noise == "kinect_v1" and s.kinect.projector_shadows  # part of the Kinect model only
+    crop = render_depth(scene, s.camera, rotations, s.distance, mesh_scale, shadows)
     timer.lap("ray_cast")
     crop.depth = apply_noise(crop.depth, crop.theta, s.camera, s.noise, s.kinect, rng)
     timer.lap("noise")

@@ -23,6 +23,14 @@ def test_axial_noise_on_a_plane_matches_the_model(z: float) -> None:
     assert measured == pytest.approx(float(axial_sigma(np.array(z), np.array(0.0))), rel=0.15)
 
 
+@pytest.mark.parametrize("z", [1.0, 1.5])
+def test_default_kinect_pipeline_on_a_plane_stays_within_15_percent(z: float) -> None:
+    depth, theta = plane(z)
+    noisy = apply_noise(depth, theta, KINECT, "kinect_v1", KinectNoise(), np.random.default_rng(2))
+    measured = float(np.std(noisy[0, 10:-10, 10:-10] - z))  # axial noise, then 1/8 px quantisation
+    assert measured == pytest.approx(float(axial_sigma(np.array(z), np.array(0.0))), rel=0.15)
+
+
 def test_axial_sigma_grows_with_distance_and_grazing_angle() -> None:
     z = np.array([0.5, 1.0, 2.0, 3.0])
     assert np.all(np.diff(axial_sigma(z, np.zeros(4))) > 0)

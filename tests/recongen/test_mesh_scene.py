@@ -40,6 +40,15 @@ def test_open_box_keeps_its_signs() -> None:
     np.testing.assert_allclose(got[below], truth[below], atol=1e-5)
 
 
+def test_inside_out_mesh_keeps_its_signs() -> None:
+    box = trimesh.creation.box((1.0, 1.0, 1.0))
+    flipped = MeshScene(box.vertices, box.faces[:, ::-1])
+    q = queries(5000, seed=3)
+    truth = box_sdf(q, np.full(3, 0.5))
+    far = np.abs(truth) > 0.01
+    assert np.array_equal(flipped.signed_distance(q)[far] < 0, truth[far] < 0)
+
+
 def test_fast_winding_path_on_a_large_mesh() -> None:
     sphere = trimesh.creation.icosphere(subdivisions=5, radius=0.5)  # 20,480 faces: the fast path
     assert len(sphere.faces) > 1500

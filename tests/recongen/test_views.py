@@ -10,12 +10,26 @@ import trimesh
 from scipy import stats
 
 from recongen.camera import CAMERAS
-from recongen.kinect_noise import KinectNoise
+from recongen.kinect_noise import KinectNoise, apply_noise
 from recongen.mesh_repair import UnusableMesh
 from recongen.mesh_scene import MeshScene
 from recongen.views import ViewSettings, label_views, random_rotations, render_depth
 
 SMALL = ViewSettings(views=12, points=300, sdf_points=600, camera=CAMERAS["kinect_v1"])
+
+
+def test_shadows_belong_to_the_kinect_model_only() -> None:
+    box = trimesh.creation.box((1.0, 0.6, 0.4))
+    gauss = dataclasses.replace(SMALL, noise="none")
+    a, _, _ = label_views(box.vertices, box.faces, 0.1, gauss, np.random.default_rng(0))
+    b, _, _ = label_views(
+        box.vertices,
+        box.faces,
+        0.1,
+        dataclasses.replace(gauss, kinect=KinectNoise(projector_shadows=False)),
+        np.random.default_rng(0),
+    )
+    np.testing.assert_array_equal(a["cloud_pixels"], b["cloud_pixels"])
 
 
 def test_noise_free_depth_of_a_sphere_is_exact() -> None:
@@ -24,6 +38,7 @@ def test_noise_free_depth_of_a_sphere_is_exact() -> None:
     camera = CAMERAS["ideal"]
     rotations = random_rotations(3, np.random.default_rng(0))
     crop = render_depth(MeshScene(sphere.vertices, sphere.faces), camera, rotations, distance, 0.1, False)
+    crop.depth = apply_noise(crop.depth, crop.theta, camera, "none", KinectNoise(), np.random.default_rng(0))
     h, w = crop.depth.shape[1:]
     rows, cols = np.meshgrid(np.arange(h) + crop.row0, np.arange(w) + crop.col0, indexing="ij")
     d = camera.rays(rows, cols)  # ray-sphere intersection: |t d - c|^2 = r^2, c = (0, 0, distance)
@@ -78,9 +93,11 @@ def test_sdf_labels_match_the_analytic_sphere_in_the_object_frame(sphere_views) 
     truth = np.linalg.norm(cols["sdf_points"] - centre[:, None], axis=-1) - radius[:, None]
     # icosphere(4) faceting: 0.5 * (1 - cos(edge/2)) of the canonical radius, scaled per view
     assert np.abs(cols["sdf"] - truth).max() < 2e-3 * radius.max()
-    near = np.abs(truth) < 0.1
-    assert 0.5 < near.mean() < 0.8  # 2/3 of the points near the surface, the rest uniform in +-0.6
-    assert np.abs(cols["sdf_points"][:, -200:]).max() <= 0.6
+    third = SMALL.sdf_points // 3
+    # the near-surface thirds have the configured variances (0.0025, 0.00025: sigma 0.05, 0.0158)
+    assert np.std(truth[:, :third]) == pytest.approx(0.05, rel=0.1)
+    assert np.std(truth[:, third : 2 * third]) == pytest.approx(np.sqrt(0.00025), rel=0.1)
+    assert np.abs(cols["sdf_points"][:, 2 * third :]).max() <= 0.6
 
 
 def test_occupancy_matches_the_inside_of_the_sphere(sphere_views) -> None:
@@ -109,8 +126,24 @@ def test_same_seed_same_arrays_and_other_seed_differs() -> None:
 def test_farthest_point_sampling_and_tiny_views() -> None:
     box = trimesh.creation.box((1.0, 0.6, 0.4))
     fps = dataclasses.replace(SMALL, cloud_sampling="farthest", points=64)
-    cols, _, _ = label_views(box.vertices, box.faces, 0.1, fps, np.random.default_rng(0))
-    assert len(np.unique(cols["points"][0], axis=0)) == 64  # no repeats when the cloud is larger
+    far, _, _ = label_views(box.vertices, box.faces, 0.1, fps, np.random.default_rng(0))
+    rnd, _, _ = label_views(
+        box.vertices,
+        box.faces,
+        0.1,
+        dataclasses.replace(fps, cloud_sampling="random"),
+        np.random.default_rng(0),
+    )
+
+    def spacing(cloud: np.ndarray) -> float:  # smallest distance between two points of a cloud
+        d = np.linalg.norm(cloud[:, None] - cloud[None], axis=-1)
+        return float(d[~np.eye(len(cloud), dtype=bool)].min())
+
+    assert len(np.unique(far["points"][0], axis=0)) == 64  # no repeats when the cloud is larger
+    assert (
+        np.mean([spacing(f) > 2 * spacing(r) for f, r in zip(far["points"], rnd["points"], strict=True)])
+        > 0.9
+    )
     tiny = dataclasses.replace(SMALL, min_cloud_points=10**6)
     cols, _, _ = label_views(box.vertices, box.faces, 0.1, tiny, np.random.default_rng(0))
     assert not cols["valid"].any() and (cols["cloud_pixels"] > 0).all()  # recorded, not dropped
@@ -135,4 +168,8 @@ def test_projector_shadows_drop_points() -> None:
     lost = np.isfinite(without) & ~np.isfinite(with_shadow)
     assert lost.sum() > 50
     assert np.nanmin(without[lost]) > 1.5 + 0.3  # the lost points are on the wall, behind the plate
-    assert KinectNoise().projector_shadows
+    # the projector sits at +x, so the plate's shadow falls on its -x side (left of it in the image)
+    crop = render_depth(scene, camera, eye, 1.5, 1.0, True)
+    cols = np.nonzero(lost)[2] + crop.col0
+    plate_left = camera.cx - camera.fx * 0.15 / (1.5 - 0.025)
+    assert np.mean(cols < plate_left + 1) > 0.95
