@@ -98,15 +98,13 @@ def tinyrenderer_depth(obj_file: Path, rotation: np.ndarray, camera, distance: f
 def python_window_filter(
     depth: np.ndarray, window: int = 9, inlier: float = 0.02, fraction: float = 0.6
 ) -> np.ndarray:
-    """simkinect's approach: a Python loop over every pixel, a window test and inlier mean per pixel."""
+    """simkinect's approach: a Python loop over every pixel of the frame, a window test and inlier mean."""
     h, w = depth.shape
     r = window // 2
     out = np.full_like(depth, np.nan)
     for i in range(r, h - r):
         for j in range(r, w - r):
-            centre = depth[i, j]
-            if not np.isfinite(centre):
-                continue
+            centre = depth[i, j]  # simkinect visits every pixel: its scenes have a background everywhere
             win = depth[i - r : i + r + 1, j - r : j + r + 1]
             same = np.abs(win - centre) < inlier
             if same.sum() >= fraction * window * window:
