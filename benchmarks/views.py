@@ -32,14 +32,7 @@ from pipelines.stage import ShardTask
 from pipelines.stages.views import VIEWS, view_settings
 from recongen.catalog import read_catalog
 from recongen.mesh_scene import MeshScene
-from recongen.views import (
-    _crop_window,
-    canonical_to_object,
-    make_clouds,
-    random_rotations,
-    render_depth,
-    sample_sdf_queries,
-)
+from recongen.views import object_translations, observe, random_rotations, sample_sdf_queries
 
 
 def bumpy_sphere(path: Path) -> None:
@@ -53,17 +46,16 @@ def bare_kernels(mesh, s, rng) -> float:  # type: ignore[no-untyped-def]
     """Seconds for just the ray cast and the SDF queries the stage makes for one mesh."""
     scene = MeshScene(mesh.vertices, mesh.faces)
     rotations = random_rotations(s.views, rng)
-    crop = render_depth(scene, s.camera, rotations, s.distance, mesh.scale, False)  # to get a frame
-    frames = make_clouds(crop, s.camera, s, 1.0, rng)
-    to_object = canonical_to_object(rotations, mesh.scale, s.distance, frames)
+    translations = object_translations(s.distance, s.views)
+    crop, _, to_object = observe(
+        scene, mesh.scale, rotations, translations, s, rng
+    )  # the same rays and points
     tm = trimesh.Trimesh(mesh.vertices, mesh.faces, process=False)
     queries = sample_sdf_queries(tm, to_object, s, rng)
     canonical = (queries - to_object[:, None, :3, 3]) @ np.linalg.inv(to_object[:, :3, :3]).transpose(0, 2, 1)
-    radius = float(np.linalg.norm(mesh.vertices, axis=1).max()) * mesh.scale
-    r0, r1, c0, c1 = _crop_window(s.camera, radius, s.distance)
-    rows, cols = np.meshgrid(np.arange(r0, r1), np.arange(c0, c1), indexing="ij")
-    dirs = (s.camera.rays(rows, cols).reshape(-1, 3) @ rotations) / mesh.scale
-    origins = np.broadcast_to((np.array([0, 0, -s.distance]) @ rotations)[:, None] / mesh.scale, dirs.shape)
+    rows, cols = np.stack([np.stack(crop.pixels(v)) for v in range(s.views)], axis=1)
+    dirs = (s.camera.rays(rows, cols).reshape(s.views, -1, 3) @ rotations) / mesh.scale
+    origins = np.broadcast_to(((-translations)[:, None] @ rotations) / mesh.scale, dirs.shape)
     start = time.perf_counter()
     scene.cast(origins, dirs)
     scene.signed_distance(canonical)

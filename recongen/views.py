@@ -81,59 +81,73 @@ class DepthCrop:
     """[V, h, w] metres, NaN without a return."""
     theta: np.ndarray
     """[V, h, w] angle between the ray and the surface normal."""
-    row0: int
-    col0: int
+    row0: np.ndarray
+    """[V] image row of each crop's first row (crops may reach past the image: those pixels are NaN)."""
+    col0: np.ndarray
+
+    def pixels(self, view: int) -> tuple[np.ndarray, np.ndarray]:
+        """Image rows and columns [h, w] of one view's crop."""
+        h, w = self.depth.shape[1:]
+        return np.meshgrid(np.arange(h) + self.row0[view], np.arange(w) + self.col0[view], indexing="ij")
 
     def full_frame(self, view: int, camera: Camera) -> np.ndarray:
         """The whole image of one view (0 where there is no return, as Kinect drivers report)."""
         img = np.zeros((camera.height, camera.width), dtype=np.float32)
-        h, w = self.depth.shape[1:]
-        img[self.row0 : self.row0 + h, self.col0 : self.col0 + w] = np.nan_to_num(self.depth[view], nan=0.0)
+        rows, cols = self.pixels(view)
+        inside = (rows >= 0) & (rows < camera.height) & (cols >= 0) & (cols < camera.width)
+        img[rows[inside], cols[inside]] = np.nan_to_num(self.depth[view][inside], nan=0.0)
         return img
 
 
-def _crop_window(camera: Camera, radius: float, distance: float) -> tuple[int, int, int, int]:
-    """Pixel rows and columns that can see a sphere of `radius` centred on the optical axis."""
-    half_angle = np.arcsin(radius / distance)
-    r_px = int(np.ceil(max(camera.fx, camera.fy) * np.tan(half_angle))) + LATERAL_MARGIN_PX
-    r0, r1 = max(0, int(camera.cy) - r_px), min(camera.height, int(camera.cy) + r_px + 2)
-    c0, c1 = max(0, int(camera.cx) - r_px), min(camera.width, int(camera.cx) + r_px + 2)
-    return r0, r1, c0, c1
+def object_translations(distance: float | np.ndarray, views: int) -> np.ndarray:
+    """[V, 3] object positions in the camera frame: a distance puts the object on the optical axis."""
+    t = np.asarray(distance, dtype=np.float64)
+    return np.tile([0.0, 0.0, float(t)], (views, 1)) if t.ndim == 0 else t.reshape(views, 3)
+
+
+def _crop_origins(
+    camera: Camera, radius: float, translations: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, int]:
+    """Top-left pixel of each view's crop and the crop side: every pixel that can see the bounding sphere."""
+    nearest = float(translations[:, 2].min())
+    r_px = int(np.ceil(max(camera.fx, camera.fy) * np.tan(np.arcsin(radius / nearest)))) + LATERAL_MARGIN_PX
+    rows, cols, _ = camera.project(translations)
+    return np.floor(rows).astype(int) - r_px, np.floor(cols).astype(int) - r_px, 2 * r_px + 2
 
 
 def render_depth(
     scene: MeshScene,
     camera: Camera,
     rotations: np.ndarray,
-    distance: float,
+    distance: float | np.ndarray,
     mesh_scale: float,
     shadows: bool,
 ) -> DepthCrop:
     """Ideal depth of the canonical mesh at physical size, by Embree ray casts in the mesh's own frame.
 
-    Rays are mapped into the canonical frame (rotated back, divided by `mesh_scale`): a hit's ray parameter is
+    The camera sees the mesh as rotations @ p + t, with t = (0, 0, distance) or given per view [V, 3]. Rays
+    are mapped into the canonical frame (rotated back, divided by `mesh_scale`): a hit's ray parameter is
     still the depth, so one acceleration structure serves every view.
     """
+    t = object_translations(distance, len(rotations))
     radius = float(np.linalg.norm(scene.vertices, axis=1).max()) * mesh_scale
-    r0, r1, c0, c1 = _crop_window(camera, radius, distance)
-    rows, cols = np.meshgrid(np.arange(r0, r1), np.arange(c0, c1), indexing="ij")
-    dirs_cam = camera.rays(rows, cols)  # [h, w, 3], z = 1
-    t = np.array([0.0, 0.0, distance])
-    h, w = rows.shape
-    dirs = (dirs_cam.reshape(-1, 3) @ rotations).reshape(-1, h, w, 3) / mesh_scale  # R^T d, as row vectors
-    origins = np.broadcast_to((-t @ rotations)[:, None, None, :] / mesh_scale, dirs.shape)
+    row0, col0, side = _crop_origins(camera, radius, t)
+    grid_r, grid_c = np.meshgrid(np.arange(side), np.arange(side), indexing="ij")
+    rows, cols = grid_r[None] + row0[:, None, None], grid_c[None] + col0[:, None, None]
+    dirs_cam = camera.rays(rows, cols)  # [V, h, w, 3], z = 1
+    dirs = (dirs_cam.reshape(len(t), -1, 3) @ rotations).reshape(dirs_cam.shape) / mesh_scale  # R^T d
+    origins = np.broadcast_to(((-t)[:, None, :] @ rotations)[:, :, None, :] / mesh_scale, dirs.shape)
     depth, normals = scene.cast(origins, dirs)
-    depth[~np.isfinite(depth)] = np.nan
-    normals_cam = (normals.reshape(len(rotations), -1, 3) @ rotations.transpose(0, 2, 1)).reshape(
-        normals.shape
-    )
+    outside = (rows < 0) | (rows >= camera.height) | (cols < 0) | (cols >= camera.width)
+    depth[~np.isfinite(depth) | outside] = np.nan
+    normals_cam = (normals.reshape(len(t), -1, 3) @ rotations.transpose(0, 2, 1)).reshape(normals.shape)
     unit = dirs_cam / np.linalg.norm(dirs_cam, axis=-1, keepdims=True)
     theta = np.arccos(np.clip(np.abs((normals_cam * unit).sum(-1)), 0.0, 1.0))
     theta[~np.isfinite(depth)] = np.nan  # a miss has no surface (Open3D reports a zero normal)
     if shadows and camera.baseline > 0:
         shadow = _in_projector_shadow(scene, depth, dirs_cam, rotations, t, camera.baseline, mesh_scale)
         depth[shadow] = np.nan
-    return DepthCrop(depth, theta, r0, c0)
+    return DepthCrop(depth, theta, row0, col0)
 
 
 def _in_projector_shadow(
@@ -147,11 +161,11 @@ def _in_projector_shadow(
 ) -> np.ndarray:
     """Hit points that the projector, `baseline` along +x, cannot see (its ray to them hits first)."""
     valid = np.isfinite(depth)
-    v_idx, r_idx, c_idx = np.nonzero(valid)
-    points = dirs_cam[r_idx, c_idx] * depth[valid][:, None]
+    v_idx = np.nonzero(valid)[0]
+    points = dirs_cam[valid] * depth[valid][:, None]
     projector = np.array([baseline, 0.0, 0.0])
     rot = rotations[v_idx]
-    origins = ((projector - t) @ rot) / mesh_scale
+    origins = ((projector - t[v_idx])[:, None, :] @ rot)[:, 0] / mesh_scale
     dirs = ((points - projector)[:, None, :] @ rot)[:, 0] / mesh_scale
     t_hit, _ = scene.cast(origins, dirs)
     shadow = np.zeros_like(valid)
@@ -181,7 +195,12 @@ class ViewFrames:
 
 
 def make_clouds(
-    crop: DepthCrop, camera: Camera, s: ViewSettings, fallback_scale: float, rng: np.random.Generator
+    crop: DepthCrop,
+    camera: Camera,
+    s: ViewSettings,
+    fallback_scale: float,
+    translations: np.ndarray,
+    rng: np.random.Generator,
 ) -> ViewFrames:
     """Back-project each view's valid pixels, draw the cloud and put it in its object frame."""
     v = crop.depth.shape[0]
@@ -195,11 +214,11 @@ def make_clouds(
     )
     for i in range(v):
         rr, cc = np.nonzero(np.isfinite(crop.depth[i]))
-        cam = camera.back_project(rr + crop.row0, cc + crop.col0, crop.depth[i, rr, cc])
+        cam = camera.back_project(rr + crop.row0[i], cc + crop.col0[i], crop.depth[i, rr, cc])
         cloud = _sample_cloud(cam, s.points, s.cloud_sampling, rng)
         out.cloud_pixels[i], out.valid[i] = len(cam), len(cam) >= s.min_cloud_points
         if len(cam) == 0:  # no frame to take from the cloud: the object's own centre and size
-            out.center[i], out.scale[i] = (0.0, 0.0, s.distance), fallback_scale
+            out.center[i], out.scale[i] = translations[i], fallback_scale
             continue
         lo, hi = cloud.min(0), cloud.max(0)
         out.center[i], out.extent[i] = (lo + hi) / 2, hi - lo
@@ -209,12 +228,12 @@ def make_clouds(
 
 
 def canonical_to_object(
-    rotations: np.ndarray, mesh_scale: float, distance: float, f: ViewFrames
+    rotations: np.ndarray, mesh_scale: float, translations: np.ndarray, f: ViewFrames
 ) -> np.ndarray:
     """[V, 4, 4]: catalog canonical frame -> each view's object frame (a similarity)."""
     m = np.zeros((len(rotations), 4, 4))
     m[:, :3, :3] = (f.scale * mesh_scale)[:, None, None] * rotations
-    m[:, :3, 3] = f.scale[:, None] * (np.array([0.0, 0.0, distance]) - f.center)
+    m[:, :3, 3] = f.scale[:, None] * (translations - f.center)
     m[:, 3, 3] = 1.0
     return m
 
@@ -304,6 +323,29 @@ class StepTimer:
         self._last = now
 
 
+def observe(
+    scene: MeshScene,
+    mesh_scale: float,
+    rotations: np.ndarray,
+    translations: np.ndarray,
+    s: ViewSettings,
+    rng: np.random.Generator,
+    timer: StepTimer | None = None,
+) -> tuple[DepthCrop, ViewFrames, np.ndarray]:
+    """What the depth camera sees of the mesh at these poses: noisy depth crops, the object-frame clouds and
+    the canonical-to-object transforms. The grasps stage observes its scenes through this same function."""
+    timer = timer or StepTimer()
+    shadows = s.noise == "kinect_v1" and s.kinect.projector_shadows  # part of the Kinect model only
+    crop = render_depth(scene, s.camera, rotations, translations, mesh_scale, shadows)
+    timer.lap("ray_cast")
+    crop.depth = apply_noise(crop.depth, crop.theta, s.camera, s.noise, s.kinect, rng)
+    timer.lap("noise")
+    frames = make_clouds(crop, s.camera, s, 1.0 / UNIT_BOX_MARGIN / mesh_scale, translations, rng)
+    to_object = canonical_to_object(rotations, mesh_scale, translations, frames)
+    timer.lap("cloud")
+    return crop, frames, to_object
+
+
 def label_views(
     vertices: np.ndarray,
     faces: np.ndarray,
@@ -328,14 +370,9 @@ def label_views(
     tm = trimesh.Trimesh(vertices, faces, process=False)
     rotations = random_rotations(s.views, rng)
     timer.lap("setup")
-    shadows = s.noise == "kinect_v1" and s.kinect.projector_shadows  # part of the Kinect model only
-    crop = render_depth(scene, s.camera, rotations, s.distance, mesh_scale, shadows)
-    timer.lap("ray_cast")
-    crop.depth = apply_noise(crop.depth, crop.theta, s.camera, s.noise, s.kinect, rng)
-    timer.lap("noise")
-    frames = make_clouds(crop, s.camera, s, 1.0 / UNIT_BOX_MARGIN / mesh_scale, rng)
-    to_object = canonical_to_object(rotations, mesh_scale, s.distance, frames)
-    timer.lap("cloud")
+    crop, frames, to_object = observe(
+        scene, mesh_scale, rotations, object_translations(s.distance, s.views), s, rng, timer
+    )
     queries = sample_sdf_queries(tm, to_object, s, rng)
     sdf = label_sdf(scene, queries, to_object)
     timer.lap("sdf")

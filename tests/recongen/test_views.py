@@ -32,6 +32,24 @@ def test_shadows_belong_to_the_kinect_model_only() -> None:
     np.testing.assert_array_equal(a["cloud_pixels"], b["cloud_pixels"])
 
 
+def test_off_axis_object_is_rendered_where_it_projects() -> None:
+    sphere = trimesh.creation.icosphere(subdivisions=4, radius=0.5)
+    scene = MeshScene(sphere.vertices, sphere.faces)
+    camera = CAMERAS["kinect_v1"]
+    t = np.array(
+        [[0.3, -0.2, 1.2], [0.0, 0.0, 1.5], [0.55, 0.0, 1.0]]
+    )  # the last one is cut by the image edge
+    crop = render_depth(scene, camera, np.tile(np.eye(3), (3, 1, 1)), t, 0.1, False)
+    for v in range(3):
+        rows, cols = crop.pixels(v)
+        hit = np.isfinite(crop.depth[v])
+        r, c, _ = camera.project(t[v])
+        if v < 2:  # wholly in the image: centred where its centre projects, nearest point at z - r
+            assert abs(rows[hit].mean() - r) < 1.5 and abs(cols[hit].mean() - c) < 1.5
+            assert np.nanmin(crop.depth[v]) == pytest.approx(t[v, 2] - 0.05, abs=2e-4)
+    assert (crop.pixels(2)[1][np.isfinite(crop.depth[2])] < camera.width).all()
+
+
 def test_noise_free_depth_of_a_sphere_is_exact() -> None:
     radius, distance = 0.05, 1.5
     sphere = trimesh.creation.icosphere(subdivisions=6, radius=0.5)  # canonical: longest side 1
@@ -39,8 +57,7 @@ def test_noise_free_depth_of_a_sphere_is_exact() -> None:
     rotations = random_rotations(3, np.random.default_rng(0))
     crop = render_depth(MeshScene(sphere.vertices, sphere.faces), camera, rotations, distance, 0.1, False)
     crop.depth = apply_noise(crop.depth, crop.theta, camera, "none", KinectNoise(), np.random.default_rng(0))
-    h, w = crop.depth.shape[1:]
-    rows, cols = np.meshgrid(np.arange(h) + crop.row0, np.arange(w) + crop.col0, indexing="ij")
+    rows, cols = crop.pixels(0)  # the object is on the optical axis: every view has the same crop
     d = camera.rays(rows, cols)  # ray-sphere intersection: |t d - c|^2 = r^2, c = (0, 0, distance)
     a, b, c = (d * d).sum(-1), -2 * distance * d[..., 2], distance**2 - radius**2
     disc = b * b - 4 * a * c
@@ -170,6 +187,6 @@ def test_projector_shadows_drop_points() -> None:
     assert np.nanmin(without[lost]) > 1.5 + 0.3  # the lost points are on the wall, behind the plate
     # the projector sits at +x, so the plate's shadow falls on its -x side (left of it in the image)
     crop = render_depth(scene, camera, eye, 1.5, 1.0, True)
-    cols = np.nonzero(lost)[2] + crop.col0
+    cols = np.nonzero(lost)[2] + crop.col0[0]
     plate_left = camera.cx - camera.fx * 0.15 / (1.5 - 0.025)
     assert np.mean(cols < plate_left + 1) > 0.95
