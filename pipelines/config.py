@@ -27,6 +27,8 @@ from typing import Any, Literal, get_args, get_origin
 import tomli_w
 
 from pipelines.errors import BadInput
+from recongen.grasp_planner import PlannerSettings
+from recongen.grasp_sim import PhysicsSettings
 from recongen.kinect_noise import KinectNoise
 
 
@@ -116,6 +118,18 @@ class ViewsConfig:
 class GraspsConfig:
     grasps_per_mesh: int = 20
     """Grasp attempts per mesh by the heuristic planner."""
+    mode: Literal["floating", "arm"] = "floating"
+    """The hand on a floating constraint, or on the KUKA iiwa's flange reached by IK."""
+    placements: list[str] = field(default_factory=lambda: ["high", "low"])
+    """Camera placements the attempts cycle through ('high', 'low')."""
+    orientations_per_mesh: int = 2
+    """Resting yaws of the object per mesh; the attempts cycle through them."""
+    max_size: float = 0.3
+    """Meshes longer than this (m) are skipped: the Allegro cannot span them."""
+    physics: PhysicsSettings = field(default_factory=PhysicsSettings)
+    """Simulation and execution settings."""
+    planner: PlannerSettings = field(default_factory=PlannerSettings)
+    """The heuristic planner's standoffs and noise."""
 
 
 @dataclass
@@ -290,7 +304,12 @@ def _check_values(cfg: PipelineConfig) -> None:
         raise ConfigError("views.sdf_near_fractions: one per views.sdf_near_variances, summing to at most 1")
     if min(v.sdf_near_fractions + v.sdf_near_variances, default=0) < 0 or v.kinect.edge_window % 2 == 0:
         raise ConfigError("views: fractions and variances must be >= 0 and kinect.edge_window odd")
+    bad = [p for p in cfg.grasps.placements if p not in ("high", "low")]
+    if bad or not cfg.grasps.placements:
+        raise ConfigError(f"grasps.placements: each one of 'high', 'low', got {cfg.grasps.placements}")
     positive = {
+        "grasps.orientations_per_mesh": cfg.grasps.orientations_per_mesh,
+        "grasps.max_size": cfg.grasps.max_size,
         "views.distance": cfg.views.distance,
         "views.log_every": cfg.views.log_every,
         "views.winding_grid": cfg.views.winding_grid - 8,

@@ -65,6 +65,32 @@ STAGE_COLUMNS: dict[str, dict[str, Column]] = {
         "cloud_pixels": Column("int32"),
         "valid": Column("bool"),
     },
+    # One row per grasp attempt: the cloud the planner saw (object frame as in views), the grasp, the outcome.
+    "grasps": {
+        "mesh_id": Column("str"),
+        "mesh_file": Column("str"),
+        "attempt_index": Column("int32"),
+        "placement": Column("str"),
+        "points": Column("float32", (None, 3)),
+        "extent": Column("float32", (3,)),
+        "center": Column("float32", (3,)),
+        "scale": Column("float32"),
+        "rotation": Column("float32", (3, 3)),
+        "mesh_to_object": Column("float32", (4, 4)),
+        "cloud_pixels": Column("int32"),
+        "camera_pose": Column("float32", (7,)),
+        "object_pose": Column("float32", (7,)),
+        "palm_pose": Column("float32", (7,)),
+        "palm_world": Column("float32", (7,)),
+        "joints": Column("float32", (16,)),
+        "config": Column("float32", (14,)),
+        "label": Column("uint8"),
+        "top_grasp": Column("bool"),
+        "face": Column("str"),
+        "lift_height": Column("float32"),
+        "finger_contacts": Column("int32"),
+        "failure": Column("str"),
+    },
 }
 
 

@@ -6,10 +6,11 @@ import difflib
 
 from pipelines.errors import BadInput
 from pipelines.stage import Stage
+from pipelines.stages.grasps import GRASPS
 from pipelines.stages.meshes import MESHES
 from pipelines.stages.views import VIEWS
 
-GENERATION_STAGES: dict[str, Stage] = {s.name: s for s in (MESHES, VIEWS)}
+GENERATION_STAGES: dict[str, Stage] = {s.name: s for s in (MESHES, VIEWS, GRASPS)}
 
 
 def select_stages(name: str | None) -> list[Stage]:

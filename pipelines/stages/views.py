@@ -56,20 +56,24 @@ def _log_views(
         log.log(f"{mesh_id}: {s.views} views, {invalid} with fewer than {s.min_cloud_points} points", t_ns=0)
 
 
+def plan_per_mesh(run: RunDir) -> list[dict[str, Any]]:
+    """One shard per done catalog mesh, in catalog order."""
+    meshes_dir = run.stage_dir("meshes")
+    shards = []
+    for i in record_indices(meshes_dir):
+        rec = read_record(meshes_dir, i)
+        if rec is not None and rec.state == "done":
+            shards.append({"mesh_shard": i, "mesh_id": rec.details.get("mesh_id", "")})
+    return shards
+
+
 class ViewsStage(Stage):
     name = "views"
     ref = "pipelines.stages.views:VIEWS"
     requires = ("meshes",)
 
     def plan(self, cfg: PipelineConfig, run: RunDir) -> list[dict[str, Any]]:
-        """One shard per done catalog mesh, in catalog order."""
-        meshes_dir = run.stage_dir("meshes")
-        shards = []
-        for i in record_indices(meshes_dir):
-            rec = read_record(meshes_dir, i)
-            if rec is not None and rec.state == "done":
-                shards.append({"mesh_shard": i, "mesh_id": rec.details.get("mesh_id", "")})
-        return shards
+        return plan_per_mesh(run)
 
     def run_shard(self, cfg: PipelineConfig, run: RunDir, task: ShardTask) -> ShardOutput:
         (mesh,) = read_catalog_shard(run.shard_path("meshes", task.spec["mesh_shard"]))

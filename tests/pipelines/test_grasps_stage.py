@@ -1,0 +1,93 @@
+"""The grasps stage end to end on tiny real data: records, frames shared with views, determinism, skips."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+import trimesh
+from scipy.spatial.transform import Rotation
+
+from pipelines.jobs import ExecOptions, generate
+from pipelines.rundir import RunDir
+from pipelines.stages.grasps import grasp_config
+from pipelines.status import problem_shards, stage_status
+from recongen.mcap_log import summarize_mcap
+from recongen.records import read_record
+from recongen.robots import proximal_of
+from recongen.shards import ShardFile
+from tests.conftest import write_mesh
+
+SMALL = ["grasps.grasps_per_mesh=6", "views.points_per_cloud=256"]
+
+
+@pytest.fixture(scope="module")
+def grasp_run(tmp_path_factory: pytest.TempPathFactory) -> RunDir:
+    root = tmp_path_factory.mktemp("grasps")
+    folder = root / "objs"
+    write_mesh(folder / "box.obj", trimesh.creation.box((0.05, 0.05, 0.08)))
+    write_mesh(folder / "can.obj", trimesh.creation.cylinder(0.03, 0.1))
+    write_mesh(folder / "shelf.obj", trimesh.creation.box((0.6, 0.3, 0.4)))  # too large for the hand
+    sets = [f'meshes.sources=[{{kind="dir", path="{folder}"}}]', *SMALL]
+    result = generate("quickstart", root / "run", sets, "grasps", ExecOptions(workers=2))
+    assert result.exit_code == 0
+    return RunDir(root / "run")
+
+
+def test_records_hold_the_cloud_grasp_and_outcome(grasp_run: RunDir) -> None:
+    st = stage_status(grasp_run, "grasps")
+    assert (st.done, st.skipped, st.samples) == (2, 1, 12)
+    ((_, what, reason),) = problem_shards(grasp_run, "grasps", ("skipped",))
+    assert what == "objs/shelf" and "too large" in reason
+    with ShardFile(grasp_run.shard_path("grasps", 0)) as shard:
+        assert shard["points"].shape == (6, 256, 3) and shard["joints"].shape == (6, 16)
+        assert shard["config"].shape == (6, 14) and shard["palm_pose"].shape == (6, 7)
+        assert set(shard["label"]) <= {0, 1} and set(shard["placement"]) == {"high", "low"}
+        for i in range(6):
+            # the 14-D config is the palm pose and proximal joints, in the cloud's object frame
+            pos, quat = shard["palm_pose"][i, :3], shard["palm_pose"][i, 3:]
+            rot = Rotation.from_quat(quat).as_matrix()
+            np.testing.assert_allclose(
+                shard["config"][i], grasp_config(pos, rot, shard["joints"][i]), atol=1e-5
+            )
+            np.testing.assert_allclose(shard["config"][i, 6:], proximal_of(shard["joints"][i]), atol=1e-6)
+            ok = shard["lift_height"][i] > 0.05 and shard["finger_contacts"][i] >= 2
+            assert bool(shard["label"][i]) == ok and (shard["failure"][i] == "") == ok
+            assert np.abs(shard["points"][i]).max() <= 0.5 / 1.03 + 1e-6
+
+
+def test_grasp_frame_is_the_views_frame(grasp_run: RunDir) -> None:
+    """The palm's world pose, mapped through the recorded camera and object frame, gives palm_pose."""
+    with ShardFile(grasp_run.shard_path("grasps", 1)) as shard:
+        for i in range(6):
+            cam = shard["camera_pose"][i]
+            r_wc = Rotation.from_quat(cam[3:]).as_matrix()
+            palm_w = shard["palm_world"][i, :3]
+            palm_cam = (palm_w - cam[:3]) @ r_wc
+            expect = (palm_cam - shard["center"][i]) * shard["scale"][i]
+            np.testing.assert_allclose(shard["palm_pose"][i, :3], expect, atol=1e-4)
+            # mesh_to_object puts the mesh file where the cloud is: cloud points lie on the true surface
+            m = shard["mesh_to_object"][i].astype(np.float64)
+            mesh = trimesh.load(shard["mesh_file"][i], force="mesh", process=False)
+            surface = mesh.vertices @ m[:3, :3].T + m[:3, 3]
+            lo, hi = surface.min(0), surface.max(0)
+            pts = shard["points"][i]
+            assert (pts >= lo - 0.05).all() and (pts <= hi + 0.05).all()
+
+
+def test_a_grasps_shard_made_twice_is_identical(grasp_run: RunDir, tmp_path: Path) -> None:
+    folder = tmp_path / "objs"
+    write_mesh(folder / "box.obj", trimesh.creation.box((0.05, 0.05, 0.08)))
+    sets = [f'meshes.sources=[{{kind="dir", path="{folder}"}}]', *SMALL]
+    for name in ("a", "b"):
+        generate("quickstart", tmp_path / name, sets, "grasps", ExecOptions(workers=1))
+    a, b = (read_record(RunDir(tmp_path / n).stage_dir("grasps"), 0) for n in ("a", "b"))
+    assert a.sha256 == b.sha256 and a.samples == 6
+
+
+def test_mcap_log_holds_cloud_palm_and_outcomes(grasp_run: RunDir) -> None:
+    topics = summarize_mcap(grasp_run.log_path("grasps", 0))["topics"]
+    assert topics["/object/cloud"]["schema"] == "foxglove.PointCloud"
+    assert topics["/grasp/palm"] == {"schema": "foxglove.FrameTransform", "messages": 6}
+    assert topics["/grasp/result"]["messages"] == 6
