@@ -28,7 +28,7 @@ import tomli_w
 
 from pipelines.errors import BadInput
 from recongen.grasp_planner import PlannerSettings
-from recongen.grasp_sim import PhysicsSettings
+from recongen.grasp_settings import PhysicsSettings
 from recongen.kinect_noise import KinectNoise
 
 

@@ -14,7 +14,7 @@ from pipelines.stage import ShardOutput, ShardSkipped, ShardTask, Stage
 from pipelines.stages.views import plan_per_mesh, view_settings
 from recongen.catalog import CatalogMesh, read_catalog_shard
 from recongen.grasp_planner import plan_grasp
-from recongen.grasp_sim import GraspSim, ObjectLoadError, PhysicsSettings
+from recongen.grasp_settings import ObjectLoadError, PhysicsSettings
 from recongen.mcap_log import McapLog
 from recongen.mesh_scene import MeshScene
 from recongen.robots import proximal_of
@@ -24,8 +24,11 @@ from recongen.views import observe
 
 
 @cache
-def _simulator(physics: PhysicsSettings, mode: str) -> GraspSim:
-    """One pybullet world per worker process, reused by every shard it makes."""
+def _simulator(physics: PhysicsSettings, mode: str) -> Any:
+    """One pybullet world per worker process, reused by every shard it makes (imported here: pybullet
+    announces itself on stderr at import, which the CLI's one-line errors must not carry)."""
+    from recongen.grasp_sim import GraspSim
+
     return GraspSim(physics, mode)
 
 

@@ -1,0 +1,48 @@
+"""Settings of grasp execution, apart from the simulator so that configs load without starting pybullet."""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass
+
+
+class ObjectLoadError(RuntimeError):
+    """pybullet could not make a body of the mesh."""
+
+
+@dataclass(frozen=True)
+class PhysicsSettings:
+    time_step: float = 1.0 / 240.0
+    """Simulation step (s)."""
+    solver_iterations: int = 30
+    """Constraint solver iterations per step."""
+    object_friction: float = 1.0
+    """Lateral friction of the object (the hand and table use the same)."""
+    object_density: float = 400.0
+    """kg/m^3: the object's mass is its catalog volume times this."""
+    close_speed: float = 4.0
+    """Largest finger joint speed while closing (rad/s)."""
+    close_force: float = 0.8
+    """Largest torque of each finger joint while closing (N m; the real Allegro gives about 0.7)."""
+    close_time: float = 0.8
+    """Seconds of closing (fingers stop at contact or stall, the motors keep pushing)."""
+    lift_height: float = 0.15
+    """How far the palm is lifted (m; the paper: 15 cm)."""
+    lift_time: float = 0.6
+    """Seconds the lift takes."""
+    hold_time: float = 0.3
+    """Seconds held at the top before the object's height is read."""
+    success_height: float = 0.05
+    """The object must end this far (m) above its resting height."""
+    min_fingers: int = 2
+    """... and touch at least this many fingers (thumb included)."""
+    penetration: float = 0.003
+    """A preshape deeper than this (m) into the object or table is a failure."""
+    palm_force: float = 500.0
+    """Largest force (N) of the floating palm's constraint."""
+    joint_damping: float = 0.05
+    """Allegro joint damping; the URDF's values (3-10) make pybullet's explicit joints blow up."""
+    shake: bool = False
+    """After the hold, shake the palm (+-3 cm along x and y) before reading the result."""
+
+    def attrs(self) -> dict[str, float | int | bool]:
+        return {f"physics_{k}": v for k, v in asdict(self).items()}
