@@ -16,7 +16,9 @@ class PhysicsSettings:
     solver_iterations: int = 30
     """Constraint solver iterations per step."""
     object_friction: float = 1.0
-    """Lateral friction of the object (the hand and table use the same)."""
+    """Lateral friction coefficient of the object and the table."""
+    hand_friction: float = 2.0
+    """... and of the hand's links (the Allegro's rubber fingertip pads); pybullet multiplies the two."""
     object_density: float = 400.0
     """kg/m^3: the object's mass is its catalog volume times this."""
     close_speed: float = 4.0

@@ -55,9 +55,9 @@ class GraspSim:
         for name, j in names.items():  # fingertips are fixed links of the last joint's finger
             if name.endswith("_tip"):
                 self.finger_of_link[j] = self.finger_of_link[names[name.removesuffix("_tip")]]
-        for body in (self.table, self.hand):
-            for link in range(-1, p.getNumJoints(body, **c)):
-                p.changeDynamics(body, link, lateralFriction=physics.object_friction, **c)
+        p.changeDynamics(self.table, -1, lateralFriction=physics.object_friction, **c)
+        for link in range(-1, p.getNumJoints(self.hand, **c)):
+            p.changeDynamics(self.hand, link, lateralFriction=physics.hand_friction, **c)
         for j in range(p.getNumJoints(self.hand, **c)):
             p.changeDynamics(self.hand, j, jointDamping=physics.joint_damping, **c)
         # pybullet keeps a base's pose, and constraint frames, at the inertial origin, not the URDF link frame
