@@ -40,12 +40,8 @@ def main() -> None:
                 f"{mode}: {attempts} attempts in {seconds:.1f} s = {attempts / seconds:.1f} attempts/s "
                 f"({args.workers} workers, {result.stages[-1].done} meshes)"
             )
-            print(
-                print(
-                    f"  success {labels.mean():.1%} (top {labels[top].mean():.1%}, "
-                    f"side {labels[~top].mean():.1%})"
-                )
-            )
+            rates = f"top {labels[top].mean():.1%}, side {labels[~top].mean():.1%}"
+            print(f"  success {labels.mean():.1%} ({rates})")
             for source in sorted({i.split("/")[0] + "/" + i.split("/")[1] for i in ids}):
                 mask = np.array([i.startswith(source + "/") for i in ids])
                 print(f"  {source}: {labels[mask].mean():.1%} of {mask.sum()}")
