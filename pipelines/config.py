@@ -304,6 +304,8 @@ def _check_values(cfg: PipelineConfig) -> None:
         raise ConfigError("views.sdf_near_fractions: one per views.sdf_near_variances, summing to at most 1")
     if min(v.sdf_near_fractions + v.sdf_near_variances, default=0) < 0 or v.kinect.edge_window % 2 == 0:
         raise ConfigError("views: fractions and variances must be >= 0 and kinect.edge_window odd")
+    if v.winding_grid < 9:
+        raise ConfigError(f"views.winding_grid: needs at least 9 lattice points a side, got {v.winding_grid}")
     bad = [p for p in cfg.grasps.placements if p not in ("high", "low")]
     if bad or not cfg.grasps.placements:
         raise ConfigError(f"grasps.placements: each one of 'high', 'low', got {cfg.grasps.placements}")
@@ -312,7 +314,6 @@ def _check_values(cfg: PipelineConfig) -> None:
         "grasps.max_size": cfg.grasps.max_size,
         "views.distance": cfg.views.distance,
         "views.log_every": cfg.views.log_every,
-        "views.winding_grid": cfg.views.winding_grid - 8,
         "meshes.max_faces": cfg.meshes.max_faces,
         "views.views_per_mesh": cfg.views.views_per_mesh,
         "views.points_per_cloud": cfg.views.points_per_cloud,

@@ -24,6 +24,19 @@ class Column:
     """Concatenated over rows (its own length), indexed by a start column, rather than one entry per row."""
 
 
+CLOUD_COLUMNS = {
+    "mesh_id": Column("str"),
+    "mesh_file": Column("str"),
+    "points": Column("float32", (None, 3)),
+    "extent": Column("float32", (3,)),
+    "center": Column("float32", (3,)),
+    "scale": Column("float32"),
+    "rotation": Column("float32", (3, 3)),
+    "mesh_to_object": Column("float32", (4, 4)),
+    "cloud_pixels": Column("int32"),
+}
+"""An observed cloud in its object frame, as views and grasps both store it."""
+
 STAGE_COLUMNS: dict[str, dict[str, Column]] = {
     # One row per catalog mesh; vertices/faces are concatenated: row i owns
     # vertices[vertex_start[i]: vertex_start[i] + vertex_count[i]], faces likewise (local indices).
@@ -50,34 +63,18 @@ STAGE_COLUMNS: dict[str, dict[str, Column]] = {
     },
     # One row per view; object = (camera - center) * scale, camera = rotation @ mesh + (0, 0, distance).
     "views": {
-        "mesh_id": Column("str"),
-        "mesh_file": Column("str"),
+        **CLOUD_COLUMNS,
         "view_index": Column("int32"),
-        "points": Column("float32", (None, 3)),
-        "extent": Column("float32", (3,)),
-        "center": Column("float32", (3,)),
-        "scale": Column("float32"),
-        "rotation": Column("float32", (3, 3)),
-        "mesh_to_object": Column("float32", (4, 4)),
         "sdf_points": Column("float32", (None, 3)),
         "sdf": Column("float32", (None,)),
         "occupancy": Column("uint8", (4096,)),
-        "cloud_pixels": Column("int32"),
         "valid": Column("bool"),
     },
     # One row per grasp attempt: the cloud the planner saw (object frame as in views), the grasp, the outcome.
     "grasps": {
-        "mesh_id": Column("str"),
-        "mesh_file": Column("str"),
+        **CLOUD_COLUMNS,
         "attempt_index": Column("int32"),
         "placement": Column("str"),
-        "points": Column("float32", (None, 3)),
-        "extent": Column("float32", (3,)),
-        "center": Column("float32", (3,)),
-        "scale": Column("float32"),
-        "rotation": Column("float32", (3, 3)),
-        "mesh_to_object": Column("float32", (4, 4)),
-        "cloud_pixels": Column("int32"),
         "camera_pose": Column("float32", (7,)),
         "object_pose": Column("float32", (7,)),
         "palm_pose": Column("float32", (7,)),

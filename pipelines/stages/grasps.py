@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 from functools import cache
 from typing import Any
 
@@ -56,8 +57,7 @@ def grasp_config(palm_position: np.ndarray, palm_rotation: np.ndarray, joints: n
 
 
 def _grasp_mesh(mesh: CatalogMesh, cfg: PipelineConfig, seed: int, log: McapLog) -> dict[str, list[Any]]:
-    g, s = cfg.grasps, view_settings(cfg)
-    s = type(s)(**{**s.__dict__, "views": 1})
+    g, s = cfg.grasps, dataclasses.replace(view_settings(cfg), views=1)
     rng = np.random.default_rng(seed)
     sim = _simulator(g.physics, g.mode)
     scene = MeshScene(mesh.vertices, mesh.faces)
