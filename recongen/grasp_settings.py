@@ -23,7 +23,7 @@ class PhysicsSettings:
     """kg/m^3: the object's mass is its catalog volume times this."""
     close_speed: float = 4.0
     """Largest finger joint speed while closing (rad/s)."""
-    close_force: float = 0.8
+    close_force: float = 0.6
     """Largest torque of each finger joint while closing (N m; the real Allegro gives about 0.7)."""
     close_time: float = 0.8
     """Seconds of closing (fingers stop at contact or stall, the motors keep pushing)."""

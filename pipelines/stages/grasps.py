@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import dataclasses
-from functools import cache
 from typing import Any
 
 import numpy as np
@@ -24,10 +23,10 @@ from recongen.shards import write_shard
 from recongen.views import observe
 
 
-@cache
 def _simulator(physics: PhysicsSettings, mode: str) -> Any:
-    """One pybullet world per worker process, reused by every shard it makes (imported here: pybullet
-    announces itself on stderr at import, which the CLI's one-line errors must not carry)."""
+    """A fresh pybullet world for one shard: a world reused across shards carries their history (body ids,
+    contact caches), and the same shard would come out differently on different workers. Imported here:
+    pybullet announces itself on stderr at import, which the CLI's one-line errors must not carry."""
     from recongen.grasp_sim import GraspSim
 
     return GraspSim(physics, mode)
@@ -60,6 +59,15 @@ def _grasp_mesh(mesh: CatalogMesh, cfg: PipelineConfig, seed: int, log: McapLog)
     g, s = cfg.grasps, dataclasses.replace(view_settings(cfg), views=1)
     rng = np.random.default_rng(seed)
     sim = _simulator(g.physics, g.mode)
+    try:
+        return _attempts(mesh, g, s, sim, rng, log)
+    finally:
+        sim.close()
+
+
+def _attempts(
+    mesh: CatalogMesh, g: Any, s: Any, sim: Any, rng: np.random.Generator, log: McapLog
+) -> dict[str, list[Any]]:
     scene = MeshScene(mesh.vertices, mesh.faces)
     physical = mesh.vertices * mesh.scale
     rows: dict[str, list[Any]] = {}

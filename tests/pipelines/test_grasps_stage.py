@@ -76,14 +76,17 @@ def test_grasp_frame_is_the_views_frame(grasp_run: RunDir) -> None:
             assert (pts >= lo - 0.05).all() and (pts <= hi + 0.05).all()
 
 
-def test_a_grasps_shard_made_twice_is_identical(grasp_run: RunDir, tmp_path: Path) -> None:
+def test_grasps_shards_do_not_depend_on_the_worker(tmp_path: Path) -> None:
     folder = tmp_path / "objs"
     write_mesh(folder / "box.obj", trimesh.creation.box((0.05, 0.05, 0.08)))
+    write_mesh(folder / "can.obj", trimesh.creation.cylinder(0.03, 0.1))
     sets = [f'meshes.sources=[{{kind="dir", path="{folder}"}}]', *SMALL]
-    for name in ("a", "b"):
-        generate("quickstart", tmp_path / name, sets, "grasps", ExecOptions(workers=1))
-    a, b = (read_record(RunDir(tmp_path / n).stage_dir("grasps"), 0) for n in ("a", "b"))
-    assert a.sha256 == b.sha256 and a.samples == 6
+    # one worker makes both shards in turn; two workers make one each
+    for name, workers in (("a", 1), ("b", 2)):
+        generate("quickstart", tmp_path / name, sets, "grasps", ExecOptions(workers=workers))
+    for i in range(2):
+        a, b = (read_record(RunDir(tmp_path / n).stage_dir("grasps"), i) for n in ("a", "b"))
+        assert a.sha256 == b.sha256 and a.samples == 6
 
 
 def test_mcap_log_holds_cloud_palm_and_outcomes(grasp_run: RunDir) -> None:
