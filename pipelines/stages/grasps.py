@@ -84,8 +84,9 @@ def _attempts(
         r_wc = look_at(eye)
         rot, trans = mesh_in_camera(r_wc, eye, obj_pos, obj_quat)
         _, frames, to_object = observe(scene, mesh.scale, rot[None], trans[None], s, rng)
-        if frames.cloud_pixels[0] == 0:
-            continue  # nothing seen, nothing to plan from (recorded in the shard's log)
+        if frames.cloud_pixels[0] == 0:  # nothing seen, nothing to plan from: said in the log, not invented
+            log.log(f"{mesh.mesh_id}: the {placement} camera sees nothing at this pose", "warning")
+            continue
         cloud_cam = frames.points[0] / frames.scale[0] + frames.center[0]
         cloud_world = to_world(cloud_cam, r_wc, eye)
         t_ns = attempt * 100_000_000

@@ -67,6 +67,11 @@ def test_grasp_frame_is_the_views_frame(grasp_run: RunDir) -> None:
             palm_cam = (palm_w - cam[:3]) @ r_wc
             expect = (palm_cam - shard["center"][i]) * shard["scale"][i]
             np.testing.assert_allclose(shard["palm_pose"][i, :3], expect, atol=1e-4)
+            # the recorded rotation is the object's pose seen from the recorded camera, as views store it
+            obj = shard["object_pose"][i]
+            np.testing.assert_allclose(
+                shard["rotation"][i], r_wc.T @ Rotation.from_quat(obj[3:]).as_matrix(), atol=1e-5
+            )
             # mesh_to_object puts the mesh file where the cloud is: cloud points lie on the true surface
             m = shard["mesh_to_object"][i].astype(np.float64)
             mesh = trimesh.load(shard["mesh_file"][i], force="mesh", process=False)
