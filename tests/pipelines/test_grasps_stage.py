@@ -11,8 +11,8 @@ from scipy.spatial.transform import Rotation
 
 from pipelines.jobs import ExecOptions, generate
 from pipelines.rundir import RunDir
-from pipelines.stages.grasps import grasp_config
 from pipelines.status import problem_shards, stage_status
+from recongen.grasp_collect import grasp_config
 from recongen.mcap_log import summarize_mcap
 from recongen.records import read_record
 from recongen.robots import proximal_of
