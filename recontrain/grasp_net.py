@@ -1,0 +1,45 @@
+"""The grasp-success classifier on either encoder (Lu et al. sizes).
+
+[embedding + cloud size] -> 128 -> 64, config (14) -> 14 -> 8, concat -> 64 -> 32 -> 1 logit. `fixed` freezes
+a trained encoder; `scratch` trains it with the grasp loss.
+"""
+
+from __future__ import annotations
+
+import torch
+from torch import nn
+
+CONFIG_SIZE = 14
+
+
+def _fc(c_in: int, c_out: int) -> nn.Sequential:
+    return nn.Sequential(nn.Linear(c_in, c_out), nn.ReLU(inplace=True))
+
+
+class GraspNet(nn.Module):
+    def __init__(self, encoder: nn.Module, fixed: bool = False):
+        super().__init__()
+        self.encoder, self.fixed = encoder, fixed
+        if fixed:
+            for p in self.encoder.parameters():
+                p.requires_grad_(False)
+        e = encoder.embedding_size  # type: ignore[attr-defined]
+        self.cloud = nn.Sequential(_fc(e + 3, 128), _fc(128, 64))
+        self.config = nn.Sequential(_fc(CONFIG_SIZE, 14), _fc(14, 8))
+        self.head = nn.Sequential(_fc(64 + 8, 64), _fc(64, 32), nn.Linear(32, 1))
+
+    def train(self, mode: bool = True) -> GraspNet:
+        super().train(mode)
+        if self.fixed:
+            self.encoder.eval()  # a frozen encoder keeps its batch-norm statistics too
+        return self
+
+    def forward(self, points: torch.Tensor, extent: torch.Tensor, config: torch.Tensor) -> torch.Tensor:
+        """points [B, N, 3], extent [B, 3] (the cloud's size), config [B, 14] -> success logits [B]."""
+        if self.fixed:
+            with torch.no_grad():
+                emb = self.encoder(points)
+        else:
+            emb = self.encoder(points)
+        h = torch.cat([self.cloud(torch.cat([emb, extent], -1)), self.config(config)], -1)
+        return self.head(h)[:, 0]

@@ -1,0 +1,149 @@
+"""PointConv (Wu et al., CVPR 2019) in plain PyTorch, with the density estimated over each neighbourhood.
+
+Layers: farthest-point sampled centroids, K nearest neighbours, relative xyz concatenated to the features,
+a shared MLP, inverse density from a Gaussian kernel over each point's own K neighbours (the public PyTorch
+port sums over all N points: O(N^2) and slow), a density net, a weight net, and the efficient matmul form.
+"""
+
+from __future__ import annotations
+
+import itertools
+import math
+from dataclasses import dataclass
+
+import torch
+from torch import nn
+
+
+def farthest_point_sample(xyz: torch.Tensor, npoint: int) -> torch.Tensor:
+    """[B, npoint] indices. Starts from the point farthest from the cloud's mean, so the result (and its
+    order) depends on the set of points only, not on how they are ordered."""
+    b, n, _ = xyz.shape
+    dist = torch.full((b, n), float("inf"), device=xyz.device, dtype=xyz.dtype)
+    idx = torch.empty(b, npoint, dtype=torch.long, device=xyz.device)
+    far = ((xyz - xyz.mean(1, keepdim=True)) ** 2).sum(-1).argmax(-1)
+    rows = torch.arange(b, device=xyz.device)
+    for i in range(npoint):  # npoint steps, each vectorised over batch and points
+        idx[:, i] = far
+        d = ((xyz - xyz[rows, far][:, None]) ** 2).sum(-1)
+        dist = torch.minimum(dist, d)
+        far = dist.argmax(-1)
+    return idx
+
+
+def knn(query: torch.Tensor, xyz: torch.Tensor, k: int) -> torch.Tensor:
+    """[B, S, k] indices of the k points of xyz [B, N, 3] nearest each query [B, S, 3]."""
+    return torch.cdist(query, xyz).topk(k, dim=-1, largest=False).indices
+
+
+def gather(points: torch.Tensor, idx: torch.Tensor) -> torch.Tensor:
+    """points [B, N, C] at idx [B, ...] -> [B, ..., C]."""
+    b = points.shape[0]
+    flat = idx.reshape(b, -1)
+    out = torch.gather(points, 1, flat[..., None].expand(-1, -1, points.shape[-1]))
+    return out.reshape(*idx.shape, points.shape[-1])
+
+
+def neighbourhood_density(xyz: torch.Tensor, k: int, bandwidth: float) -> torch.Tensor:
+    """[B, N] Gaussian kernel density of each point over its k nearest neighbours (bandwidth as a variance,
+    as the public TF code has it)."""
+    neighbours = gather(xyz, knn(xyz, xyz, k))
+    d2 = ((neighbours - xyz[:, :, None]) ** 2).sum(-1)
+    return (torch.exp(-d2 / (2 * bandwidth)) / math.sqrt(2 * math.pi * bandwidth)).mean(-1)
+
+
+def full_density(xyz: torch.Tensor, bandwidth: float) -> torch.Tensor:
+    """The same kernel summed over all N points (the public PyTorch port's O(N^2) way), for the benchmark."""
+    d2 = torch.cdist(xyz, xyz) ** 2
+    return (torch.exp(-d2 / (2 * bandwidth)) / math.sqrt(2 * math.pi * bandwidth)).mean(-1)
+
+
+def _mlp(channels: list[int], dims: int = 1) -> nn.Sequential:
+    """Shared 1x1 layers with batch norm and ReLU over the channel axis (last axis moved first)."""
+    norm = nn.BatchNorm1d if dims == 1 else nn.BatchNorm2d
+    conv = nn.Conv1d if dims == 1 else nn.Conv2d
+    layers: list[nn.Module] = []
+    for c_in, c_out in itertools.pairwise(channels):
+        layers += [conv(c_in, c_out, 1), norm(c_out), nn.ReLU(inplace=True)]
+    return nn.Sequential(*layers)
+
+
+@dataclass(frozen=True)
+class LayerSpec:
+    npoint: int
+    bandwidth: float
+    mlp: tuple[int, ...]
+    k: int = 32
+
+
+# The authors' encoder (REFERENCE.md): npoint, bandwidth, mlp; all K = 32.
+POINTSDF_LAYERS = (
+    LayerSpec(512, 0.05, (32, 32, 64)),
+    LayerSpec(256, 0.1, (64, 64, 64)),
+    LayerSpec(64, 0.2, (128, 128, 256)),
+    LayerSpec(36, 0.4, (256, 256, 512)),
+)
+
+
+class PointConvLayer(nn.Module):
+    WEIGHT_CHANNELS = 16
+
+    def __init__(self, spec: LayerSpec, in_channels: int, full_density: bool = False):
+        super().__init__()
+        self.spec, self.full_density = spec, full_density
+        self.mlp = _mlp([in_channels + 3, *spec.mlp[:-1]], dims=2)
+        self.density_net = nn.Sequential(
+            nn.Conv2d(1, 16, 1), nn.BatchNorm2d(16), nn.ReLU(inplace=True), nn.Conv2d(16, 1, 1), nn.Sigmoid()
+        )
+        self.weight_net = _mlp([3, 32, self.WEIGHT_CHANNELS], dims=2)
+        c = spec.mlp[-2] if len(spec.mlp) > 1 else in_channels + 3
+        self.linear = nn.Linear(c * self.WEIGHT_CHANNELS, spec.mlp[-1])
+        self.norm = nn.BatchNorm1d(spec.mlp[-1])
+
+    def forward(self, xyz: torch.Tensor, features: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """xyz [B, N, 3], features [B, N, C] -> centroids [B, S, 3], features [B, S, C_out]."""
+        s = self.spec
+        if self.full_density:
+            density = full_density(xyz, s.bandwidth)
+        else:
+            density = neighbourhood_density(xyz, s.k, s.bandwidth)
+        centroids = gather(xyz, farthest_point_sample(xyz, s.npoint))
+        idx = knn(centroids, xyz, s.k)
+        rel = gather(xyz, idx) - centroids[:, :, None]  # [B, S, K, 3]
+        grouped = torch.cat([rel, gather(features, idx)], dim=-1).permute(0, 3, 1, 2)  # [B, C+3, S, K]
+        grouped = self.mlp(grouped)
+        inverse = 1.0 / gather(density[..., None], idx)[..., 0]  # [B, S, K]
+        inverse = inverse / inverse.amax(-1, keepdim=True)  # normalised by the neighbourhood's max
+        scale = self.density_net(inverse[:, None])  # [B, 1, S, K]
+        weights = self.weight_net(rel.permute(0, 3, 1, 2))  # [B, W, S, K]
+        # sum_k f[c, k] * scale[k] * w[m, k]: one matmul per centroid instead of a [C, W, K] tensor
+        f = (grouped * scale).permute(0, 2, 1, 3)  # [B, S, C, K]
+        out = torch.matmul(f, weights.permute(0, 2, 3, 1))  # [B, S, C, W]
+        out = self.linear(out.flatten(2))  # [B, S, C_out]
+        out = torch.relu(self.norm(out.transpose(1, 2)).transpose(1, 2))
+        return centroids, out
+
+
+class PointConvEncoder(nn.Module):
+    """Four PointConv layers, then the 36 x 512 features flattened to a 256-d embedding (Dense, BN, ReLU)."""
+
+    def __init__(
+        self, layers: tuple[LayerSpec, ...] = POINTSDF_LAYERS, embedding: int = 256, full_density=False
+    ):
+        super().__init__()
+        mods, c = [], 3  # layer 1 takes xyz as features too
+        for spec in layers:
+            mods.append(PointConvLayer(spec, c, full_density))
+            c = spec.mlp[-1]
+        self.layers = nn.ModuleList(mods)
+        self.head = nn.Sequential(
+            nn.Linear(layers[-1].npoint * c, embedding), nn.BatchNorm1d(embedding), nn.ReLU(inplace=True)
+        )
+        self.embedding_size = embedding
+
+    def forward(self, points: torch.Tensor) -> torch.Tensor:
+        """points [B, N, 3] (object frame) -> [B, embedding]."""
+        xyz, feats = points, points
+        for layer in self.layers:
+            xyz, feats = layer(xyz, feats)
+        return self.head(feats.flatten(1))

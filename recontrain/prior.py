@@ -1,0 +1,38 @@
+"""The grasp prior: a 2-component full-covariance Gaussian mixture over training grasp configs (scikit-learn,
+as Lu et al.), with a log-density in torch so that grasp synthesis can differentiate through it."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import torch
+from sklearn.mixture import GaussianMixture
+
+
+def fit_prior(configs: np.ndarray, seed: int = 0, components: int = 2) -> GaussianMixture:
+    gmm = GaussianMixture(n_components=components, covariance_type="full", n_init=5, init_params="kmeans",
+                          random_state=seed)  # fmt: skip
+    return gmm.fit(configs)
+
+
+class TorchPrior(torch.nn.Module):
+    """log g(q) of a fitted mixture, differentiable in q."""
+
+    def __init__(self, gmm: GaussianMixture):
+        super().__init__()
+        self.register_buffer("means", torch.as_tensor(gmm.means_, dtype=torch.float64))
+        self.register_buffer("prec_chol", torch.as_tensor(gmm.precisions_cholesky_, dtype=torch.float64))
+        self.register_buffer("log_weights", torch.as_tensor(np.log(gmm.weights_), dtype=torch.float64))
+
+    def forward(self, q: torch.Tensor) -> torch.Tensor:
+        """q [B, D] -> log density [B]."""
+        x = q.to(self.means.dtype)
+        d = x.shape[-1]
+        # y = (x - mu) L for the Cholesky factor L of each precision: log N = -|y|^2/2 + log|L| - d/2 log 2 pi
+        y = torch.einsum("bd,kde->bke", x, self.prec_chol) - torch.einsum(
+            "kd,kde->ke", self.means, self.prec_chol
+        )
+        log_det = torch.log(torch.diagonal(self.prec_chol, dim1=-2, dim2=-1)).sum(-1)
+        log_n = -0.5 * (y**2).sum(-1) + log_det - 0.5 * d * math.log(2 * math.pi)
+        return torch.logsumexp(log_n + self.log_weights, dim=-1).to(q.dtype)

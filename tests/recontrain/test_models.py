@@ -1,0 +1,110 @@
+"""Every model learns one small batch; fixed encoders stay fixed; the prior matches scikit-learn."""
+
+from __future__ import annotations
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+
+from recontrain.grasp_net import GraspNet
+from recontrain.pointconv import LayerSpec, PointConvEncoder
+from recontrain.pointsdf import PointSDF
+from recontrain.prior import TorchPrior, fit_prior
+from recontrain.voxelcnn import VoxelCNN
+
+SMALL = (LayerSpec(64, 0.05, (16, 16, 32), k=8), LayerSpec(16, 0.1, (32, 32, 64), k=8))
+
+
+def sphere_batch(b: int = 4, n: int = 256, q: int = 128, seed: int = 0):  # type: ignore[no-untyped-def]
+    g = torch.Generator().manual_seed(seed)
+    radius = 0.2 + 0.2 * torch.rand(b, 1, 1, generator=g)
+    d = torch.randn(b, n, 3, generator=g)
+    points = d / d.norm(dim=-1, keepdim=True) * radius
+    queries = torch.rand(b, q, 3, generator=g) - 0.5
+    sdf = queries.norm(dim=-1) - radius[:, :, 0]
+    return points, queries, sdf
+
+
+def fit(model: torch.nn.Module, loss_fn, steps: int, lr: float = 1e-3) -> tuple[float, float]:  # type: ignore[no-untyped-def]
+    opt = torch.optim.Adam([p for p in model.parameters() if p.requires_grad], lr=lr)
+    model.train()
+    first = last = 0.0
+    for step in range(steps):
+        opt.zero_grad()
+        loss = loss_fn()
+        loss.backward()
+        opt.step()
+        first = loss.item() if step == 0 else first
+        last = loss.item()
+    return first, last
+
+
+def test_pointsdf_overfits_and_its_gradient_points_outward() -> None:
+    torch.manual_seed(0)
+    model = PointSDF(PointConvEncoder(SMALL, embedding=32), dropout=0.0)
+    points, queries, sdf = sphere_batch()
+    first, last = fit(model, lambda: F.mse_loss(model(points, queries), sdf), 150)
+    assert last < first / 10
+    model.eval()
+    near = queries.clone().requires_grad_(True)
+    out = model(points, near)
+    (grad,) = torch.autograd.grad(out.sum(), near)
+    radial = near.detach() / near.detach().norm(dim=-1, keepdim=True)
+    cosine = F.cosine_similarity(grad, radial, dim=-1)
+    close = (sdf.abs() < 0.1) & (near.detach().norm(dim=-1) > 0.05)
+    assert (cosine[close] > 0.9).float().mean() > 0.7
+
+
+def test_voxelcnn_overfits() -> None:
+    torch.manual_seed(0)
+    model = VoxelCNN()
+    points, _, _ = sphere_batch(b=2)
+    radius = points.norm(dim=-1).amax(1)
+    centres = (torch.stack(torch.meshgrid(*[torch.arange(32)] * 3, indexing="ij"), -1) - 15.5) / 26
+    target = (
+        centres.norm(dim=-1)[None] < radius[:, None, None, None]
+    ).float()  # the filled solid, as in training
+    first, last = fit(model, lambda: F.binary_cross_entropy_with_logits(model(points), target), 200, lr=1e-2)
+    assert last < first / 10
+
+
+def grasp_batch(b: int = 16):  # type: ignore[no-untyped-def]
+    g = torch.Generator().manual_seed(1)
+    points, _, _ = sphere_batch(b=b)
+    extent = points.amax(1) - points.amin(1)
+    config = torch.randn(b, 14, generator=g)
+    labels = (config[:, 0] > 0).float()
+    return points, extent, config, labels
+
+
+def test_grasp_net_overfits_scratch_and_fixed_leaves_the_encoder_alone() -> None:
+    torch.manual_seed(0)
+    points, extent, config, labels = grasp_batch()
+    scratch = GraspNet(PointConvEncoder(SMALL, embedding=32))
+    before = {k: v.clone() for k, v in scratch.encoder.state_dict().items()}
+    first, last = fit(
+        scratch, lambda: F.binary_cross_entropy_with_logits(scratch(points, extent, config), labels), 150
+    )
+    assert last < first / 10
+    assert any(not torch.equal(before[k], v) for k, v in scratch.encoder.state_dict().items())
+
+    fixed = GraspNet(PointConvEncoder(SMALL, embedding=32), fixed=True)
+    frozen = {k: v.clone() for k, v in fixed.encoder.state_dict().items()}
+    first, last = fit(
+        fixed, lambda: F.binary_cross_entropy_with_logits(fixed(points, extent, config), labels), 150
+    )
+    assert last < first / 10
+    assert all(torch.equal(frozen[k], v) for k, v in fixed.encoder.state_dict().items())  # running stats too
+    assert all(p.grad is None for p in fixed.encoder.parameters())
+
+
+def test_prior_log_density_matches_scikit_learn_and_has_gradients() -> None:
+    rng = np.random.default_rng(0)
+    configs = np.vstack([rng.normal(0, 1, (300, 14)), rng.normal(3, 0.5, (200, 14))])
+    gmm = fit_prior(configs)
+    prior = TorchPrior(gmm)
+    q = torch.tensor(configs[:20], dtype=torch.float64, requires_grad=True)
+    log_g = prior(q)
+    np.testing.assert_allclose(log_g.detach().numpy(), gmm.score_samples(configs[:20]), rtol=1e-9, atol=1e-9)
+    (grad,) = torch.autograd.grad(log_g.sum(), q)
+    assert torch.isfinite(grad).all() and grad.abs().sum() > 0
