@@ -19,6 +19,8 @@ from recongen.robots import proximal_of
 from recongen.scene_camera import PLACEMENTS, look_at, mesh_in_camera, to_camera, to_world
 from recongen.views import ViewSettings, observe
 
+MAX_REPLANS = 5
+
 
 def _simulator(physics: PhysicsSettings, mode: str) -> Any:
     """A fresh pybullet world for one shard: a world reused across shards carries their history (body ids,
@@ -92,7 +94,7 @@ def _attempts(
         rot, trans = mesh_in_camera(r_wc, eye, obj_pos, obj_quat)
         _, frames, to_object = observe(scene, mesh.scale, rot[None], trans[None], s, rng)
         if frames.cloud_pixels[0] == 0:  # nothing seen, nothing to plan from: said in the log, not invented
-            log.log(f"{mesh.mesh_id}: the {placement} camera sees nothing at this pose", "warning")
+            log.log(f"{mesh.mesh_id}: the {placement} camera sees nothing at this pose", "warning", t_ns=k)
             continue
         cloud_cam = frames.points[0] / frames.scale[0] + frames.center[0]
         cloud_world = to_world(cloud_cam, r_wc, eye)
@@ -104,8 +106,18 @@ def _attempts(
         for _ in range(per_combo):
             if attempt == g.attempts:
                 break
-            plan = plan_grasp(cloud_world, eye, g.planner, rng)
-            out = sim.attempt(plan.palm_position, plan.palm_quat, plan.joints)
+            for _ in range(MAX_REPLANS):  # a pose the arm cannot reach was never tried: no label, plan again
+                plan = plan_grasp(cloud_world, eye, g.planner, rng)
+                out = sim.attempt(plan.palm_position, plan.palm_quat, plan.joints)
+                if "unreachable" not in out.reason:
+                    break
+            else:
+                log.log(
+                    f"{mesh.mesh_id}: {MAX_REPLANS} plans in a row out of the arm's reach",
+                    "warning",
+                    t_ns=t_ns,
+                )
+                continue
             palm_rot = Rotation.from_quat(plan.palm_quat).as_matrix()
             pos_obj, rot_obj = palm_in_object_frame(
                 plan.palm_position, palm_rot, r_wc, eye, frames.center[0], float(frames.scale[0])

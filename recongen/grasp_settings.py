@@ -21,6 +21,10 @@ class PhysicsSettings:
     """... and of the hand's links (the Allegro's rubber fingertip pads); pybullet multiplies the two."""
     object_density: float = 400.0
     """kg/m^3: the object's mass is its catalog volume times this."""
+    approach_distance: float = 0.05
+    """The hand starts this far (m) back along its palm normal and moves in to the preshape pose."""
+    approach_time: float = 0.25
+    """Seconds the approach takes."""
     close_speed: float = 4.0
     """Largest finger joint speed while closing (rad/s)."""
     close_force: float = 0.6

@@ -1,5 +1,5 @@
 """Grasp execution in pybullet (DIRECT): a table, the object at physical size, the Allegro hand floating on a
-constraint or on the KUKA iiwa's flange; preshape, close, lift 15 cm, hold, and label by the lift."""
+constraint or on the KUKA iiwa's flange; preshape, approach, close, lift 15 cm, hold, label by the lift."""
 
 from __future__ import annotations
 
@@ -32,7 +32,7 @@ class GraspOutcome:
 
 
 class GraspSim:
-    """One pybullet world per worker; attempts restore a saved state rather than rebuilding it."""
+    """One pybullet world (one shard's); attempts restore a saved state rather than rebuilding it."""
 
     def __init__(self, physics: PhysicsSettings, mode: str = "floating"):
         if mode not in ("floating", "arm"):
@@ -231,6 +231,16 @@ class GraspSim:
         why = self._penetration()
         if why:
             return GraspOutcome(False, 0.0, 0, why)
+        # approach: from a standoff back along the palm normal (palm +x faces the object) in to the preshape
+        normal = Rotation.from_quat(quat).apply([1.0, 0.0, 0.0])
+        start = np.asarray(position) - normal * ph.approach_distance
+        for j, angle in zip(self.joint_ids, joints, strict=True):  # hold the preshape on the way in
+            p.setJointMotorControl2(self.hand, j, p.POSITION_CONTROL, angle, force=ph.close_force, **c)
+        if self._set_palm(start, np.asarray(quat)):
+            return GraspOutcome(False, 0.0, 0, "approach start unreachable by the arm")
+        self._step(
+            ph.approach_time, start + np.linspace(0, 1, 32)[:, None] * (np.asarray(position) - start), quat
+        )
         closed = np.where(
             np.isin(np.arange(16), [0, 4, 8, 12]), joints, UPPER
         )  # spread joints keep the preshape
@@ -245,8 +255,7 @@ class GraspSim:
                 **c,
             )
         self._step(ph.close_time)
-        start = np.asarray(position)
-        path = start + np.linspace(0, 1, 64)[:, None] * np.array([0.0, 0.0, ph.lift_height])
+        path = np.asarray(position) + np.linspace(0, 1, 64)[:, None] * np.array([0.0, 0.0, ph.lift_height])
         self._step(ph.lift_time, path, quat)
         self._step(ph.hold_time, path[-1:], quat)
         if ph.shake:

@@ -26,7 +26,8 @@ UPPER = np.array([hi for _, hi in _FINGER * 3 + _THUMB])
 
 
 PALM_CENTRE = np.array([0.0, 0.0, 0.0475])
-"""The palm's centre (the base's inertial origin) in the palm_link frame; the planner places this point."""
+"""The base's inertial origin in the palm_link frame: 4.75 cm along the fingers, at the proximal knuckles.
+The planner's standoffs are measured from this point (where the fingers close), not from the palm plate."""
 
 
 def example_robot_data_share() -> Path:

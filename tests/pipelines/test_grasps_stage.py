@@ -52,6 +52,11 @@ def test_records_hold_the_cloud_grasp_and_outcome(grasp_run: RunDir) -> None:
                 shard["config"][i], grasp_config(pos, rot, shard["joints"][i]), atol=1e-5
             )
             np.testing.assert_allclose(shard["config"][i, 6:], proximal_of(shard["joints"][i]), atol=1e-6)
+            # roll, pitch, yaw are the extrinsic x-y-z angles of the palm_pose rotation
+            rx, ry, rz = (
+                Rotation.from_rotvec(np.eye(3)[k] * shard["config"][i, 3 + k]).as_matrix() for k in range(3)
+            )
+            np.testing.assert_allclose(rz @ ry @ rx, rot, atol=1e-5)
             ok = shard["lift_height"][i] > 0.05 and shard["finger_contacts"][i] >= 2
             assert bool(shard["label"][i]) == ok and (shard["failure"][i] == "") == ok
             assert np.abs(shard["points"][i]).max() <= 0.5 / 1.03 + 1e-6
@@ -92,6 +97,33 @@ def test_grasps_shards_do_not_depend_on_the_worker(tmp_path: Path) -> None:
     for i in range(2):
         a, b = (read_record(RunDir(tmp_path / n).stage_dir("grasps"), i) for n in ("a", "b"))
         assert a.sha256 == b.sha256 and a.samples == 6
+
+
+def test_grasp_cloud_frame_is_what_the_views_stage_computes(grasp_run: RunDir) -> None:
+    """The same observe() at the recorded pose gives the recorded frame, up to the noise of a new draw."""
+    from recongen.catalog import read_catalog_shard
+    from recongen.mesh_scene import MeshScene
+    from recongen.views import ViewSettings, observe
+
+    (mesh,) = read_catalog_shard(grasp_run.shard_path("meshes", 0))
+    with ShardFile(grasp_run.shard_path("grasps", 0)) as shard:
+        cam, obj = shard["camera_pose"][0].astype(np.float64), shard["object_pose"][0].astype(np.float64)
+        r_wc = Rotation.from_quat(cam[3:]).as_matrix()
+        t = r_wc.T @ (obj[:3] - cam[:3])
+        rot = shard["rotation"][0].astype(np.float64)
+        _, frames, to_object = observe(
+            MeshScene(mesh.vertices, mesh.faces),
+            mesh.scale,
+            rot[None],
+            t[None],
+            ViewSettings(views=1, points=256),
+            np.random.default_rng(0),
+        )
+        np.testing.assert_allclose(frames.center[0], shard["center"][0], atol=0.004)  # Kinect noise: mm
+        assert frames.scale[0] == pytest.approx(float(shard["scale"][0]), rel=0.05)
+        np.testing.assert_allclose(
+            to_object[0] @ mesh.file_to_canonical, shard["mesh_to_object"][0], atol=0.05
+        )
 
 
 def test_mcap_log_holds_cloud_palm_and_outcomes(grasp_run: RunDir) -> None:

@@ -62,7 +62,15 @@ def test_without_the_object_every_attempt_fails(scene) -> None:
     plans = top_plans(cloud, eye, 4)
     sim.remove_object()
     try:
-        assert not any(sim.attempt(p.palm_position, p.palm_quat, p.joints).label for p in plans)
+        for plan in plans:
+            out = sim.attempt(plan.palm_position, plan.palm_quat, plan.joints)
+            assert not out.label and out.reason == "no object"
+            # nothing stopped the fingers: every flexion joint closed to within 0.15 rad of its upper limit
+            import pybullet as pb
+
+            angles = [pb.getJointState(sim.hand, j, physicsClientId=sim.cid)[0] for j in sim.joint_ids]
+            flexion = [1, 2, 3, 5, 6, 7, 9, 10, 11]
+            assert np.all(np.abs(np.array(angles)[flexion] - UPPER[flexion]) < 0.15)
     finally:
         box = trimesh.creation.box(BOX)
         sim.load_object(box.vertices, box.volume, 0.3)
