@@ -29,6 +29,7 @@ from pipelines.jobs import (
 from pipelines.rundir import RunDir
 from pipelines.stages import GENERATION_STAGES
 from pipelines.status import problem_shards, run_status
+from pipelines.train_job import train
 
 app = typer.Typer(
     help="Learned-reconstruction and grasp datasets (PointSDF, ICRA 2020) as resumable sharded jobs.",
@@ -123,6 +124,34 @@ def resume_cmd(
 ) -> None:
     """Continue a run from its directory alone (its frozen pipeline.toml)."""
     _job(resume, run, ExecOptions(workers, executor, ray_address, shard_slice, retries))
+
+
+@app.command("train")
+def train_cmd(
+    run: Annotated[Path, typer.Option("--run", help="Run directory with generated shards.")],
+    pipeline: Annotated[str | None, typer.Argument(help="Pipeline file (default: the run's own).")] = None,
+    model: Annotated[
+        str, typer.Option(help="pointsdf, voxelcnn, grasp-{pointsdf,voxelcnn}-{scratch,fixed}, prior or all.")
+    ] = "all",
+) -> None:
+    """Train a model (or all, in dependency order) on the run's shards; running it again resumes."""
+
+    def report(name: str, m: dict) -> None:  # type: ignore[type-arg]
+        console.print(
+            f"{name} epoch {m['epoch']}: train {m['train_loss']:.4f}, val {m['val_loss']:.4f} "
+            f"({m['seconds']:.1f} s)",
+            highlight=False,
+        )
+
+    try:
+        results = train(pipeline, run, model, report)
+    except BadInput as err:
+        _fail(str(err))
+    except KeyboardInterrupt:
+        console.print("[yellow]interrupted: the last checkpoint is kept; run the same command to resume")
+        raise typer.Exit(EXIT_INTERRUPTED) from None
+    for name in results:
+        console.print(f"[green]{name}[/]: {escape(json.dumps(results[name]))}", highlight=False)
 
 
 @app.command("status")

@@ -156,6 +156,12 @@ class TrainConfig:
     """Grasp classifier, voxel encoder trained from scratch."""
     grasp_voxelcnn_fixed: ModelTrainConfig = field(default_factory=partial(ModelTrainConfig, 90, 128, 1e-3))
     """Grasp classifier on the frozen VoxelCNN encoder."""
+    sdf_points_per_view: int = 256
+    """SDF labels drawn at random from each view every epoch (the authors: 64-256)."""
+    loader_workers: int = 0
+    """DataLoader worker processes (each opens its own HDF5 handles)."""
+    device: str = "auto"
+    """'auto' (CUDA when present), 'cpu' or 'cuda[:N]'."""
 
 
 @dataclass
@@ -242,12 +248,12 @@ def _nearest(prefix: str, key: str, valid: list[str]) -> str:
     return f"; valid keys under '{prefix or '(top level)'}': {', '.join(valid)}"
 
 
-def _coerce(value: Any, tp: Any, key: str) -> Any:
+def _coerce(value: Any, tp: Any, key: str, default: Any = None) -> Any:
     origin = get_origin(tp)
     if dataclasses.is_dataclass(tp):
         if not isinstance(value, dict):
             raise ConfigError(f"{key}: expected a table, got {value!r}")
-        return build(tp, value, key + ".")
+        return build(tp, value, key + ".", default)
     if origin is Literal:
         if value not in get_args(tp):
             raise ConfigError(f"{key}: expected one of {type_name(tp)}, got {value!r}")
@@ -272,14 +278,19 @@ def _coerce(value: Any, tp: Any, key: str) -> Any:
     return float(value) if tp is float else value
 
 
-def build(cls: type, raw: dict[str, Any], prefix: str = "") -> Any:
-    """Build dataclass `cls` from a raw TOML table, rejecting unknown keys and wrong types."""
+def build(cls: type, raw: dict[str, Any], prefix: str = "", base: Any = None) -> Any:
+    """Build dataclass `cls` from a raw TOML table over `base` (default: cls()), rejecting unknown keys and
+    wrong types. A partial table keeps the rest of its section's defaults (train.voxelcnn = {epochs = 3}
+    keeps VoxelCNN's own learning rate)."""
     hints = _hints(cls)
     names = [f.name for f in dataclasses.fields(cls)]
     for key in raw:
         if key not in hints:
             raise ConfigError(f"unknown key '{prefix}{key}'{_nearest(prefix, key, names)}")
-    return cls(**{k: _coerce(v, hints[k], prefix + k) for k, v in raw.items()})
+    base = base if base is not None else cls()
+    values = {n: getattr(base, n) for n in names}
+    values.update({k: _coerce(v, hints[k], prefix + k, values[k]) for k, v in raw.items()})
+    return cls(**values)
 
 
 def _check_values(cfg: PipelineConfig) -> None:
@@ -310,6 +321,7 @@ def _check_values(cfg: PipelineConfig) -> None:
     if bad or not cfg.grasps.placements:
         raise ConfigError(f"grasps.placements: each one of 'high', 'low', got {cfg.grasps.placements}")
     positive = {
+        "train.sdf_points_per_view": cfg.train.sdf_points_per_view,
         "grasps.orientations_per_mesh": cfg.grasps.orientations_per_mesh,
         "grasps.max_size": cfg.grasps.max_size,
         "views.distance": cfg.views.distance,
@@ -323,6 +335,8 @@ def _check_values(cfg: PipelineConfig) -> None:
     }
     for name in (f.name for f in dataclasses.fields(TrainConfig)):
         model = getattr(cfg.train, name)
+        if not isinstance(model, ModelTrainConfig):
+            continue
         positive.update({f"train.{name}.epochs": model.epochs, f"train.{name}.batch_size": model.batch_size})
         positive[f"train.{name}.lr"] = model.lr
     for key, value in positive.items():

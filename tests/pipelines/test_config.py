@@ -99,6 +99,13 @@ def test_every_key_has_a_doc() -> None:
     assert all(doc for *_, doc in keys), [k for k, *_, doc in keys if not doc]
 
 
+def test_partial_tables_keep_their_section_defaults() -> None:
+    cfg = load_pipeline("quickstart", ["train.grasp_pointsdf_scratch.epochs=4"])
+    assert cfg.train.grasp_pointsdf_scratch.epochs == 4
+    assert (cfg.train.grasp_pointsdf_scratch.lr, cfg.train.grasp_pointsdf_scratch.batch_size) == (1e-3, 128)
+    assert (cfg.train.pointsdf.lr, cfg.train.pointsdf.batch_size) == (1e-5, 16)
+
+
 def test_bare_string_override() -> None:
     assert parse_override("views.noise=none") == (["views", "noise"], "none")
     with pytest.raises(ConfigError):

@@ -1,0 +1,97 @@
+"""The `train` job: datasets from the run's shards, models in dependency order, checkpoints under models/."""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from pipelines.config import PipelineConfig, load_pipeline
+from pipelines.errors import BadInput
+from pipelines.lock import RunLock
+from pipelines.rundir import RunDir
+from pipelines.status import stage_status
+from recontrain.datasets import GraspsDataset, ViewsDataset, split_of_meshes
+from recontrain.prior import fit_prior
+from recontrain.training import NETWORKS, TrainSettings, train_network
+
+MODELS = (*NETWORKS, "prior")
+ORDER = ("pointsdf", "voxelcnn", "grasp-pointsdf-scratch", "grasp-pointsdf-fixed", "grasp-voxelcnn-scratch",
+         "grasp-voxelcnn-fixed", "prior")  # fmt: skip
+"""`all` trains in this order: a fixed grasp net needs its reconstruction model first."""
+
+
+def _stage_of(model: str) -> str:
+    return "views" if model in ("pointsdf", "voxelcnn") else "grasps"
+
+
+def _require(run: RunDir, stage: str, model: str) -> None:
+    st = stage_status(run, stage)
+    if st is None or st.done == 0 or st.pending or st.failed:
+        raise BadInput(
+            f"training {model} needs the {stage} stage: "
+            f"run `recon-grasp generate PIPELINE --run {run.root} --stage {stage}`"
+        )
+
+
+def _settings(cfg: PipelineConfig, model: str) -> TrainSettings:
+    m = getattr(cfg.train, model.replace("-", "_"))
+    t = cfg.train
+    return TrainSettings(
+        m.epochs, m.batch_size, m.lr, workers=t.loader_workers, device=t.device, seed=cfg.run.seed
+    )
+
+
+def _train_prior(run: RunDir, splits: dict[str, str], cfg: PipelineConfig) -> dict[str, Any]:
+    configs = GraspsDataset(run.stage_dir("grasps"), splits, "train").configs()
+    if len(configs) < 10:
+        raise BadInput(f"the prior needs training grasps; the run has {len(configs)}")
+    gmm = fit_prior(configs, seed=cfg.run.seed)
+    out = run.root / "models" / "prior"
+    out.mkdir(parents=True, exist_ok=True)
+    np.savez(out / "prior.npz", weights=gmm.weights_, means=gmm.means_, covariances=gmm.covariances_)
+    metrics = {"train_log_likelihood": float(gmm.score(configs)), "samples": len(configs)}
+    (out / "metrics.json").write_text(json.dumps(metrics))
+    return metrics
+
+
+def train(
+    pipeline: str | Path | None,
+    run_root: str | Path,
+    model: str,
+    on_epoch: Callable[[str, dict[str, Any]], None] | None = None,
+) -> dict[str, dict[str, Any]]:
+    """Train one model or `all`; running it again resumes each from its last checkpoint."""
+    run = RunDir(run_root)
+    cfg = run.load_config()
+    if pipeline is not None:
+        run.check_same_config(load_pipeline(pipeline))
+    if model != "all" and model not in MODELS:
+        raise BadInput(f"unknown model {model!r}; one of {', '.join(MODELS)} or all")
+    names = list(ORDER) if model == "all" else [model]
+    for name in names:
+        _require(run, _stage_of(name), name)
+    results: dict[str, dict[str, Any]] = {}
+    with RunLock(run.root):
+        splits = split_of_meshes(run.stage_dir("meshes"))
+        for name in names:
+            if name == "prior":
+                results[name] = _train_prior(run, splits, cfg)
+                continue
+            stage = run.stage_dir(_stage_of(name))
+            if _stage_of(name) == "views":
+                n = cfg.train.sdf_points_per_view
+                sets = [ViewsDataset(stage, splits, s, n, cfg.run.seed) for s in ("train", "val")]
+            else:
+                sets = [GraspsDataset(stage, splits, s) for s in ("train", "val")]
+            if not len(sets[0]) or not len(sets[1]):
+                raise BadInput(f"{name}: the {_stage_of(name)} stage has no train or no val samples")
+            models = run.root / "models"
+            callback = (lambda m, _n=name: on_epoch(_n, m)) if on_epoch else None
+            results[name] = train_network(
+                name, sets[0], sets[1], models / name, models, _settings(cfg, name), callback
+            )
+    return results
