@@ -1,0 +1,78 @@
+"""Training throughput on this CPU: PointSDF samples per second (batch 16, 1000 points, 256 SDF points per
+view) with PointConv's density over each neighbourhood against the same encoder with density over all N points
+(the public PyTorch port's way), in one run; and the grasp net and VoxelCNN.
+
+Target (issue 5): the neighbourhood version at least 3x faster.
+
+    python benchmarks/train.py [--steps 3]
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+
+import torch
+import torch.nn.functional as F
+
+from recontrain.grasp_net import GraspNet
+from recontrain.pointconv import PointConvEncoder
+from recontrain.pointsdf import PointSDF
+from recontrain.voxelcnn import VoxelCNN
+
+
+def samples_per_second(step, batch: int, steps: int) -> float:  # type: ignore[no-untyped-def]
+    step()  # warm-up
+    start = time.perf_counter()
+    for _ in range(steps):
+        step()
+    return batch * steps / (time.perf_counter() - start)
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--steps", type=int, default=3)
+    args = ap.parse_args()
+    torch.manual_seed(0)
+    b, n, q = 16, 1000, 256
+    points, queries, sdf = torch.rand(b, n, 3) - 0.5, torch.rand(b, q, 3) - 0.5, torch.rand(b, q) - 0.5
+    rates = {}
+    for label, full in (("neighbourhood density", False), ("density over all N", True)):
+        net = PointSDF(PointConvEncoder(full_density=full))
+        opt = torch.optim.Adam(net.parameters(), lr=1e-5)
+
+        def step(net=net, opt=opt) -> None:  # type: ignore[no-untyped-def]
+            opt.zero_grad()
+            F.mse_loss(net(points, queries), sdf).backward()
+            opt.step()
+
+        rates[label] = samples_per_second(step, b, args.steps)
+        print(f"PointSDF, {label}: {rates[label]:.1f} samples/s")
+    speedup = rates["neighbourhood density"] / rates["density over all N"]
+    print(f"  speed-up {speedup:.2f}x (target >= 3x): {'PASS' if speedup >= 3 else 'FAIL'}")
+    grasp = GraspNet(PointConvEncoder())
+    extent, config, label = torch.rand(b, 3), torch.randn(b, 14), torch.randint(0, 2, (b,)).float()
+    opt = torch.optim.Adam(grasp.parameters(), lr=1e-3)
+
+    def grasp_step() -> None:
+        opt.zero_grad()
+        F.binary_cross_entropy_with_logits(grasp(points, extent, config), label).backward()
+        opt.step()
+
+    print(f"grasp net (PointConv, scratch): {samples_per_second(grasp_step, b, args.steps):.1f} samples/s")
+    vox = VoxelCNN()
+    target = (torch.rand(b, 32, 32, 32) < 0.2).float()
+    vopt = torch.optim.Adam(vox.parameters(), lr=1e-4)
+
+    def vox_step() -> None:
+        vopt.zero_grad()
+        F.binary_cross_entropy_with_logits(vox(points), target).backward()
+        vopt.step()
+
+    print(f"VoxelCNN: {samples_per_second(vox_step, b, args.steps):.1f} samples/s")
+    epoch = 84_960 / rates["neighbourhood density"] / 3600
+    print(f"one epoch at the paper's scale (84,960 views) with PointSDF on this CPU: {epoch:.1f} h")
+
+
+if __name__ == "__main__":
+    main()
