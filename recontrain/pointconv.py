@@ -44,11 +44,10 @@ def gather(points: torch.Tensor, idx: torch.Tensor) -> torch.Tensor:
     return out.reshape(*idx.shape, points.shape[-1])
 
 
-def neighbourhood_density(xyz: torch.Tensor, k: int, bandwidth: float) -> torch.Tensor:
-    """[B, N] Gaussian kernel density of each point over its k nearest neighbours (bandwidth as a variance,
-    as the public TF code has it)."""
-    neighbours = gather(xyz, knn(xyz, xyz, k))
-    d2 = ((neighbours - xyz[:, :, None]) ** 2).sum(-1)
+def group_density(rel: torch.Tensor, bandwidth: float) -> torch.Tensor:
+    """[B, S, K] Gaussian kernel density of each member of a centroid's K-neighbourhood [B, S, K, 3], over
+    that neighbourhood (bandwidth as a variance, as the public TF code has it): S K^2 kernels, not N^2."""
+    d2 = torch.cdist(rel, rel) ** 2
     return (torch.exp(-d2 / (2 * bandwidth)) / math.sqrt(2 * math.pi * bandwidth)).mean(-1)
 
 
@@ -103,16 +102,16 @@ class PointConvLayer(nn.Module):
     def forward(self, xyz: torch.Tensor, features: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """xyz [B, N, 3], features [B, N, C] -> centroids [B, S, 3], features [B, S, C_out]."""
         s = self.spec
-        if self.full_density:
-            density = full_density(xyz, s.bandwidth)
-        else:
-            density = neighbourhood_density(xyz, s.k, s.bandwidth)
         centroids = gather(xyz, farthest_point_sample(xyz, s.npoint))
         idx = knn(centroids, xyz, s.k)
         rel = gather(xyz, idx) - centroids[:, :, None]  # [B, S, K, 3]
         grouped = torch.cat([rel, gather(features, idx)], dim=-1).permute(0, 3, 1, 2)  # [B, C+3, S, K]
         grouped = self.mlp(grouped)
-        inverse = 1.0 / gather(density[..., None], idx)[..., 0]  # [B, S, K]
+        if self.full_density:
+            density = gather(full_density(xyz, s.bandwidth)[..., None], idx)[..., 0]
+        else:
+            density = group_density(rel, s.bandwidth)
+        inverse = 1.0 / density  # [B, S, K]
         inverse = inverse / inverse.amax(-1, keepdim=True)  # normalised by the neighbourhood's max
         scale = self.density_net(inverse[:, None])  # [B, 1, S, K]
         weights = self.weight_net(rel.permute(0, 3, 1, 2))  # [B, W, S, K]

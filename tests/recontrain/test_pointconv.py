@@ -6,8 +6,8 @@ from recontrain.pointconv import (
     PointConvEncoder,
     farthest_point_sample,
     gather,
+    group_density,
     knn,
-    neighbourhood_density,
 )
 
 SMALL = (LayerSpec(64, 0.05, (16, 16, 32), k=8), LayerSpec(16, 0.1, (32, 32, 64), k=8))
@@ -46,20 +46,19 @@ def test_farthest_points_are_spread_and_knn_is_nearest() -> None:
 
 
 def test_density_is_over_the_neighbourhood() -> None:
-    x = cloud(1, 200)
+    g = torch.Generator().manual_seed(3)
+    rel = torch.rand(1, 4, 8, 3, generator=g) * 0.2  # 4 centroids' neighbourhoods of 8 points
     bw = 0.05
-    got = neighbourhood_density(x, 8, bw)[0].numpy()
-    pts = x[0].numpy()
-    for i in (0, 57, 199):
-        d2 = ((pts - pts[i]) ** 2).sum(1)
-        nearest = np.sort(d2)[:8]  # the point itself and its 7 nearest: not all 200
-        want = (np.exp(-nearest / (2 * bw)) / np.sqrt(2 * np.pi * bw)).mean()
-        assert abs(got[i] - want) < 1e-5
-    # moving a far point changes nothing for a point whose neighbourhood does not hold it
-    far = int(np.argmax(((pts - pts[0]) ** 2).sum(1)))
-    moved = x.clone()
-    moved[0, far] += 0.01
-    assert abs(neighbourhood_density(moved, 8, bw)[0, 0] - got[0]) < 1e-7
+    got = group_density(rel, bw).numpy()
+    pts = rel.numpy()
+    for s in range(4):
+        for j in (0, 5):
+            d2 = ((pts[0, s] - pts[0, s, j]) ** 2).sum(-1)  # over the 8 members of this neighbourhood only
+            want = (np.exp(-d2 / (2 * bw)) / np.sqrt(2 * np.pi * bw)).mean()
+            assert abs(got[0, s, j] - want) < 1e-5
+    moved = rel.clone()
+    moved[0, 1] += 0.3  # another neighbourhood moves: this one's densities stay
+    torch.testing.assert_close(group_density(moved, bw)[0, 0], group_density(rel, bw)[0, 0])
 
 
 def test_gather() -> None:
