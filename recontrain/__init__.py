@@ -1,4 +1,2 @@
-"""Learning science for recon-grasp: encoders, PointSDF, VoxelCNN, grasp nets, metrics and synthesis.
-
-Models and training arrive with their issue; this package holds no code paths until then.
-"""
+"""Learning science for recon-grasp: PointConv, PointSDF, VoxelCNN, grasp nets, the grasp prior, datasets over
+shards and training; metrics and grasp synthesis arrive with their issues."""
