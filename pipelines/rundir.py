@@ -81,6 +81,3 @@ class RunDir:
         write_json_atomic(
             self.plan_path(stage), {"stage": stage, "pipeline_hash": config_hash(cfg), "shards": shards}
         )
-
-    def planned_stages(self) -> list[str]:
-        return sorted(p.parent.name for p in self.root.glob("*/plan.json"))

@@ -10,8 +10,6 @@ import numpy as np
 
 from recongen.shards import ShardFile, StageReader
 
-SPLITS = ("train", "val", "test")
-
 
 def split_of(mesh_id: str, train: float, val: float) -> str:
     """A mesh's split from a hash of its id alone, so adding meshes never moves existing ones."""

@@ -31,7 +31,7 @@ class GraspsStage(Stage):
             raise ShardSkipped(
                 f"too large to grasp: {mesh.scale:.2f} m > grasps.max_size", {"mesh_id": mesh.mesh_id}
             )
-        g = cfg.grasps
+        g, sensor = cfg.grasps, view_settings(cfg)
         collection = GraspCollection(
             g.grasps_per_mesh,
             g.orientations_per_mesh,
@@ -39,7 +39,7 @@ class GraspsStage(Stage):
             g.mode,
             g.physics,
             g.planner,
-            view_settings(cfg),
+            sensor,
         )
         with McapLog(run.log_path(self.name, task.index)) as log:
             try:
@@ -60,7 +60,7 @@ class GraspsStage(Stage):
             "config_layout": "palm x y z, roll pitch yaw (extrinsic xyz), joints 0 1 4 5 8 9 12 13",
             **cfg.grasps.physics.attrs(),
             **{f"planner_{k}": v for k, v in cfg.grasps.planner.__dict__.items()},
-            **view_settings(cfg).camera.attrs(),
+            **sensor.camera.attrs(),
             "noise": cfg.views.noise,
         }
         write_shard(run.shard_path(self.name, task.index), self.name, attrs, rows)

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import numpy as np
+import pybullet as pb
 import pytest
 import trimesh
 from scipy.spatial.transform import Rotation
@@ -66,8 +67,6 @@ def test_without_the_object_every_attempt_fails(scene) -> None:
             out = sim.attempt(plan.palm_position, plan.palm_quat, plan.joints)
             assert not out.label and out.reason == "no object"
             # nothing stopped the fingers: every flexion joint closed to within 0.15 rad of its upper limit
-            import pybullet as pb
-
             angles = [pb.getJointState(sim.hand, j, physicsClientId=sim.cid)[0] for j in sim.joint_ids]
             flexion = [1, 2, 3, 5, 6, 7, 9, 10, 11]
             assert np.all(np.abs(np.array(angles)[flexion] - UPPER[flexion]) < 0.15)
@@ -92,8 +91,6 @@ def test_a_mesh_pybullet_cannot_load_is_refused_with_the_reason() -> None:
 
 
 def test_arm_mode_carries_the_hand_on_the_flange(scene) -> None:
-    import pybullet as pb
-
     _, cloud, eye = scene
     sim = GraspSim(PhysicsSettings(), "arm")
     box = trimesh.creation.box(BOX)
