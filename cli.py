@@ -14,7 +14,7 @@ from rich.markup import escape
 from rich.table import Table
 
 from pipelines.config import iter_keys
-from pipelines.console import RichProgress, console, out
+from pipelines.console import RichProgress, TrainProgress, console, out
 from pipelines.errors import BadInput
 from pipelines.inspect_file import describe_file
 from pipelines.jobs import (
@@ -29,7 +29,7 @@ from pipelines.jobs import (
 from pipelines.rundir import RunDir
 from pipelines.stages import GENERATION_STAGES
 from pipelines.status import problem_shards, run_status
-from pipelines.train_job import train
+from pipelines.train_job import is_main, train
 
 app = typer.Typer(
     help="Learned-reconstruction and grasp datasets (PointSDF, ICRA 2020) as resumable sharded jobs.",
@@ -128,28 +128,39 @@ def resume_cmd(
 
 @app.command("train")
 def train_cmd(
-    run: Annotated[Path, typer.Option("--run", help="Run directory with generated shards.")],
+    run: Annotated[
+        Path,
+        typer.Option(
+            "--run",
+            "--run-dir",
+            help="Run directory with generated shards (--run-dir under torchrun, whose "
+            "own parser takes --run for its --run-path).",
+        ),
+    ],
     pipeline: Annotated[str | None, typer.Argument(help="Pipeline file (default: the run's own).")] = None,
     model: Annotated[
         str, typer.Option(help="pointsdf, voxelcnn, grasp-{pointsdf,voxelcnn}-{scratch,fixed}, prior or all.")
     ] = "all",
+    overrides: Annotated[
+        list[str] | None,
+        typer.Option("--set", help="Override a train.* key (TOML value): train.pointsdf.epochs=5."),
+    ] = None,
 ) -> None:
     """Train a model (or all, in dependency order) on the run's shards; running it again resumes."""
 
-    def report(name: str, m: dict) -> None:  # type: ignore[type-arg]
-        console.print(
-            f"{name} epoch {m['epoch']}: train {m['train_loss']:.4f}, val {m['val_loss']:.4f} "
-            f"({m['seconds']:.1f} s)",
-            highlight=False,
-        )
-
+    bar = TrainProgress()
     try:
-        results = train(pipeline, run, model, report)
+        results = train(pipeline, run, model, overrides, bar.epoch, bar.step)
     except BadInput as err:
+        bar.end()
         _fail(str(err))
     except KeyboardInterrupt:
+        bar.end()
         console.print("[yellow]interrupted: the last checkpoint is kept; run the same command to resume")
         raise typer.Exit(EXIT_INTERRUPTED) from None
+    bar.end()
+    if not is_main():
+        return  # rank 0 reports for all
     for name in results:
         console.print(f"[green]{name}[/]: {escape(json.dumps(results[name]))}", highlight=False)
 

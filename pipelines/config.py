@@ -161,7 +161,9 @@ class TrainConfig:
     loader_workers: int = 0
     """DataLoader worker processes (each opens its own HDF5 handles)."""
     device: str = "auto"
-    """'auto' (CUDA when present), 'cpu' or 'cuda[:N]'."""
+    """'auto' (CUDA when present), 'cpu' or 'cuda[:N]'. Under torchrun each rank takes its LOCAL_RANK GPU."""
+    amp: bool = True
+    """bfloat16 mixed precision on CUDA (no effect on CPU)."""
 
 
 @dataclass
@@ -436,3 +438,16 @@ def flatten(d: dict[str, Any], prefix: str = "") -> dict[str, Any]:
 def changed_keys(old: PipelineConfig, new: PipelineConfig) -> list[str]:
     a, b = flatten(to_dict(old)), flatten(to_dict(new))
     return sorted(k for k in a.keys() | b.keys() if a.get(k) != b.get(k))
+
+
+def with_overrides(cfg: PipelineConfig, overrides: list[str], sections: tuple[str, ...]) -> PipelineConfig:
+    """A run's frozen config with `--set` overrides of the given sections only (say, `train`): the data
+    sections stay as the run's shards were made."""
+    for text in overrides:
+        parts, _ = parse_override(text)
+        if parts[0] not in sections:
+            raise ConfigError(
+                f"--set {text!r}: only {', '.join(s + '.*' for s in sections)} keys can change here; "
+                f"the data keys are frozen in the run"
+            )
+    return from_dict(apply_overrides(to_dict(cfg), overrides))

@@ -60,3 +60,45 @@ class RichProgress:
         if self._bar is not None:
             self._bar.stop()
             self._bar = None
+
+
+class TrainProgress:
+    """A progress bar per model and epoch (steps done of the epoch, elapsed, ETA), and one line per epoch."""
+
+    def __init__(self) -> None:
+        self._bar: Progress | None = None
+        self._task: TaskID | None = None
+        self._key: tuple[str, int] | None = None
+
+    def step(self, model: str, done: int, total: int) -> None:
+        if self._bar is None:
+            self._bar = Progress(
+                TextColumn("[bold]{task.description}"),
+                BarColumn(),
+                MofNCompleteColumn(),
+                TextColumn("steps"),
+                TimeElapsedColumn(),
+                TextColumn("ETA"),
+                TimeRemainingColumn(),
+                console=console,
+                transient=True,
+            )
+            self._bar.start()
+        if self._task is None:
+            self._task = self._bar.add_task(model, total=total)
+        self._bar.update(self._task, completed=done, total=total, description=model)
+
+    def epoch(self, model: str, m: dict[str, float]) -> None:
+        text = (
+            f"{model} epoch {m['epoch']}: train {m['train_loss']:.4f}, val {m['val_loss']:.4f} "
+            f"({m['seconds']:.1f} s)"
+        )
+        if self._bar is not None and self._task is not None:
+            self._bar.remove_task(self._task)  # the next epoch starts its bar from zero
+            self._task = None
+        (self._bar.console if self._bar else console).print(escape(text), highlight=False)
+
+    def end(self) -> None:
+        if self._bar is not None:
+            self._bar.stop()
+            self._bar = None

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import json
 from collections.abc import Callable
 from pathlib import Path
@@ -9,14 +10,15 @@ from typing import Any
 
 import numpy as np
 
-from pipelines.config import PipelineConfig, load_pipeline
+from pipelines.config import PipelineConfig, changed_keys, load_pipeline, with_overrides
 from pipelines.errors import BadInput
 from pipelines.lock import RunLock
 from pipelines.rundir import RunDir
 from pipelines.status import stage_status
 from recontrain.datasets import GraspsDataset, ViewsDataset, split_of_meshes
+from recontrain.distributed import is_main
 from recontrain.prior import fit_prior
-from recontrain.training import NETWORKS, TrainSettings, train_network
+from recontrain.training import ENCODER_OF, NETWORKS, TrainSettings, train_network
 
 MODELS = (*NETWORKS, "prior")
 ORDER = ("pointsdf", "voxelcnn", "grasp-pointsdf-scratch", "grasp-pointsdf-fixed", "grasp-voxelcnn-scratch",
@@ -41,7 +43,7 @@ def _settings(cfg: PipelineConfig, model: str) -> TrainSettings:
     m = getattr(cfg.train, model.replace("-", "_"))
     t = cfg.train
     return TrainSettings(
-        m.epochs, m.batch_size, m.lr, workers=t.loader_workers, device=t.device, seed=cfg.run.seed
+        m.epochs, m.batch_size, m.lr, workers=t.loader_workers, device=t.device, seed=cfg.run.seed, amp=t.amp
     )
 
 
@@ -62,24 +64,41 @@ def train(
     pipeline: str | Path | None,
     run_root: str | Path,
     model: str,
+    overrides: list[str] | None = None,
     on_epoch: Callable[[str, dict[str, Any]], None] | None = None,
+    on_step: Callable[[str, int, int], None] | None = None,
 ) -> dict[str, dict[str, Any]]:
-    """Train one model or `all`; running it again resumes each from its last checkpoint."""
+    """Train one model or `all`; running it again resumes each from its last checkpoint. Under torchrun,
+    rank 0 holds the run's lock and writes; every rank trains its part."""
     run = RunDir(run_root)
+    if not run.exists():
+        raise BadInput(
+            f"{run.root} is not a recon-grasp run (no pipeline.toml): run `recon-grasp generate` first"
+        )
     cfg = run.load_config()
-    if pipeline is not None:
-        run.check_same_config(load_pipeline(pipeline))
+    if pipeline is not None:  # the file may change training keys; its data keys must match the run's
+        given = load_pipeline(pipeline)
+        data_changed = [k for k in changed_keys(cfg, given) if not k.startswith("train.")]
+        if data_changed:
+            raise BadInput(f"{pipeline} differs from the run's data config ({', '.join(data_changed)})")
+        cfg = given
+    cfg = with_overrides(cfg, overrides or [], ("train",))
     if model != "all" and model not in MODELS:
         raise BadInput(f"unknown model {model!r}; one of {', '.join(MODELS)} or all")
     names = list(ORDER) if model == "all" else [model]
     for name in names:
         _require(run, _stage_of(name), name)
+        needs = ENCODER_OF.get(name)
+        if needs and needs not in names and not (run.root / "models" / needs / "best.pt").is_file():
+            raise BadInput(f"{name} freezes a trained {needs}: run `recon-grasp train --run {run.root} "
+                           f"--model {needs}` first")  # fmt: skip
     results: dict[str, dict[str, Any]] = {}
-    with RunLock(run.root):
+    with RunLock(run.root) if is_main() else contextlib.nullcontext():
         splits = split_of_meshes(run.stage_dir("meshes"))
         for name in names:
             if name == "prior":
-                results[name] = _train_prior(run, splits, cfg)
+                if is_main():  # a few seconds of scikit-learn: not worth splitting
+                    results[name] = _train_prior(run, splits, cfg)
                 continue
             stage = run.stage_dir(_stage_of(name))
             if _stage_of(name) == "views":
@@ -90,8 +109,9 @@ def train(
             if not len(sets[0]) or not len(sets[1]):
                 raise BadInput(f"{name}: the {_stage_of(name)} stage has no train or no val samples")
             models = run.root / "models"
-            callback = (lambda m, _n=name: on_epoch(_n, m)) if on_epoch else None
+            epoch_cb = (lambda m, _n=name: on_epoch(_n, m)) if on_epoch else None
+            step_cb = (lambda i, n, _n=name: on_step(_n, i, n)) if on_step else None
             results[name] = train_network(
-                name, sets[0], sets[1], models / name, models, _settings(cfg, name), callback
+                name, sets[0], sets[1], models / name, models, _settings(cfg, name), epoch_cb, step_cb
             )
     return results

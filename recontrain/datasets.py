@@ -87,10 +87,15 @@ class GraspsDataset(_ShardRows):
             "label": torch.tensor(float(f["label"][row])),
         }
 
+    def column(self, name: str) -> np.ndarray:
+        """One column (`config`, `extent`, `label`) for every row of the split, read without the clouds:
+        for the prior and the normalisation statistics."""
+        by_file: dict[Path, list[int]] = {}
+        for path, row in self.rows:
+            by_file.setdefault(path, []).append(row)
+        parts = [self._file(path)[name][rows] for path, rows in by_file.items()]  # rows ascend per file
+        return np.concatenate(parts) if parts else np.zeros((0, 14 if name == "config" else 3))
+
     def configs(self) -> np.ndarray:
-        """All configs of the split, for the prior and the normalisation statistics."""
-        return (
-            np.stack([self[i]["config"].numpy() for i in range(len(self))])
-            if len(self)
-            else np.zeros((0, 14))
-        )
+        """All configs of the split [M, 14]."""
+        return self.column("config")

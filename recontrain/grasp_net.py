@@ -27,6 +27,18 @@ class GraspNet(nn.Module):
         self.cloud = nn.Sequential(_fc(e + 3, 128), _fc(128, 64))
         self.config = nn.Sequential(_fc(CONFIG_SIZE, 14), _fc(14, 8))
         self.head = nn.Sequential(_fc(64 + 8, 64), _fc(64, 32), nn.Linear(32, 1))
+        # the training set's statistics, saved in the state dict so that a loaded model normalises alike
+        self.register_buffer("config_mean", torch.zeros(CONFIG_SIZE))
+        self.register_buffer("config_std", torch.ones(CONFIG_SIZE))
+        self.register_buffer("extent_mean", torch.zeros(3))
+        self.register_buffer("extent_std", torch.ones(3))
+
+    def set_normalisation(self, configs: torch.Tensor, extents: torch.Tensor) -> None:
+        """Standardise the inputs with the mean and std of the training configs [M, 14] and extents [M, 3]."""
+        self.config_mean.copy_(configs.mean(0))
+        self.config_std.copy_(configs.std(0).clamp_min(1e-6))  # constant joints (e.g. fixed preshapes)
+        self.extent_mean.copy_(extents.mean(0))
+        self.extent_std.copy_(extents.std(0).clamp_min(1e-6))
 
     def train(self, mode: bool = True) -> GraspNet:
         super().train(mode)
@@ -41,5 +53,7 @@ class GraspNet(nn.Module):
                 emb = self.encoder(points)
         else:
             emb = self.encoder(points)
+        extent = (extent - self.extent_mean) / self.extent_std
+        config = (config - self.config_mean) / self.config_std
         h = torch.cat([self.cloud(torch.cat([emb, extent], -1)), self.config(config)], -1)
         return self.head(h)[:, 0]

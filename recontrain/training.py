@@ -4,6 +4,7 @@ checkpoint, and one metrics.jsonl line per epoch."""
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import time
@@ -15,8 +16,9 @@ from typing import Any
 import torch
 import torch.nn.functional as F
 from torch import nn
-from torch.utils.data import DataLoader, Dataset
+from torch.utils.data import DataLoader, Dataset, DistributedSampler, Subset
 
+from recontrain import distributed
 from recontrain.grasp_net import GraspNet
 from recontrain.pointconv import PointConvEncoder
 from recontrain.pointsdf import PointSDF
@@ -43,12 +45,8 @@ class TrainSettings:
     workers: int = 0
     device: str = "auto"
     seed: int = 0
-
-
-def pick_device(name: str) -> torch.device:
-    if name == "auto":
-        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
-    return torch.device(name)
+    amp: bool = True
+    """bfloat16 autocast on CUDA (ignored on CPU, where it is slower)."""
 
 
 def build_network(name: str, models_dir: Path) -> nn.Module:
@@ -90,6 +88,25 @@ def _save_atomic(obj: Any, path: Path) -> None:
     os.replace(tmp, path)
 
 
+def _keep_metrics_before(path: Path, epoch: int) -> None:
+    """Drop lines of epochs that a resume will train again (written after the checkpoint was last saved)."""
+    if path.is_file():
+        lines = [x for x in path.read_text().splitlines() if x and json.loads(x)["epoch"] < epoch]
+        tmp = path.with_name(path.name + ".partial")
+        tmp.write_text("".join(x + "\n" for x in lines))
+        os.replace(tmp, path)
+
+
+def _normalise_from(net: nn.Module, data: Dataset) -> None:
+    if isinstance(net, GraspNet) and hasattr(data, "column"):
+        configs, extents = data.column("config"), data.column("extent")
+        net.set_normalisation(torch.from_numpy(configs), torch.from_numpy(extents))
+
+
+StepCallback = Callable[[int, int], None]
+"""(steps done in this epoch, steps in the epoch), on rank 0."""
+
+
 def train_network(
     name: str,
     train_set: Dataset,
@@ -98,10 +115,15 @@ def train_network(
     models_dir: Path,
     s: TrainSettings,
     on_epoch: Callable[[dict[str, Any]], None] | None = None,
+    on_step: StepCallback | None = None,
 ) -> dict[str, Any]:
-    """Train (or resume) one network; returns the last epoch's metrics."""
-    model_dir.mkdir(parents=True, exist_ok=True)
-    device = pick_device(s.device)
+    """Train (or resume) one network; returns the last epoch's metrics. Under torchrun each rank trains on
+    its part of every epoch (DDP) and rank 0 alone writes."""
+    device = distributed.pick_device(s.device)
+    parallel = distributed.init(device)
+    main = distributed.is_main()
+    if main:
+        model_dir.mkdir(parents=True, exist_ok=True)
     torch.manual_seed(s.seed)
     net = build_network(name, models_dir).to(device)
     opt = torch.optim.Adam([p for p in net.parameters() if p.requires_grad], lr=s.lr)
@@ -113,53 +135,89 @@ def train_network(
         opt.load_state_dict(ckpt["optimizer"])
         sched.load_state_dict(ckpt["scheduler"])
         start, step, best = ckpt["epoch"] + 1, ckpt["step"], ckpt["best_val"]
-    (model_dir / "settings.json").write_text(json.dumps({"network": name, **asdict(s)}, indent=1))
+    else:
+        _normalise_from(net, train_set)
+    if main:
+        (model_dir / "settings.json").write_text(json.dumps({"network": name, **asdict(s)}, indent=1))
+        _keep_metrics_before(model_dir / "metrics.jsonl", start)
+    model: nn.Module = net
+    if parallel:
+        if device.type == "cuda":
+            net = nn.SyncBatchNorm.convert_sync_batchnorm(net)
+            model = nn.parallel.DistributedDataParallel(net, device_ids=[device.index])
+        else:
+            model = nn.parallel.DistributedDataParallel(net)
+    amp = torch.autocast("cuda", torch.bfloat16, enabled=s.amp and device.type == "cuda")
     metrics: dict[str, Any] = {}
     for epoch in range(start, s.epochs):
         for data in (train_set, val_set):
             if hasattr(data, "epoch"):
                 data.epoch = epoch  # new SDF points every epoch
         t0 = time.perf_counter()
-        net.train()
+        model.train()
         total, count = 0.0, 0
-        loader = DataLoader(train_set, batch_size=s.batch_size, shuffle=True, num_workers=s.workers,
-                            drop_last=len(train_set) > s.batch_size,
-                            generator=torch.Generator().manual_seed(s.seed + epoch))  # fmt: skip
-        for batch in loader:
-            batch = {k: v.to(device) for k, v in batch.items()}
-            opt.zero_grad()
-            loss = loss_of(name, net, batch)
+        loader = _train_loader(train_set, s, epoch)
+        for i, batch in enumerate(loader):
+            batch = {k: v.to(device, non_blocking=True) for k, v in batch.items()}
+            opt.zero_grad(set_to_none=True)
+            with amp:
+                loss = loss_of(name, model, batch)
             loss.backward()
             nn.utils.clip_grad_norm_(net.parameters(), s.grad_clip)
             opt.step()
-            total, count, step = (
-                total + loss.item() * len(batch["points"]),
-                count + len(batch["points"]),
-                step + 1,
-            )
+            n = len(batch["points"])
+            total, count, step = total + loss.item() * n, count + n, step + 1
+            if on_step and main:
+                on_step(i + 1, len(loader))
         sched.step()
-        val = evaluate_loss(name, net, val_set, s.batch_size, device)
+        total, count = distributed.sum_across([total, count], device)
+        val = evaluate_loss(name, net, val_set, s.batch_size, device, amp)
         metrics = {"epoch": epoch, "step": step, "train_loss": total / max(count, 1), "val_loss": val,
                    "lr": opt.param_groups[0]["lr"], "seconds": time.perf_counter() - t0}  # fmt: skip
-        with open(model_dir / "metrics.jsonl", "a") as f:
-            f.write(json.dumps(metrics) + "\n")
         ckpt = {"model": net.state_dict(), "optimizer": opt.state_dict(), "scheduler": sched.state_dict(),
                 "epoch": epoch, "step": step, "best_val": min(best, val)}  # fmt: skip
-        if val < best:
-            best = val
-            _save_atomic(ckpt, model_dir / "best.pt")
-        _save_atomic(ckpt, last)
-        if on_epoch:
+        if main:
+            if val < best:
+                _save_atomic(ckpt, model_dir / "best.pt")
+            _save_atomic(ckpt, last)
+            with open(model_dir / "metrics.jsonl", "a") as f:
+                f.write(json.dumps(metrics) + "\n")
+        best = min(best, val)
+        distributed.barrier()  # the other ranks go on only once the checkpoint is on disk
+        if on_epoch and main:
             on_epoch(metrics)
     return metrics
 
 
+def _train_loader(data: Dataset, s: TrainSettings, epoch: int) -> DataLoader:
+    """Shuffled batches, a new order every epoch; under DDP each rank gets an equal part of the epoch."""
+    n = len(data)  # type: ignore[arg-type]
+    drop_last = n > s.batch_size * distributed.world_size()  # batch norm cannot take a batch of one
+    if distributed.world_size() > 1:
+        sampler = DistributedSampler(data, shuffle=True, seed=s.seed, drop_last=drop_last)
+        sampler.set_epoch(epoch)
+        return DataLoader(data, s.batch_size, sampler=sampler, num_workers=s.workers, drop_last=drop_last)
+    return DataLoader(data, s.batch_size, shuffle=True, num_workers=s.workers, drop_last=drop_last,
+                      generator=torch.Generator().manual_seed(s.seed + epoch))  # fmt: skip
+
+
 @torch.no_grad()
-def evaluate_loss(name: str, net: nn.Module, data: Dataset, batch_size: int, device: torch.device) -> float:
+def evaluate_loss(
+    name: str,
+    net: nn.Module,
+    data: Dataset,
+    batch_size: int,
+    device: torch.device,
+    amp: torch.autocast | None = None,
+) -> float:
+    """Mean loss over `data`; under DDP each rank takes every world-th item and the sums are combined."""
     net.eval()
+    part = Subset(data, range(distributed.rank(), len(data), distributed.world_size()))  # type: ignore[arg-type]
     total, count = 0.0, 0
-    for batch in DataLoader(data, batch_size=batch_size):
+    for batch in DataLoader(part, batch_size=batch_size):
         batch = {k: v.to(device) for k, v in batch.items()}
-        total += loss_of(name, net, batch).item() * len(batch["points"])
+        with amp or contextlib.nullcontext():
+            total += loss_of(name, net, batch).float().item() * len(batch["points"])
         count += len(batch["points"])
+    total, count = distributed.sum_across([total, count], device)
     return total / max(count, 1)

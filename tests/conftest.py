@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import shutil
 import subprocess
 import sys
 from pathlib import Path
@@ -51,6 +52,32 @@ def recon_grasp(*args: str, **kwargs) -> subprocess.CompletedProcess[str]:  # ty
     """Run the CLI as a user would, in a subprocess."""
     cmd = [sys.executable, "-c", "from cli import app; app()", *args]
     return subprocess.run(cmd, capture_output=True, text=True, cwd=REPO, timeout=600, **kwargs)
+
+
+@pytest.fixture(scope="session")
+def tiny_run(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """A generated run over six boxes (3 train, rest val/test): 3 views and 4 grasps per box, small clouds.
+    Shared by the training tests, which must not write into it (they train into their own copies)."""
+    from pipelines.jobs import ExecOptions, generate
+
+    root = tmp_path_factory.mktemp("data")
+    folder = root / "objs"
+    for i in range(6):
+        write_mesh(folder / f"box{i}.obj", trimesh.creation.box((0.04 + 0.01 * i, 0.05, 0.07)))
+    sets = [
+        f'meshes.sources=[{{kind="dir", path="{folder}"}}]',
+        "meshes.split={train=0.5, val=0.25, test=0.25}",
+        "views.views_per_mesh=3", "views.points_per_cloud=128", "views.sdf_points=300",
+        "views.winding_grid=24", "grasps.grasps_per_mesh=4", "views.log_every=3",
+    ]  # fmt: skip
+    assert generate("quickstart", root / "run", sets, None, ExecOptions(workers=2)).exit_code == 0
+    return root / "run"
+
+
+def copy_run(run: Path, dest: Path) -> Path:
+    """A private copy of a generated run (its shards and config, no models), for a test that trains."""
+    shutil.copytree(run, dest, ignore=shutil.ignore_patterns("models", ".lock*"))
+    return dest
 
 
 def builtin_set(limit: int) -> list[str]:

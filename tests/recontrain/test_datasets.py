@@ -7,28 +7,14 @@ from pathlib import Path
 import numpy as np
 import pytest
 import torch
-import trimesh
 from torch.utils.data import DataLoader
 
-from pipelines.jobs import ExecOptions, generate
 from recontrain.datasets import GraspsDataset, ViewsDataset, split_of_meshes
-from tests.conftest import write_mesh
 
 
-@pytest.fixture(scope="module")
-def run(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    root = tmp_path_factory.mktemp("data")
-    folder = root / "objs"
-    for i in range(6):
-        write_mesh(folder / f"box{i}.obj", trimesh.creation.box((0.04 + 0.01 * i, 0.05, 0.07)))
-    sets = [
-        f'meshes.sources=[{{kind="dir", path="{folder}"}}]',
-        "meshes.split={train=0.5, val=0.25, test=0.25}",
-        "views.views_per_mesh=3", "views.points_per_cloud=128", "views.sdf_points=300",
-        "views.winding_grid=24", "grasps.grasps_per_mesh=4", "views.log_every=3",
-    ]  # fmt: skip
-    assert generate("quickstart", root / "run", sets, None, ExecOptions(workers=2)).exit_code == 0
-    return root / "run"
+@pytest.fixture
+def run(tiny_run: Path) -> Path:
+    return tiny_run
 
 
 def test_views_rows_follow_the_object_split(run: Path) -> None:

@@ -1,37 +1,46 @@
-"""Training on real tiny shards: metrics per epoch, checkpoints, resume, and a frozen encoder for `fixed`."""
+"""Training on real tiny shards: metrics per epoch, checkpoints, resume, a frozen encoder for `fixed`, the
+normalisation stored with the model, a killed run resumed, and a 2-rank DDP run on CPU."""
 
 from __future__ import annotations
 
 import json
+import os
+import signal
+import subprocess
+import sys
+import time
 from pathlib import Path
 
 import torch
 
 from recontrain.datasets import GraspsDataset, ViewsDataset, split_of_meshes
-from recontrain.training import TrainSettings, train_network
-from tests.recontrain.test_datasets import run  # noqa: F401 - the tiny run fixture
+from recontrain.training import TrainSettings, build_network, train_network
+from recontrain.voxelcnn import VoxelCNN
+from tests.conftest import REPO, copy_run
 
 
-def test_train_resume_and_fixed_encoder(run: Path, tmp_path: Path) -> None:  # noqa: F811
-    splits = split_of_meshes(run / "meshes")
-    views = [ViewsDataset(run / "views", splits, s, 32) for s in ("train", "val")]
+def _metrics(model_dir: Path) -> list[dict]:  # type: ignore[type-arg]
+    return [json.loads(x) for x in (model_dir / "metrics.jsonl").read_text().splitlines()]
+
+
+def test_train_resume_and_fixed_encoder(tiny_run: Path, tmp_path: Path) -> None:
+    splits = split_of_meshes(tiny_run / "meshes")
+    views = [ViewsDataset(tiny_run / "views", splits, s, 32) for s in ("train", "val")]
     models = tmp_path / "models"
     s = TrainSettings(epochs=2, batch_size=2, lr=1e-4)
     train_network("pointsdf", views[0], views[1], models / "pointsdf", models, s)
-    lines = [json.loads(x) for x in (models / "pointsdf" / "metrics.jsonl").read_text().splitlines()]
+    lines = _metrics(models / "pointsdf")
     assert [m["epoch"] for m in lines] == [0, 1] and all(m["val_loss"] > 0 for m in lines)
     assert (models / "pointsdf" / "best.pt").is_file() and (models / "pointsdf" / "last.pt").is_file()
 
     again = train_network(
         "pointsdf", views[0], views[1], models / "pointsdf", models, TrainSettings(3, 2, 1e-4)
     )
-    lines = [json.loads(x) for x in (models / "pointsdf" / "metrics.jsonl").read_text().splitlines()]
+    lines = _metrics(models / "pointsdf")
     assert [m["epoch"] for m in lines] == [0, 1, 2]  # resumed: only the new epoch was trained
-    assert again["step"] == lines[1]["step"] + (
-        lines[1]["step"] - lines[0]["step"]
-    )  # the step counter goes on
+    assert again["step"] == 2 * lines[1]["step"] - lines[0]["step"]  # the step counter goes on
 
-    grasps = [GraspsDataset(run / "grasps", splits, s) for s in ("train", "val")]
+    grasps = [GraspsDataset(tiny_run / "grasps", splits, s) for s in ("train", "val")]
     train_network(
         "grasp-pointsdf-fixed", grasps[0], grasps[1], models / "fixed", models, TrainSettings(1, 4, 1e-3)
     )
@@ -40,3 +49,66 @@ def test_train_resume_and_fixed_encoder(run: Path, tmp_path: Path) -> None:  # n
     for key, value in fixed.items():
         if key.startswith("encoder."):
             assert torch.equal(value, trained[key]), key  # frozen, batch-norm statistics included
+    # the input statistics of the training set travel with the model
+    configs = torch.from_numpy(grasps[0].configs())
+    assert torch.allclose(fixed["config_mean"], configs.mean(0))
+    assert torch.allclose(fixed["config_std"], configs.std(0).clamp_min(1e-6))
+    net = build_network("grasp-pointsdf-fixed", models)
+    net.load_state_dict(fixed)
+    assert torch.equal(net.config_mean, fixed["config_mean"])
+
+
+def _cli(*args: str) -> list[str]:
+    return [sys.executable, "-c", "from cli import app; app()", *args]
+
+
+def test_killed_training_resumes_from_its_last_checkpoint(tiny_run: Path, tmp_path: Path) -> None:
+    run = copy_run(tiny_run, tmp_path / "run")
+    model_dir = run / "models" / "pointsdf"
+    cmd = _cli("train", "--run", str(run), "--model", "pointsdf", "--set", "train.pointsdf.epochs=5",
+               "--set", "train.pointsdf.batch_size=2")  # fmt: skip
+    proc = subprocess.Popen(cmd, cwd=REPO, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    try:
+        deadline = time.monotonic() + 300
+        while not (model_dir / "last.pt").is_file():
+            assert proc.poll() is None and time.monotonic() < deadline, "training ended before a checkpoint"
+            time.sleep(0.05)
+        time.sleep(0.3)  # into the next epoch
+        os.kill(proc.pid, signal.SIGKILL)
+    finally:
+        proc.wait()
+    before = _metrics(model_dir)
+    assert 1 <= len(before) < 5, "the kill must land before the last epoch"
+    done = subprocess.run(cmd, cwd=REPO, capture_output=True, text=True, timeout=600)
+    assert done.returncode == 0, done.stderr
+    after = _metrics(model_dir)
+    assert [m["epoch"] for m in after] == [0, 1, 2, 3, 4]  # each epoch once: none lost, none trained twice
+    ckpt_epoch = before[-1]["epoch"]
+    assert after[: ckpt_epoch + 1] == before[: ckpt_epoch + 1]  # epochs before the kill were not retrained
+    per_epoch = after[0]["step"]
+    assert [m["step"] for m in after] == [per_epoch * (e + 1) for e in range(5)]  # the counter goes on
+    assert not list(model_dir.glob("*.partial*"))
+
+
+def test_two_rank_ddp_on_cpu_writes_one_checkpoint(tiny_run: Path, tmp_path: Path) -> None:
+    run = copy_run(tiny_run, tmp_path / "run")
+    script = [sys.executable, "-m", "torch.distributed.run", "--standalone", "--nproc-per-node", "2"]
+    exe = str(Path(sys.executable).with_name("recon-grasp"))  # as the README has it: $(which recon-grasp)
+    cli = [exe, "train", "--run-dir", str(run), "--model", "voxelcnn",
+           "--set", "train.voxelcnn.epochs=2", "--set", "train.voxelcnn.batch_size=2"]  # fmt: skip
+    env = {**os.environ, "OMP_NUM_THREADS": "1"}
+    done = subprocess.run([*script, *cli], cwd=REPO, capture_output=True, text=True, timeout=600, env=env)
+    assert done.returncode == 0, done.stderr[-3000:]
+    model_dir = run / "models" / "voxelcnn"
+    assert [m["epoch"] for m in _metrics(model_dir)] == [0, 1]  # rank 0 alone wrote the metrics
+    assert sorted(p.name for p in model_dir.iterdir()) == [
+        "best.pt",
+        "last.pt",
+        "metrics.jsonl",
+        "settings.json",
+    ]
+    ckpt = torch.load(model_dir / "last.pt", weights_only=False)
+    net = VoxelCNN()
+    net.load_state_dict(ckpt["model"])  # a plain single-process model: no DDP `module.` prefixes
+    net.eval()
+    assert net(torch.rand(1, 128, 3) - 0.5).shape == (1, 32, 32, 32)

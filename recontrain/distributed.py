@@ -1,0 +1,57 @@
+"""Multi-process training under torchrun (DDP): the rank from torchrun's environment, the process group, and
+helpers so that rank 0 alone writes while every rank sees the same sums."""
+
+from __future__ import annotations
+
+import os
+
+import torch
+import torch.distributed as dist
+
+
+def world_size() -> int:
+    return int(os.environ.get("WORLD_SIZE", "1"))
+
+
+def rank() -> int:
+    return int(os.environ.get("RANK", "0"))
+
+
+def is_main() -> bool:
+    """Whether this process writes checkpoints, metrics and logs (rank 0, or the only process)."""
+    return rank() == 0
+
+
+def pick_device(name: str) -> torch.device:
+    """'auto' is CUDA when present; under torchrun each rank takes the GPU of its LOCAL_RANK."""
+    if name == "auto":
+        name = "cuda" if torch.cuda.is_available() else "cpu"
+    device = torch.device(name)
+    if device.type == "cuda" and device.index is None and world_size() > 1:
+        device = torch.device("cuda", int(os.environ.get("LOCAL_RANK", "0")))
+    return device
+
+
+def init(device: torch.device) -> bool:
+    """Join torchrun's process group (NCCL on GPUs, gloo on CPUs); False when running as one process."""
+    if world_size() <= 1:
+        return False
+    if not dist.is_initialized():
+        if device.type == "cuda":
+            torch.cuda.set_device(device)
+        dist.init_process_group("nccl" if device.type == "cuda" else "gloo")
+    return True
+
+
+def barrier() -> None:
+    if dist.is_initialized():
+        dist.barrier()
+
+
+def sum_across(values: list[float], device: torch.device) -> list[float]:
+    """Element-wise sums over all ranks (the values themselves when running alone)."""
+    if not dist.is_initialized():
+        return values
+    t = torch.tensor(values, dtype=torch.float64, device=device)
+    dist.all_reduce(t)
+    return t.tolist()
