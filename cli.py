@@ -16,6 +16,7 @@ from rich.table import Table
 from pipelines.config import iter_keys
 from pipelines.console import RichProgress, TrainProgress, console, out
 from pipelines.errors import BadInput
+from pipelines.evaluate_job import evaluate
 from pipelines.inspect_file import describe_file
 from pipelines.jobs import (
     EXIT_BAD_INPUT,
@@ -26,6 +27,7 @@ from pipelines.jobs import (
     generate,
     resume,
 )
+from pipelines.run_job import run_all
 from pipelines.rundir import RunDir
 from pipelines.stages import GENERATION_STAGES
 from pipelines.status import problem_shards, run_status
@@ -163,6 +165,66 @@ def train_cmd(
         return  # rank 0 reports for all
     for name in results:
         console.print(f"[green]{name}[/]: {escape(json.dumps(results[name]))}", highlight=False)
+
+
+@app.command("evaluate")
+def evaluate_cmd(
+    run: Annotated[Path, typer.Option("--run", "--run-dir", help="Run directory with trained models.")],
+    pipeline: Annotated[str | None, typer.Argument(help="Pipeline file (default: the run's own).")] = None,
+    what: Annotated[str, typer.Option(help="recon (Table I), grasp (Fig. 4) or all.")] = "all",
+    set_: Annotated[
+        list[str] | None, typer.Option("--set", help="Override an evaluate.* key: evaluate.resolution=256.")
+    ] = None,
+) -> None:
+    """Evaluate the trained models on the test split and write the report (report/report.md)."""
+    signal.signal(signal.SIGTERM, _on_sigterm)
+    bar = TrainProgress()
+    try:
+        report = evaluate(pipeline, run, what, set_ or [], lambda i, n: bar.step("evaluate", i, n))
+    except BadInput as err:
+        bar.end()
+        _fail(str(err))
+    except KeyboardInterrupt as stop:
+        bar.end()
+        console.print("[yellow]interrupted: run the same command to evaluate again")
+        raise typer.Exit(EXIT_TERMINATED if isinstance(stop, Terminated) else EXIT_INTERRUPTED) from None
+    bar.end()
+    out.print(f"report: {report}", highlight=False, soft_wrap=True)
+
+
+@app.command("run")
+def run_cmd(
+    pipeline: Annotated[
+        str | None, typer.Argument(help="Pipeline TOML file or preset (default: quickstart).")
+    ] = None,
+    run: Annotated[
+        Path | None, typer.Option("--run", help="Run directory (default: runs/<run.name>).")
+    ] = None,
+    workers: Workers = None,
+    executor: Executor = "local",
+    ray_address: RayAddress = None,
+    retries: Retries = 1,
+    set_: Annotated[
+        list[str] | None, typer.Option("--set", help="Override a key, section.key=value, as for generate.")
+    ] = None,
+) -> None:
+    """Generate, train and evaluate end to end, ending with the report; the same command resumes."""
+    signal.signal(signal.SIGTERM, _on_sigterm)
+    opts = ExecOptions(workers, executor, ray_address, None, retries)
+    bar = TrainProgress()
+    try:
+        result = run_all(pipeline, run, set_ or [], opts, RichProgress(), bar.epoch, bar.step)
+    except BadInput as err:
+        bar.end()
+        _fail(str(err))
+    except KeyboardInterrupt as stop:
+        bar.end()
+        console.print("[yellow]interrupted: what is finished is kept; run the same command to resume")
+        raise typer.Exit(EXIT_TERMINATED if isinstance(stop, Terminated) else EXIT_INTERRUPTED) from None
+    bar.end()
+    if result.report is None:
+        _finish(result.generation)
+    out.print(f"report: {result.report}", highlight=False, soft_wrap=True)
 
 
 @app.command("status")

@@ -169,7 +169,11 @@ class TrainConfig:
 @dataclass
 class EvaluateConfig:
     resolution: int = 128
-    """Final MISE grid resolution for mesh extraction (the paper: 512)."""
+    """Final MISE grid resolution for mesh extraction, 32 times a power of two (the paper: 512)."""
+    views_per_object: int = 4
+    """Test views reconstructed per held-out object (the first valid ones)."""
+    gallery_objects: int = 4
+    """Test objects shown in the report's gallery and SDF slices."""
 
 
 @dataclass
@@ -333,8 +337,12 @@ def _check_values(cfg: PipelineConfig) -> None:
         "views.points_per_cloud": cfg.views.points_per_cloud,
         "views.sdf_points": cfg.views.sdf_points,
         "grasps.grasps_per_mesh": cfg.grasps.grasps_per_mesh,
-        "evaluate.resolution": cfg.evaluate.resolution,
+        "evaluate.views_per_object": cfg.evaluate.views_per_object,
+        "evaluate.gallery_objects": cfg.evaluate.gallery_objects,
     }
+    r = cfg.evaluate.resolution
+    if r < 32 or r % 32 or (r // 32) & (r // 32 - 1):
+        raise ConfigError(f"evaluate.resolution: MISE starts at 32^3 and doubles: 32, 64, 128, ..., got {r}")
     for name in (f.name for f in dataclasses.fields(TrainConfig)):
         model = getattr(cfg.train, name)
         if not isinstance(model, ModelTrainConfig):

@@ -30,13 +30,27 @@ def _stage_of(model: str) -> str:
     return "views" if model in ("pointsdf", "voxelcnn") else "grasps"
 
 
-def _require(run: RunDir, stage: str, model: str) -> None:
+def require_stage(run: RunDir, stage: str, purpose: str) -> None:
+    """Refuse, naming the command to run, when a stage is not finished."""
     st = stage_status(run, stage)
     if st is None or st.done == 0 or st.pending or st.failed:
         raise BadInput(
-            f"training {model} needs the {stage} stage: "
+            f"{purpose} needs the {stage} stage: "
             f"run `recon-grasp generate PIPELINE --run {run.root} --stage {stage}`"
         )
+
+
+def check_pipeline(run: RunDir, pipeline: str | Path | None, sections: tuple[str, ...]) -> PipelineConfig:
+    """The run's config, or the given pipeline file's where it differs from the run's in `sections` only
+    (training or evaluation settings may change; the data keys are frozen with the shards)."""
+    cfg = run.load_config()
+    if pipeline is None:
+        return cfg
+    given = load_pipeline(pipeline)
+    data_changed = [k for k in changed_keys(cfg, given) if k.split(".")[0] not in sections]
+    if data_changed:
+        raise BadInput(f"{pipeline} differs from the run's data config ({', '.join(data_changed)})")
+    return given
 
 
 def _settings(cfg: PipelineConfig, model: str) -> TrainSettings:
@@ -75,19 +89,12 @@ def train(
         raise BadInput(
             f"{run.root} is not a recon-grasp run (no pipeline.toml): run `recon-grasp generate` first"
         )
-    cfg = run.load_config()
-    if pipeline is not None:  # the file may change training keys; its data keys must match the run's
-        given = load_pipeline(pipeline)
-        data_changed = [k for k in changed_keys(cfg, given) if not k.startswith("train.")]
-        if data_changed:
-            raise BadInput(f"{pipeline} differs from the run's data config ({', '.join(data_changed)})")
-        cfg = given
-    cfg = with_overrides(cfg, overrides or [], ("train",))
+    cfg = with_overrides(check_pipeline(run, pipeline, ("train", "evaluate")), overrides or [], ("train",))
     if model != "all" and model not in MODELS:
         raise BadInput(f"unknown model {model!r}; one of {', '.join(MODELS)} or all")
     names = list(ORDER) if model == "all" else [model]
     for name in names:
-        _require(run, _stage_of(name), name)
+        require_stage(run, _stage_of(name), f"training {name}")
         needs = ENCODER_OF.get(name)
         if needs and needs not in names and not (run.root / "models" / needs / "best.pt").is_file():
             raise BadInput(f"{name} freezes a trained {needs}: run `recon-grasp train --run {run.root} "

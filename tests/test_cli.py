@@ -6,8 +6,10 @@ import json
 import os
 from pathlib import Path
 
+import trimesh
+
 from pipelines.lock import RunLock
-from tests.conftest import builtin_set, recon_grasp
+from tests.conftest import builtin_set, recon_grasp, write_mesh
 
 
 def _sets(items: list[str]) -> list[str]:
@@ -114,3 +116,59 @@ def test_keys_lists_every_key_with_its_doc() -> None:
     assert (
         proc.returncode == 0 and "views.views_per_mesh" in proc.stdout and "meshes.sources" not in proc.stdout
     )
+
+
+def test_run_end_to_end_writes_a_complete_report(tmp_path: Path) -> None:
+    folder = tmp_path / "objs"
+    for i in range(6):
+        write_mesh(folder / f"box{i}.obj", trimesh.creation.box((0.04 + 0.01 * i, 0.05, 0.07)))
+    sets = [
+        f'meshes.sources=[{{kind="dir", path="{folder}"}}]',
+        "meshes.split={train=0.5, val=0.25, test=0.25}",
+        "views.views_per_mesh=3",
+        "views.points_per_cloud=128",
+        "views.sdf_points=300",
+        "views.winding_grid=24",
+        "grasps.grasps_per_mesh=4",
+        "evaluate.resolution=32",
+        "evaluate.views_per_object=2",
+        "evaluate.gallery_objects=2",
+    ]
+    sets += [f"train.{m}.epochs=1" for m in ("pointsdf", "voxelcnn", "grasp_pointsdf_scratch",
+             "grasp_pointsdf_fixed", "grasp_voxelcnn_scratch", "grasp_voxelcnn_fixed")]  # fmt: skip
+    sets += [f"train.{m}.batch_size=4" for m in ("pointsdf", "voxelcnn")]
+    run = tmp_path / "run"
+    proc = recon_grasp("run", "--run", str(run), "--workers", "2", *_sets(sets))
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    report = run / "report" / "report.md"
+    assert f"report: {report}" in proc.stdout
+    text = report.read_text()
+    assert "cf. Table I" in text and "cf. Fig. 4" in text and "paper: PointSDF, Grasp DB" in text
+    metrics = json.loads((run / "report" / "metrics.json").read_text())
+    recon = metrics["reconstruction"]
+    assert set(recon) == {"pointsdf", "voxelcnn"} and 0 <= recon["pointsdf"]["all"]["iou"]["mean"] <= 1
+    assert set(metrics["grasps"]) == {"grasp-pointsdf-scratch", "grasp-pointsdf-fixed",
+                                      "grasp-voxelcnn-scratch", "grasp-voxelcnn-fixed"}  # fmt: skip
+    rows = (run / "report" / "reconstruction.csv").read_text().splitlines()
+    assert len(rows) - 1 == 2 * metrics["run"]["test_views"] > 0  # one row per test view and model
+    for figure in ("gallery.png", "sdf_slices.png", "f1.png", "calibration.png"):
+        assert (run / "report" / figure).read_bytes()[:4] == b"\x89PNG", figure
+    for model in ("pointsdf", "grasp-voxelcnn-fixed"):
+        assert (run / "models" / model / "best.pt").is_file()
+    again = recon_grasp(
+        "run", "--run", str(run), "--workers", "2", *_sets(sets)
+    )  # all done: resumes to the end
+    assert again.returncode == 0 and f"report: {report}" in again.stdout
+    grasp_only = recon_grasp("evaluate", "--run", str(run), "--what", "grasp")
+    assert grasp_only.returncode == 0
+    assert json.loads((run / "report" / "metrics.json").read_text())["reconstruction"] == recon  # kept
+
+
+def test_train_and_evaluate_refuse_a_run_without_shards(tmp_path: Path) -> None:
+    run = tmp_path / "run"
+    assert recon_grasp("generate", "quickstart", "--run", str(run), "--stage", "meshes",
+                       *_sets(builtin_set(2))).returncode == 0  # fmt: skip
+    assert_one_line_error(recon_grasp("train", "--run", str(run), "--model", "pointsdf"), "views stage")
+    assert_one_line_error(recon_grasp("evaluate", "--run", str(run)), "views stage")
+    assert_one_line_error(recon_grasp("train", "--run", str(run), "--set", "views.sdf_points=8"), "frozen")
+    assert_one_line_error(recon_grasp("evaluate", "--run", str(run), "--what", "both"), "--what")

@@ -1,0 +1,143 @@
+"""The `evaluate` job: reconstruction and grasp evaluations on the run's test split, written as report/."""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+from pipelines.config import PipelineConfig, config_hash, with_overrides
+from pipelines.errors import BadInput
+from pipelines.lock import RunLock
+from pipelines.rundir import RunDir
+from pipelines.train_job import check_pipeline, require_stage
+from recongen.catalog import read_catalog
+from recontrain.datasets import GraspsDataset, split_of_meshes
+from recontrain.distributed import pick_device
+from recontrain.evaluation import (
+    GRASP_MODELS,
+    RECON_MODELS,
+    evaluate_grasps,
+    evaluate_reconstruction,
+    summarise,
+    test_views,
+)
+from recontrain.reconstruct import PointSDFField, load_trained, sdf_slice, true_mesh
+from recontrain.report import (
+    calibration_figure,
+    f1_figure,
+    gallery_figure,
+    slice_figure,
+    write_report,
+    write_rows,
+)
+
+WHAT = ("recon", "grasp", "all")
+
+
+def _require_models(run: RunDir, names: tuple[str, ...]) -> None:
+    missing = [n for n in names if not (run.root / "models" / n / "best.pt").is_file()]
+    if missing:
+        raise BadInput(
+            f"evaluation needs trained {', '.join(missing)}: "
+            f"run `recon-grasp train --run {run.root} --model all`"
+        )
+
+
+def evaluate(
+    pipeline: str | Path | None,
+    run_root: str | Path,
+    what: str = "all",
+    overrides: list[str] | None = None,
+    on_view: Callable[[int, int], None] | None = None,
+) -> Path:
+    """Evaluate the trained models on the test split and write report/; returns report.md's path."""
+    if what not in WHAT:
+        raise BadInput(f"--what {what!r}: one of {', '.join(WHAT)}")
+    run = RunDir(run_root)
+    cfg = with_overrides(check_pipeline(run, pipeline, ("evaluate",)), overrides or [], ("evaluate",))
+    recon, grasp = what in ("recon", "all"), what in ("grasp", "all")
+    if recon:
+        require_stage(run, "views", "the reconstruction evaluation")
+        _require_models(run, RECON_MODELS)
+    if grasp:
+        require_stage(run, "grasps", "the grasp evaluation")
+        _require_models(run, GRASP_MODELS)
+    out = run.root / "report"
+    with RunLock(run.root):
+        previous = _previous(out)
+        device = pick_device(cfg.train.device)
+        catalog = {m.mesh_id: m for m in read_catalog(run.stage_dir("meshes"))}
+        info = {"name": cfg.run.name, "pipeline_hash": config_hash(cfg), "seed": cfg.run.seed,
+                "resolution": cfg.evaluate.resolution, "test_objects": 0, "test_views": 0}  # fmt: skip
+        summary, grasps, figures = previous.get("reconstruction"), previous.get("grasps"), []
+        out.mkdir(parents=True, exist_ok=True)
+        if recon:
+            summary = _reconstruction(run, cfg, catalog, device, out, info, figures, on_view)
+        elif summary:
+            info.update({k: previous["run"][k] for k in ("test_objects", "test_views", "resolution")})
+        if grasp:
+            splits = split_of_meshes(run.stage_dir("meshes"))
+            data = GraspsDataset(run.stage_dir("grasps"), splits, "test")
+            if not len(data):
+                raise BadInput("the grasps stage has no test-split attempts to evaluate")
+            grasps = evaluate_grasps(data, run.root / "models", device)
+        if grasps:
+            f1_figure(grasps, out / "f1.png")
+            calibration_figure(grasps, out / "calibration.png")
+        figures = _existing_figures(out, bool(summary), bool(grasps))
+        return write_report(out, info, summary, grasps, figures)
+
+
+def _previous(out: Path) -> dict[str, Any]:
+    """The last report's numbers, so `--what grasp` keeps the reconstruction part and vice versa."""
+    try:
+        return json.loads((out / "metrics.json").read_text())
+    except (FileNotFoundError, json.JSONDecodeError):
+        return {}
+
+
+def _reconstruction(run, cfg: PipelineConfig, catalog, device, out: Path, info, figures, on_view):  # type: ignore[no-untyped-def]
+    views = test_views(run.stage_dir("views"), catalog, cfg.evaluate.views_per_object)
+    if not views:
+        raise BadInput("the views stage has no valid views of test-split objects to evaluate")
+    models = run.root / "models"
+    res = evaluate_reconstruction(views, models, cfg.evaluate.resolution, device, cfg.run.seed, on_view)
+    write_rows(res.rows, out / "reconstruction.csv")
+    info.update({"test_objects": len({v.mesh.mesh_id for v in views}), "test_views": len(views)})
+    shown = list(dict.fromkeys(e.view.mesh.mesh_id for e in res.examples))[: cfg.evaluate.gallery_objects]
+    examples = [e for e in res.examples if e.view.mesh.mesh_id in shown]
+    truths = {e.view.mesh.mesh_id: true_mesh(e.view.mesh, e.view.mesh_to_object) for e in examples}
+    meshes = out / "meshes"
+    meshes.mkdir(exist_ok=True)
+    for e in examples:  # exported for a viewer: <object>_<model>.ply beside the truth
+        stem = e.view.mesh.mesh_id.replace("/", "_")
+        if e.mesh is not None:
+            e.mesh.export(meshes / f"{stem}_{e.model}.ply")
+        truths[e.view.mesh.mesh_id].export(meshes / f"{stem}_truth.ply")
+    gallery_figure(examples, truths, out / "gallery.png")
+    net = load_trained("pointsdf", models, device)
+    slices = {
+        e.view.mesh.mesh_id: sdf_slice(PointSDFField(net, e.view.points, device), truths[e.view.mesh.mesh_id])
+        for e in examples
+        if e.model == "pointsdf"
+    }
+    slice_figure(slices, out / "sdf_slices.png")
+    return summarise(res.rows)
+
+
+FIGURES = {
+    "gallery.png": "Test objects: input cloud, PointSDF (MISE), VoxelCNN and the true mesh (cf. Fig. 3)",
+    "sdf_slices.png": "PointSDF's SDF on the plane y = 0 of the object frame; black: its zero level, white "
+    "dashed: the true surface",
+    "f1.png": "F1 of the four grasp classifiers (cf. Fig. 4)",
+    "calibration.png": "Calibration of the grasp classifiers on the test attempts",
+}
+
+
+def _existing_figures(out: Path, recon: bool, grasp: bool) -> list[tuple[str, str]]:
+    wanted = (["gallery.png", "sdf_slices.png"] if recon else []) + (
+        ["f1.png", "calibration.png"] if grasp else []
+    )
+    return [(f, FIGURES[f]) for f in wanted if (out / f).is_file()]
