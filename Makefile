@@ -20,8 +20,7 @@ $(BIN)/recon-grasp: pyproject.toml
 setup: $(BIN)/recon-grasp
 
 quickstart: setup
-	$(BIN)/recon-grasp generate pipelines/quickstart.toml --run $(RUN)
-	$(BIN)/recon-grasp status $(RUN)
+	$(BIN)/recon-grasp run pipelines/quickstart.toml --run $(RUN)
 
 test: setup
 	$(BIN)/python -m pytest -q
@@ -32,6 +31,8 @@ lint: setup
 bench: setup
 	$(BIN)/python benchmarks/engine.py
 	$(BIN)/python benchmarks/storage.py
+	$(BIN)/python benchmarks/train.py
+	$(BIN)/python benchmarks/evaluate.py
 
 clean:
 	rm -rf $(VENV) runs

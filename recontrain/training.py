@@ -150,9 +150,8 @@ def train_network(
     amp = torch.autocast("cuda", torch.bfloat16, enabled=s.amp and device.type == "cuda")
     metrics: dict[str, Any] = {}
     for epoch in range(start, s.epochs):
-        for data in (train_set, val_set):
-            if hasattr(data, "epoch"):
-                data.epoch = epoch  # new SDF points every epoch
+        if hasattr(train_set, "epoch"):
+            train_set.epoch = epoch  # new SDF points every epoch; val keeps its draw, so epochs compare
         t0 = time.perf_counter()
         model.train()
         total, count = 0.0, 0
