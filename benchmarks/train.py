@@ -16,7 +16,15 @@ import torch
 import torch.nn.functional as F
 
 from recontrain.grasp_net import GraspNet
-from recontrain.pointconv import PointConvEncoder
+from recontrain.pointconv import (
+    POINTSDF_LAYERS,
+    PointConvEncoder,
+    farthest_point_sample,
+    full_density,
+    gather,
+    group_density,
+    knn,
+)
 from recontrain.pointsdf import PointSDF
 from recontrain.voxelcnn import VoxelCNN
 
@@ -27,6 +35,27 @@ def samples_per_second(step, batch: int, steps: int) -> float:  # type: ignore[n
     for _ in range(steps):
         step()
     return batch * steps / (time.perf_counter() - start)
+
+
+def density_kernels(points: torch.Tensor) -> None:
+    """The density estimate alone, layer by layer (the only code the two variants do not share)."""
+    xyz, total = points, {"neighbourhood": 0.0, "all N": 0.0}
+    for spec in POINTSDF_LAYERS:
+        centroids = gather(xyz, farthest_point_sample(xyz, spec.npoint))
+        idx = knn(centroids, xyz, spec.k)
+        rel = gather(xyz, idx) - centroids[:, :, None]
+        for label in total:
+            start = time.perf_counter()
+            for _ in range(3):
+                if label == "neighbourhood":
+                    group_density(rel, spec.bandwidth)
+                else:
+                    gather(full_density(xyz, spec.bandwidth)[..., None], idx)
+            total[label] += (time.perf_counter() - start) / 3
+        xyz = centroids
+    print(f"density estimate alone, all four layers, batch {len(points)}: neighbourhood "
+          f"{total['neighbourhood'] * 1e3:.0f} ms, all N {total['all N'] * 1e3:.0f} ms per step "
+          f"({total['all N'] / total['neighbourhood']:.2f}x)")  # fmt: skip
 
 
 def main() -> None:
@@ -50,6 +79,16 @@ def main() -> None:
         print(f"PointSDF, {label}: {rates[label]:.1f} samples/s")
     speedup = rates["neighbourhood density"] / rates["density over all N"]
     print(f"  speed-up {speedup:.2f}x (target >= 3x): {'PASS' if speedup >= 3 else 'FAIL'}")
+    density_kernels(points)
+    nb, big_n = 4, 4096  # a denser cloud, where the N^2 kernel starts to dominate the step
+    big = torch.rand(nb, big_n, 3) - 0.5
+    big_rates = {}
+    for label, full in (("neighbourhood", False), ("all N", True)):
+        enc = PointConvEncoder(full_density=full)
+        big_rates[label] = samples_per_second(lambda e=enc, x=big: e(x).sum().backward(), nb, 1)
+    print(f"encoder forward + backward, batch {nb} x {big_n} points: neighbourhood "
+          f"{big_rates['neighbourhood']:.2f} samples/s, all N {big_rates['all N']:.2f} samples/s, "
+          f"speed-up {big_rates['neighbourhood'] / big_rates['all N']:.2f}x")  # fmt: skip
     grasp = GraspNet(PointConvEncoder())
     extent, config, label = torch.rand(b, 3), torch.randn(b, 14), torch.randint(0, 2, (b,)).float()
     opt = torch.optim.Adam(grasp.parameters(), lr=1e-3)

@@ -1,4 +1,5 @@
 import numpy as np
+import pytest
 import torch
 
 from recontrain.pointconv import (
@@ -66,3 +67,13 @@ def test_gather() -> None:
     idx = torch.tensor([[[3, 0]], [[1, 1]]])
     assert gather(x, idx).shape == (2, 1, 2, 3)
     assert gather(x, idx)[1, 0, 0].tolist() == [15.0, 16.0, 17.0]
+
+
+@pytest.mark.skipif(not torch.cuda.is_available(), reason="needs a CUDA device")
+def test_cpu_and_cuda_agree() -> None:
+    torch.manual_seed(0)
+    enc = PointConvEncoder().eval()
+    x = cloud(2, 1000)
+    on_cpu = enc(x)
+    on_gpu = enc.cuda()(x.cuda()).cpu()
+    torch.testing.assert_close(on_cpu, on_gpu, atol=1e-4, rtol=1e-3)

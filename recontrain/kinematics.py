@@ -1,0 +1,127 @@
+"""Forward kinematics in torch, read from URDFs: batched and differentiable, for grasp synthesis (the palm
+pose and every link's points as functions of the joint angles).
+
+A `Chain` holds a URDF's joint tree; `forward(q)` gives each link frame's pose in the base frame for a batch
+of configurations [B, J] (the URDF's movable joints, in `joint_names` order). Revolute, continuous, prismatic
+and fixed joints; link frames are the URDF's (pybullet's `worldLinkFrame`, not its inertial frame).
+"""
+
+from __future__ import annotations
+
+import math
+import xml.etree.ElementTree as ET
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import torch
+
+MOVABLE = ("revolute", "continuous", "prismatic")
+
+
+def rpy_to_matrix(rpy: np.ndarray) -> np.ndarray:
+    """URDF roll-pitch-yaw (fixed axes x, y, z) -> 3x3."""
+    r, p, y = rpy
+    rx = np.array([[1, 0, 0], [0, math.cos(r), -math.sin(r)], [0, math.sin(r), math.cos(r)]])
+    ry = np.array([[math.cos(p), 0, math.sin(p)], [0, 1, 0], [-math.sin(p), 0, math.cos(p)]])
+    rz = np.array([[math.cos(y), -math.sin(y), 0], [math.sin(y), math.cos(y), 0], [0, 0, 1]])
+    return rz @ ry @ rx
+
+
+@dataclass(frozen=True)
+class Joint:
+    name: str
+    kind: str
+    parent: str
+    child: str
+    origin: np.ndarray
+    """4x4 from the parent link frame to the joint frame at q = 0."""
+    axis: np.ndarray
+    lower: float
+    upper: float
+
+
+def _floats(text: str | None, default: str) -> np.ndarray:
+    return np.array([float(v) for v in (text or default).split()])
+
+
+def parse_urdf_joints(path: Path | str) -> tuple[str, list[Joint]]:
+    """The root link and the joints of a URDF, parents before children."""
+    root = ET.parse(path).getroot()
+    joints = []
+    for j in root.findall("joint"):
+        origin = j.find("origin")
+        m = np.eye(4)
+        if origin is not None:
+            m[:3, :3] = rpy_to_matrix(_floats(origin.get("rpy"), "0 0 0"))
+            m[:3, 3] = _floats(origin.get("xyz"), "0 0 0")
+        axis_el = j.find("axis")
+        axis = _floats(axis_el.get("xyz") if axis_el is not None else None, "1 0 0")
+        limit = j.find("limit")
+        lower = float(limit.get("lower", "-inf")) if limit is not None else -math.inf
+        upper = float(limit.get("upper", "inf")) if limit is not None else math.inf
+        if j.get("type") == "continuous":
+            lower, upper = -math.inf, math.inf
+        joints.append(Joint(j.get("name", ""), j.get("type", "fixed"), j.find("parent").get("link"),  # type: ignore[union-attr]
+                            j.find("child").get("link"), m, axis / np.linalg.norm(axis), lower, upper))  # type: ignore[union-attr]  # fmt: skip
+    children = {j.child for j in joints}
+    roots = [link.get("name") for link in root.findall("link") if link.get("name") not in children]
+    if len(roots) != 1:
+        raise ValueError(f"{path}: expected one root link, found {roots}")
+    ordered, frontier = [], [roots[0]]
+    while frontier:  # breadth first from the root, so every parent's pose is known before its children's
+        link = frontier.pop(0)
+        for j in joints:
+            if j.parent == link:
+                ordered.append(j)
+                frontier.append(j.child)
+    return str(roots[0]), ordered
+
+
+def _axis_angle(axis: torch.Tensor, angle: torch.Tensor) -> torch.Tensor:
+    """[B, 3, 3] rotations by `angle` [B] about a unit `axis` [3] (Rodrigues)."""
+    k = torch.zeros(3, 3, dtype=angle.dtype, device=angle.device)
+    k[0, 1], k[0, 2], k[1, 0], k[1, 2], k[2, 0], k[2, 1] = (
+        -axis[2],
+        axis[1],
+        axis[2],
+        -axis[0],
+        -axis[1],
+        axis[0],
+    )
+    s, c = torch.sin(angle)[:, None, None], torch.cos(angle)[:, None, None]
+    return torch.eye(3, dtype=angle.dtype, device=angle.device) + s * k + (1 - c) * (k @ k)
+
+
+class Chain:
+    """The kinematic tree of one URDF."""
+
+    def __init__(self, path: Path | str, dtype: torch.dtype = torch.float64):
+        self.root, self.joints = parse_urdf_joints(path)
+        self.dtype = dtype
+        self.joint_names = [j.name for j in self.joints if j.kind in MOVABLE]
+        self.lower = np.array([j.lower for j in self.joints if j.kind in MOVABLE])
+        self.upper = np.array([j.upper for j in self.joints if j.kind in MOVABLE])
+        self.links = [self.root, *[j.child for j in self.joints]]
+        self._origins = [torch.tensor(j.origin, dtype=dtype) for j in self.joints]
+        self._axes = [torch.tensor(j.axis, dtype=dtype) for j in self.joints]
+
+    def forward(self, q: torch.Tensor, base: torch.Tensor | None = None) -> dict[str, torch.Tensor]:
+        """Link name -> [B, 4, 4] pose, for q [B, J] (joint_names order); `base` [B, 4, 4] or [4, 4] places
+        the root link (identity when None)."""
+        b = q.shape[0]
+        eye = torch.eye(4, dtype=q.dtype, device=q.device).expand(b, 4, 4)
+        poses = {self.root: eye if base is None else base.to(q).expand(b, 4, 4)}
+        column = {name: i for i, name in enumerate(self.joint_names)}
+        for joint, origin, axis in zip(self.joints, self._origins, self._axes, strict=True):
+            t = poses[joint.parent] @ origin.to(q)
+            if joint.kind in MOVABLE:
+                angle = q[:, column[joint.name]]
+                motion = torch.eye(4, dtype=q.dtype, device=q.device).repeat(b, 1, 1)
+                if joint.kind == "prismatic":
+                    motion[:, :3, 3] = angle[:, None] * axis.to(q)
+                else:
+                    motion[:, :3, :3] = _axis_angle(axis.to(q), angle)
+                t = t @ motion
+            poses[joint.child] = t
+        return poses
