@@ -105,18 +105,40 @@ class Chain:
         self.links = [self.root, *[j.child for j in self.joints]]
         self._origins = [torch.tensor(j.origin, dtype=dtype) for j in self.joints]
         self._axes = [torch.tensor(j.axis, dtype=dtype) for j in self.joints]
+        parent_joint = {j.child: j for j in self.joints}
+        self.ancestors: dict[str, list[int]] = {}
+        """Link -> the columns of q (movable joints) between the root and it."""
+        for link in self.links:
+            cols, at = [], link
+            while at in parent_joint:
+                j = parent_joint[at]
+                if j.kind in MOVABLE:
+                    cols.append(self.joint_names.index(j.name))
+                at = j.parent
+            self.ancestors[link] = cols[::-1]
 
     def forward(self, q: torch.Tensor, base: torch.Tensor | None = None) -> dict[str, torch.Tensor]:
         """Link name -> [B, 4, 4] pose, for q [B, J] (joint_names order); `base` [B, 4, 4] or [4, 4] places
         the root link (identity when None)."""
+        return self.forward_with_axes(q, base)[0]
+
+    def forward_with_axes(
+        self, q: torch.Tensor, base: torch.Tensor | None = None
+    ) -> tuple[dict[str, torch.Tensor], torch.Tensor, torch.Tensor]:
+        """The link poses, and each movable joint's world axis [B, J, 3] and a point on it [B, J, 3] (for
+        geometric Jacobians: a revolute joint moves a point p at axis x (p - origin))."""
         b = q.shape[0]
+        axes = torch.zeros(b, len(self.joint_names), 3, dtype=q.dtype, device=q.device)
+        points = torch.zeros_like(axes)
         eye = torch.eye(4, dtype=q.dtype, device=q.device).expand(b, 4, 4)
         poses = {self.root: eye if base is None else base.to(q).expand(b, 4, 4)}
         column = {name: i for i, name in enumerate(self.joint_names)}
         for joint, origin, axis in zip(self.joints, self._origins, self._axes, strict=True):
             t = poses[joint.parent] @ origin.to(q)
             if joint.kind in MOVABLE:
-                angle = q[:, column[joint.name]]
+                col = column[joint.name]
+                axes[:, col], points[:, col] = t[:, :3, :3] @ axis.to(q), t[:, :3, 3]
+                angle = q[:, col]
                 motion = torch.eye(4, dtype=q.dtype, device=q.device).repeat(b, 1, 1)
                 if joint.kind == "prismatic":
                     motion[:, :3, 3] = angle[:, None] * axis.to(q)
@@ -124,4 +146,7 @@ class Chain:
                     motion[:, :3, :3] = _axis_angle(axis.to(q), angle)
                 t = t @ motion
             poses[joint.child] = t
-        return poses
+        return poses, axes, points
+
+    def is_prismatic(self) -> np.ndarray:
+        return np.array([j.kind == "prismatic" for j in self.joints if j.kind in MOVABLE])
