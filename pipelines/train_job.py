@@ -66,9 +66,13 @@ def _train_prior(run: RunDir, splits: dict[str, str], cfg: PipelineConfig) -> di
     if len(configs) < 10:
         raise BadInput(f"the prior needs training grasps; the run has {len(configs)}")
     gmm = fit_prior(configs, seed=cfg.run.seed)
+    top = GraspsDataset(run.stage_dir("grasps"), splits, "train").column("top_grasp").astype(bool)
+    member = gmm.predict(configs)
+    top_share = [top[member == k].mean() if (member == k).any() else 1.0 for k in range(len(gmm.weights_))]
     out = run.root / "models" / "prior"
     out.mkdir(parents=True, exist_ok=True)
-    np.savez(out / "prior.npz", weights=gmm.weights_, means=gmm.means_, covariances=gmm.covariances_)
+    np.savez(out / "prior.npz", weights=gmm.weights_, means=gmm.means_, covariances=gmm.covariances_,
+             side_component=int(np.argmin(top_share)))  # synthesis seeds from the side grasps  # fmt: skip
     metrics = {"train_log_likelihood": float(gmm.score(configs)), "samples": len(configs)}
     (out / "metrics.json").write_text(json.dumps(metrics))
     return metrics

@@ -53,6 +53,10 @@ class GraspNet(nn.Module):
                 emb = self.encoder(points)
         else:
             emb = self.encoder(points)
+        return self.from_embedding(emb, extent, config)
+
+    def from_embedding(self, emb: torch.Tensor, extent: torch.Tensor, config: torch.Tensor) -> torch.Tensor:
+        """Logits from a cloud's embedding [B, E], computed once when many configs are scored on one cloud."""
         extent = (extent - self.extent_mean) / self.extent_std
         config = (config - self.config_mean) / self.config_std
         h = torch.cat([self.cloud(torch.cat([emb, extent], -1)), self.config(config)], -1)

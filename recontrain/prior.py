@@ -4,6 +4,7 @@ as Lu et al.), with a log-density in torch so that grasp synthesis can different
 from __future__ import annotations
 
 import math
+from pathlib import Path
 
 import numpy as np
 import torch
@@ -24,6 +25,29 @@ class TorchPrior(torch.nn.Module):
         self.register_buffer("means", torch.as_tensor(gmm.means_, dtype=torch.float64))
         self.register_buffer("prec_chol", torch.as_tensor(gmm.precisions_cholesky_, dtype=torch.float64))
         self.register_buffer("log_weights", torch.as_tensor(np.log(gmm.weights_), dtype=torch.float64))
+        self.covariances = np.asarray(gmm.covariances_)
+
+    @staticmethod
+    def load(path: Path | str) -> TorchPrior:
+        """The prior saved by the train job (prior.npz: weights, means, covariances)."""
+        z = np.load(path)
+        gmm = GaussianMixture(n_components=len(z["weights"]), covariance_type="full")
+        gmm.weights_, gmm.means_, gmm.covariances_ = z["weights"], z["means"], z["covariances"]
+        # scikit-learn's own parametrisation: the upper Cholesky factor of each precision
+        gmm.precisions_cholesky_ = np.stack(
+            [np.linalg.inv(np.linalg.cholesky(c)).T for c in z["covariances"]]
+        )
+        prior = TorchPrior(gmm)
+        prior.side_component = int(z["side_component"]) if "side_component" in z else 0
+        return prior
+
+    side_component: int = 0
+    """The component most of whose training grasps are side grasps (seeds are drawn from it)."""
+
+    def sample(self, component: int, n: int, rng: np.random.Generator) -> np.ndarray:
+        """[n, D] configs drawn from one component."""
+        mean = self.means[component].numpy()
+        return rng.multivariate_normal(mean, self.covariances[component], size=n)
 
     def forward(self, q: torch.Tensor) -> torch.Tensor:
         """q [B, D] -> log density [B]."""

@@ -9,6 +9,7 @@ import torch
 
 from recongen.grasp_sim import KUKA_BASE
 from recontrain.robot_model import ArmHand
+from recontrain.seeding import arm_ik
 from recontrain.synthesis import GraspProblem, ObjectFrame, PlanSettings, grasp_config
 
 
@@ -81,3 +82,40 @@ def test_config_is_the_palm_pose_in_the_object_frame(robot: ArmHand) -> None:
     palm = robot.palm(q, torch.tensor(_base()))[0]
     assert torch.allclose(config[:3], (palm[:3, 3] - torch.tensor([0.0, 0.0, 0.5])) * 2.0)
     assert config.shape == (14,)
+
+
+def test_arm_ik_reaches_a_reachable_palm_pose(robot: ArmHand) -> None:
+    base = _base()
+    q = SEED.copy()
+    q[:7] += np.array([0.3, -0.2, 0.2, 0.3, -0.2, -0.3, 0.4])
+    target = robot.palm(torch.tensor(q[None]), torch.tensor(base))[0].numpy()
+    got = arm_ik(robot, target, base)
+    reached = robot.palm(torch.tensor(np.concatenate([got, q[7:]])[None]), torch.tensor(base))[0].numpy()
+    assert np.abs(reached[:3, 3] - target[:3, 3]).max() < 1e-3
+    assert np.abs(reached[:3, :3] - target[:3, :3]).max() < 1e-2
+    assert np.all(got >= robot.arm.lower) and np.all(got <= robot.arm.upper)
+
+
+def test_seeds_from_the_prior_put_the_palm_at_the_sampled_config(robot: ArmHand) -> None:
+    from sklearn.mixture import GaussianMixture
+
+    from recontrain.prior import TorchPrior
+    from recontrain.seeding import palm_target, prior_seeds
+    from recontrain.synthesis import PROXIMAL_COLUMNS
+
+    frame = ObjectFrame(np.eye(3), np.zeros(3), np.array([0.0, 0.0, 0.15]), 8.0)
+    rng = np.random.default_rng(0)
+    configs = np.concatenate([rng.normal([0, -0.8, 0], 0.05, (200, 3)), rng.normal([0, 0, 0], 0.05, (200, 3)),
+                              rng.normal(0.5, 0.05, (200, 8))], 1)  # fmt: skip
+    prior = TorchPrior(GaussianMixture(2, random_state=0).fit(configs))
+    samples = prior.sample(prior.side_component, 2, np.random.default_rng(1))
+    seeds = prior_seeds(prior, robot, frame, _base(), 2, np.random.default_rng(1))
+    assert len(seeds) == 2 and all(s.shape == (23,) for s in seeds)
+    lo, hi = robot.lower[PROXIMAL_COLUMNS], robot.upper[PROXIMAL_COLUMNS]
+    for s, sample in zip(seeds, samples, strict=True):
+        assert np.allclose(s[PROXIMAL_COLUMNS], np.clip(sample[6:], lo, hi))  # the sampled preshape
+        palm = robot.palm(torch.tensor(s[None]), torch.tensor(_base()))[0].numpy()
+        assert palm[2, 3] >= 0.0  # above the table
+        target = palm_target(sample, frame)
+        target[2, 3] = max(target[2, 3], 0.05)
+        assert np.linalg.norm(palm[:3, 3] - target[:3, 3]) < 0.02  # reachable here: the IK gets there
