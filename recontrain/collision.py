@@ -29,10 +29,12 @@ def learned_sdf(net: nn.Module, points: np.ndarray, frame: ObjectFrame, device: 
 
     def sdf(world: torch.Tensor) -> torch.Tensor:
         p = frame.to_object(world)
-        flat = p.reshape(1, -1, 3).to(device=device, dtype=torch.float32)
-        inside = net.decode(embedding, flat).reshape(p.shape[:-1]).to(world)
-        outside = _box_distance(p, BOX)
-        return torch.where(outside > 0, outside, inside) / frame.scale
+        value = _box_distance(p, BOX)
+        near = value == 0  # only points in the box go through the network: most of the arm is far away
+        if near.any():
+            q = p[near].reshape(1, -1, 3).to(device=device, dtype=torch.float32)
+            value = value.masked_scatter(near, net.decode(embedding, q)[0].to(world))
+        return value / frame.scale
 
     return sdf
 

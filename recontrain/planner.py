@@ -1,0 +1,72 @@
+"""The two grasp planners of the paper, assembled from a run's trained models for one observed cloud:
+Reconstruction-Grasping (PointSDF-Fixed classifier, the learned PointSDF as the object's collision model) and
+Partial-View-Grasping (PointSDF-Scratch classifier, the partial cloud voxelised at 32^3)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+
+from recontrain.collision import learned_sdf, partial_view_sdf
+from recontrain.prior import TorchPrior
+from recontrain.reconstruct import load_trained
+from recontrain.robot_model import ArmHand
+from recontrain.seeding import prior_seeds
+from recontrain.synthesis import GraspProblem, ObjectFrame, Plan, PlanSettings
+
+METHODS = {"reconstruction": "grasp-pointsdf-fixed", "partial-view": "grasp-pointsdf-scratch"}
+"""Planner -> the grasp classifier it scores with."""
+
+
+@dataclass
+class Observation:
+    points: np.ndarray
+    """[N, 3] cloud in its object frame."""
+    extent: np.ndarray
+    frame: ObjectFrame
+
+
+class Planners:
+    """The trained models of a run, loaded once, and the robot model; `plan` for any observation."""
+
+    def __init__(
+        self, models_dir: Path, robot: ArmHand, base: np.ndarray, device: torch.device | None = None
+    ):
+        self.device = device or torch.device("cpu")
+        self.robot, self.base = robot, base
+        self.pointsdf = load_trained("pointsdf", models_dir, self.device)
+        self.classifiers = {m: load_trained(n, models_dir, self.device) for m, n in METHODS.items()}
+        self.prior = TorchPrior.load(models_dir / "prior" / "prior.npz")
+
+    def problem(self, method: str, obs: Observation, settings: PlanSettings) -> GraspProblem:
+        if method not in METHODS:
+            raise ValueError(f"unknown planner {method!r}; one of {', '.join(METHODS)}")
+        net = self.classifiers[method]
+        cloud = torch.as_tensor(obs.points, dtype=torch.float32, device=self.device)[None]
+        extent = torch.as_tensor(obs.extent, dtype=torch.float32, device=self.device)[None]
+        with torch.no_grad():
+            emb = net.encoder(cloud)  # the cloud is fixed while the configuration moves
+
+        def log_h(config: torch.Tensor) -> torch.Tensor:
+            c = config.to(device=self.device, dtype=torch.float32)
+            logit = net.from_embedding(emb.expand(len(c), -1), extent.expand(len(c), -1), c)
+            return F.logsigmoid(logit).to(config)
+
+        if method == "reconstruction":
+            sdf = learned_sdf(self.pointsdf, obs.points, obs.frame, self.device)
+        else:
+            sdf = partial_view_sdf(obs.points, obs.frame)
+        return GraspProblem(self.robot, self.base, obs.frame, sdf, log_h, self.prior, settings)
+
+    def plan(
+        self, method: str, obs: Observation, rng: np.random.Generator, settings: PlanSettings | None = None
+    ) -> Plan:
+        """Seeds from the prior's side grasps (IK to the arm), then SLSQP from each until one is accepted."""
+        settings = settings or PlanSettings()
+        problem = self.problem(method, obs, settings)
+        seeds = prior_seeds(self.prior, self.robot, obs.frame, self.base, settings.max_seeds, rng)
+        return problem.plan(seeds)
