@@ -60,7 +60,14 @@ class Planners:
             sdf = learned_sdf(self.pointsdf, obs.points, obs.frame, self.device)
         else:
             sdf = partial_view_sdf(obs.points, obs.frame)
-        return GraspProblem(self.robot, self.base, obs.frame, sdf, log_h, self.prior, settings)
+        peak = self.prior.peak()
+
+        def log_g(config: torch.Tensor) -> torch.Tensor:
+            # relative to the density's peak (<= 0): a peaked 14-D mixture has log g >> 0, which would meet
+            # the hinge at beta on its own, whatever the classifier says
+            return self.prior(config) - peak
+
+        return GraspProblem(self.robot, self.base, obs.frame, sdf, log_h, log_g, settings)
 
     def plan(
         self, method: str, obs: Observation, rng: np.random.Generator, settings: PlanSettings | None = None

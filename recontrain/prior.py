@@ -41,6 +41,11 @@ class TorchPrior(torch.nn.Module):
         prior.side_component = int(z["side_component"]) if "side_component" in z else 0
         return prior
 
+    @torch.no_grad()
+    def peak(self) -> float:
+        """log g at the best of the component means: about the density's maximum."""
+        return float(self(self.means).max())
+
     side_component: int = 0
     """The component most of whose training grasps are side grasps (seeds are drawn from it)."""
 

@@ -92,6 +92,7 @@ class Plan:
     accepted: bool
     seconds: float
     seeds_tried: int
+    """Seeds solved before stopping (the plan is the accepted one, or the best)."""
     diagnostics: list[dict[str, object]] = field(default_factory=list)
     """Per seed: SLSQP's status, message, iterations, the start and end cost."""
 
@@ -191,6 +192,11 @@ class GraspProblem:
                 "start_cost": float(start), "end_cost": float(evaluate(x)[0]["cost"])}  # fmt: skip
         return x, info
 
+    def _rank(self, plan: Plan) -> tuple[bool, float, float]:
+        """Collision-free first, then lower cost, then higher success probability."""
+        clear = min(plan.min_object_distance, plan.min_table_distance) >= self.s.margin - 1e-4
+        return clear, -plan.cost, plan.probability
+
     def plan(self, seeds: list[np.ndarray]) -> Plan:
         """Solve from each seed in turn until one is accepted (h above the threshold, cost below the bound and
         no collision); else the best feasible solution found, marked not accepted."""
@@ -205,11 +211,14 @@ class GraspProblem:
             h = float(np.exp(t["log_h"]))
             accepted = clear and h > self.s.accept_probability and t["cost"] < self.s.accept_cost
             plan = Plan(x, t["cost"], h, t["log_g"], t["object"], t["table"], accepted, 0.0, i + 1)
-            if best is None or (clear, -plan.cost) > (best.min_object_distance >= 0, -best.cost):
+            if best is None or accepted or self._rank(plan) > self._rank(best):
                 best = plan
             if accepted:
-                best = plan
                 break
         assert best is not None, "no seeds"
-        best.seconds, best.diagnostics = time.perf_counter() - t0, diagnostics
+        best.seconds, best.diagnostics, best.seeds_tried = (
+            time.perf_counter() - t0,
+            diagnostics,
+            len(diagnostics),
+        )
         return best

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import torch
 import torch.nn.functional as F
@@ -108,3 +110,18 @@ def test_prior_log_density_matches_scikit_learn_and_has_gradients() -> None:
     np.testing.assert_allclose(log_g.detach().numpy(), gmm.score_samples(configs[:20]), rtol=1e-9, atol=1e-9)
     (grad,) = torch.autograd.grad(log_g.sum(), q)
     assert torch.isfinite(grad).all() and grad.abs().sum() > 0
+
+
+def test_prior_saved_by_the_train_job_loads_with_the_same_density(tmp_path: Path) -> None:
+    rng = np.random.default_rng(1)
+    configs = np.vstack([rng.normal(0, 1, (300, 14)), rng.normal(3, 0.5, (200, 14))])
+    gmm = fit_prior(configs)
+    path = tmp_path / "prior.npz"
+    np.savez(path, weights=gmm.weights_, means=gmm.means_, covariances=gmm.covariances_, side_component=1)
+    prior = TorchPrior.load(path)
+    assert prior.side_component == 1
+    q = torch.tensor(configs[:10])
+    np.testing.assert_allclose(prior(q).numpy(), gmm.score_samples(configs[:10]), rtol=1e-9, atol=1e-9)
+    assert prior.peak() >= prior(q).max().item()  # the means are the densest of these points
+    draws = prior.sample(1, 500, np.random.default_rng(0))
+    assert np.allclose(draws.mean(0), gmm.means_[1], atol=0.1)
