@@ -7,12 +7,14 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
+import torch
+
 from pipelines.config import PipelineConfig, config_hash, with_overrides
 from pipelines.errors import BadInput
 from pipelines.lock import RunLock
 from pipelines.rundir import RunDir
 from pipelines.train_job import check_pipeline, require_stage
-from recongen.catalog import read_catalog
+from recongen.catalog import CatalogMesh, read_catalog
 from recontrain.datasets import GraspsDataset, split_of_meshes
 from recontrain.distributed import pick_device
 from recontrain.evaluation import (
@@ -71,10 +73,10 @@ def evaluate(
         catalog = {m.mesh_id: m for m in read_catalog(run.stage_dir("meshes"))}
         info = {"name": cfg.run.name, "pipeline_hash": config_hash(cfg), "seed": cfg.run.seed,
                 "resolution": cfg.evaluate.resolution, "test_objects": 0, "test_views": 0}  # fmt: skip
-        summary, grasps, figures = previous.get("reconstruction"), previous.get("grasps"), []
+        summary, grasps = previous.get("reconstruction"), previous.get("grasps")
         out.mkdir(parents=True, exist_ok=True)
         if recon:
-            summary = _reconstruction(run, cfg, catalog, device, out, info, figures, on_view)
+            summary = _reconstruction(run, cfg, catalog, device, out, info, on_view)
         elif summary:
             info.update({k: previous["run"][k] for k in ("test_objects", "test_views", "resolution")})
         if grasp:
@@ -98,7 +100,16 @@ def _previous(out: Path) -> dict[str, Any]:
         return {}
 
 
-def _reconstruction(run, cfg: PipelineConfig, catalog, device, out: Path, info, figures, on_view):  # type: ignore[no-untyped-def]
+def _reconstruction(
+    run: RunDir,
+    cfg: PipelineConfig,
+    catalog: dict[str, CatalogMesh],
+    device: torch.device,
+    out: Path,
+    info: dict[str, Any],
+    on_view: Callable[[int, int], None] | None,
+) -> dict[str, Any]:
+    """Table I's evaluation: every test view reconstructed by both models, the CSV, gallery and slices."""
     views = test_views(run.stage_dir("views"), catalog, cfg.evaluate.views_per_object)
     if not views:
         raise BadInput("the views stage has no valid views of test-split objects to evaluate")
