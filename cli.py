@@ -27,6 +27,7 @@ from pipelines.jobs import (
     generate,
     resume,
 )
+from pipelines.plan_job import plan
 from pipelines.run_job import run_all
 from pipelines.rundir import RunDir
 from pipelines.stages import GENERATION_STAGES
@@ -225,6 +226,29 @@ def run_cmd(
     if result.report is None:
         _finish(result.generation)
     out.print(f"report: {result.report}", highlight=False, soft_wrap=True)
+
+
+@app.command("plan")
+def plan_cmd(
+    run: Annotated[Path, typer.Option("--run", help="Run directory with trained models and grasps shards.")],
+    trial_object: Annotated[str, typer.Option(help="Mesh id of an object the grasps stage observed.")],
+    method: Annotated[str, typer.Option(help="reconstruction, partial-view or both.")] = "both",
+    seed: Annotated[int, typer.Option(help="Seed of the prior samples the solver starts from.")] = 0,
+) -> None:
+    """Plan a grasp (arm and hand joints) for an observed object; saved as plans/<object>-<method>.json."""
+    try:
+        results = plan(run, trial_object, method, seed)
+    except BadInput as err:
+        _fail(str(err))
+    for r in results:
+        out.print(
+            f"{r['method']}: accepted {r['accepted']}, h {r['probability']:.3f}, cost {r['cost']:.3f}, "
+            f"{r['seeds_tried']} seeds, {r['seconds']:.1f} s, clear of the table by "
+            f"{r['min_table_distance_m'] * 1000:.1f} mm, penetrates the true object: "
+            f"{r['penetrates_true_object']} -> {r['file']}",
+            highlight=False,
+            soft_wrap=True,
+        )
 
 
 @app.command("status")

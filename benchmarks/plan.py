@@ -13,38 +13,14 @@ import argparse
 import time
 from pathlib import Path
 
-import h5py
 import numpy as np
 import torch
-from scipy.spatial.transform import Rotation
 
 from recongen.catalog import read_catalog
 from recongen.grasp_sim import KUKA_BASE
-from recongen.mesh_scene import MeshScene
-from recongen.records import done_shard_paths
-from recontrain.planner import METHODS, Observation, Planners
+from recontrain.observations import grasp_scenes
+from recontrain.planner import METHODS, Planners
 from recontrain.robot_model import ArmHand
-from recontrain.synthesis import ObjectFrame
-
-
-def test_observations(run: Path, limit: int) -> list[tuple[Observation, MeshScene, str]]:
-    """The first observation of each held-out object, with its true mesh placed in the world."""
-    catalog = {m.mesh_id: m for m in read_catalog(run / "meshes")}
-    out, seen = [], set()
-    for path in done_shard_paths(run / "grasps"):
-        with h5py.File(path) as f:
-            for row, mesh_id in enumerate(f["mesh_id"].asstr()[:]):
-                mesh = catalog[mesh_id]
-                if mesh.split != "test" or mesh_id in seen or len(out) >= limit:
-                    continue
-                seen.add(mesh_id)
-                cam, obj = f["camera_pose"][row], f["object_pose"][row]
-                frame = ObjectFrame(Rotation.from_quat(cam[3:]).as_matrix(), cam[:3], f["center"][row],
-                                    float(f["scale"][row]))  # fmt: skip
-                world = (mesh.vertices * mesh.scale) @ Rotation.from_quat(obj[3:]).as_matrix().T + obj[:3]
-                obs = Observation(f["points"][row], f["extent"][row], frame)
-                out.append((obs, MeshScene(world, mesh.faces), mesh_id))
-    return out
 
 
 def main() -> None:
@@ -57,7 +33,9 @@ def main() -> None:
     base = np.eye(4)
     base[:3, 3] = KUKA_BASE
     planners = Planners(args.run / "models", robot, base)
-    observations = test_observations(args.run, args.plans)
+    catalog = {m.mesh_id: m for m in read_catalog(args.run / "meshes")}
+    observations = [(s.observation, s.truth, s.mesh_id) for s in grasp_scenes(args.run / "grasps", catalog)]
+    observations = observations[: args.plans]
     print(f"{len(observations)} held-out objects from {args.run}")
     for method in METHODS:
         times, accepted, penetrating, depth = [], 0, 0, []

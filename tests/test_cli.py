@@ -4,11 +4,13 @@ from __future__ import annotations
 
 import json
 import os
+import re
 from pathlib import Path
 
 import trimesh
 
 from pipelines.lock import RunLock
+from recongen.catalog import read_catalog
 from tests.conftest import builtin_set, recon_grasp, write_mesh
 
 
@@ -159,6 +161,15 @@ def test_run_end_to_end_writes_a_complete_report(tmp_path: Path) -> None:
         "run", "--run", str(run), "--workers", "2", *_sets(sets)
     )  # all done: resumes to the end
     assert again.returncode == 0 and f"report: {report}" in again.stdout
+    test_ids = sorted(m.mesh_id for m in read_catalog(run / "meshes") if m.split == "test")
+    plans = [recon_grasp("plan", "--run", str(run), "--trial-object", test_ids[0]) for _ in range(2)]
+    assert all(p.returncode == 0 for p in plans), plans[0].stderr[-2000:]
+    for method in ("reconstruction", "partial-view"):
+        saved = json.loads((run / "plans" / f"{test_ids[0].replace('/', '_')}-{method}.json").read_text())
+        assert len(saved["arm_joints"]) == 7 and len(saved["hand_joints"]) == 16
+        assert saved["min_table_distance_m"] >= 0.005 - 1e-4 and 1 <= saved["seeds_tried"] <= 5
+    same = [re.sub(r"\d+\.\d s", "", p.stdout) for p in plans]
+    assert same[0] == same[1]  # the same run and seed: the same plans, the time aside
     grasp_only = recon_grasp("evaluate", "--run", str(run), "--what", "grasp")
     assert grasp_only.returncode == 0
     assert json.loads((run / "report" / "metrics.json").read_text())["reconstruction"] == recon  # kept

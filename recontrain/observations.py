@@ -1,0 +1,48 @@
+"""Observations to plan for, from the grasps stage: each record's cloud with its object frame (camera pose,
+box centre, scale) and the true mesh placed where the object stood."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import h5py
+import numpy as np
+from scipy.spatial.transform import Rotation
+
+from recongen.catalog import CatalogMesh
+from recongen.mesh_scene import MeshScene
+from recongen.records import done_shard_paths
+from recontrain.planner import Observation
+from recontrain.synthesis import ObjectFrame
+
+
+@dataclass
+class Scene:
+    mesh_id: str
+    attempt: int
+    observation: Observation
+    truth: MeshScene
+    """The true mesh in the world, for penetration checks."""
+
+
+def grasp_scenes(
+    grasps_dir: Path, catalog: dict[str, CatalogMesh], wanted: set[str] | None = None, split: str = "test"
+) -> list[Scene]:
+    """The first record of each object of `split` (or of the `wanted` mesh ids, whatever their split)."""
+    out, seen = [], set()
+    for path in done_shard_paths(grasps_dir):
+        with h5py.File(path) as f:
+            for row, mesh_id in enumerate(f["mesh_id"].asstr()[:]):
+                mesh = catalog.get(mesh_id)
+                keep = mesh_id in wanted if wanted is not None else (mesh is not None and mesh.split == split)
+                if mesh is None or not keep or mesh_id in seen:
+                    continue
+                seen.add(mesh_id)
+                cam, obj = f["camera_pose"][row], f["object_pose"][row]
+                frame = ObjectFrame(Rotation.from_quat(cam[3:]).as_matrix(), cam[:3].astype(np.float64),
+                                    f["center"][row].astype(np.float64), float(f["scale"][row]))  # fmt: skip
+                world = (mesh.vertices * mesh.scale) @ Rotation.from_quat(obj[3:]).as_matrix().T + obj[:3]
+                obs = Observation(f["points"][row], f["extent"][row], frame)
+                out.append(Scene(mesh_id, int(f["attempt_index"][row]), obs, MeshScene(world, mesh.faces)))
+    return out
