@@ -17,7 +17,7 @@ import numpy as np
 import torch
 
 from recongen.catalog import read_catalog
-from recongen.grasp_sim import KUKA_BASE
+from recongen.robots import KUKA_BASE
 from recontrain.observations import grasp_scenes
 from recontrain.planner import METHODS, Planners
 from recontrain.robot_model import ArmHand

@@ -14,8 +14,7 @@ from pipelines.errors import BadInput
 from pipelines.rundir import RunDir
 from pipelines.train_job import require_stage
 from recongen.catalog import read_catalog
-from recongen.grasp_sim import KUKA_BASE
-from recongen.robots import ALLEGRO_JOINTS
+from recongen.robots import ALLEGRO_JOINTS, KUKA_BASE
 from recontrain.distributed import pick_device
 from recontrain.observations import grasp_scenes
 from recontrain.planner import METHODS, Planners

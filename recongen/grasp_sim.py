@@ -11,12 +11,19 @@ import trimesh
 from scipy.spatial.transform import Rotation
 
 from recongen.grasp_settings import ObjectLoadError, PhysicsSettings
-from recongen.robots import ALLEGRO_JOINTS, FINGER_JOINTS, FINGERS, UPPER, allegro_urdf, kuka_urdf
+from recongen.robots import (
+    ALLEGRO_JOINTS,
+    FINGER_JOINTS,
+    FINGERS,
+    FLANGE_TO_PALM,
+    KUKA_BASE,
+    UPPER,
+    allegro_urdf,
+    kuka_urdf,
+)
 
 TABLE_HALF = (0.5, 0.5, 0.25)  # thick, so a pushed object cannot tunnel through it
 PARK = (0.0, 0.0, 1.5)  # where the hand waits between attempts, clear of everything
-FLANGE_TO_PALM = 0.11  # metres from the iiwa flange to the Allegro palm frame (mount plus wrist)
-KUKA_BASE = (-0.65, 0.0, 0.0)
 KUKA_EE = 6
 
 

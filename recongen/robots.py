@@ -25,6 +25,11 @@ LOWER = np.array([lo for lo, _ in _FINGER * 3 + _THUMB])
 UPPER = np.array([hi for _, hi in _FINGER * 3 + _THUMB])
 
 
+FLANGE_TO_PALM = 0.11
+"""Metres from the iiwa flange to the Allegro palm_link frame, along the flange's z (mount plus wrist)."""
+KUKA_BASE = (-0.65, 0.0, 0.0)
+"""Where the arm stands on the table, beside the object (world frame, metres)."""
+
 PALM_CENTRE = np.array([0.0, 0.0, 0.0475])
 """The base's inertial origin in the palm_link frame: 4.75 cm along the fingers, at the proximal knuckles.
 The planner's standoffs are measured from this point (where the fingers close), not from the palm plate."""

@@ -14,8 +14,7 @@ import numpy as np
 import torch
 import trimesh
 
-from recongen.grasp_sim import FLANGE_TO_PALM
-from recongen.robots import ALLEGRO_JOINTS, allegro_urdf, kuka_urdf
+from recongen.robots import ALLEGRO_JOINTS, FLANGE_TO_PALM, allegro_urdf, kuka_urdf
 from recontrain.kinematics import Chain, rpy_to_matrix
 
 ARM_FLANGE = "lbr_iiwa_link_7"

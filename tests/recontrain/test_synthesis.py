@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 import torch
 
-from recongen.grasp_sim import KUKA_BASE
+from recongen.robots import KUKA_BASE
 from recontrain.robot_model import ArmHand
 from recontrain.seeding import arm_ik
 from recontrain.synthesis import GraspProblem, ObjectFrame, PlanSettings, grasp_config
