@@ -215,7 +215,8 @@ class GraspProblem:
                 best = plan
             if accepted:
                 break
-        assert best is not None, "no seeds"
+        if best is None:
+            raise ValueError("grasp synthesis needs at least one seed")
         best.seconds, best.diagnostics, best.seeds_tried = (
             time.perf_counter() - t0,
             diagnostics,
