@@ -16,7 +16,6 @@ from rich.table import Table
 from pipelines.config import iter_keys
 from pipelines.console import RichProgress, TrainProgress, console, out
 from pipelines.errors import BadInput
-from pipelines.evaluate_job import evaluate
 from pipelines.inspect_file import describe_file
 from pipelines.jobs import (
     EXIT_BAD_INPUT,
@@ -27,12 +26,9 @@ from pipelines.jobs import (
     generate,
     resume,
 )
-from pipelines.plan_job import plan
-from pipelines.run_job import run_all
 from pipelines.rundir import RunDir
 from pipelines.stages import GENERATION_STAGES
 from pipelines.status import problem_shards, run_status
-from pipelines.train_job import is_main, train
 
 app = typer.Typer(
     help="Learned-reconstruction and grasp datasets (PointSDF, ICRA 2020) as resumable sharded jobs.",
@@ -88,6 +84,22 @@ def _job(fn, *args, **kwargs) -> NoReturn:  # type: ignore[no-untyped-def]
         console.print("[yellow]interrupted: finished shards are kept; run the same command to resume")
         raise typer.Exit(EXIT_TERMINATED if isinstance(stop, Terminated) else EXIT_INTERRUPTED) from None
     _finish(result)
+
+
+def _guarded(call, interrupted: str, bar: TrainProgress | None = None):  # type: ignore[no-untyped-def]
+    """Run a training, evaluation or planning job: bad input is one line and exit 2; Ctrl-C or SIGTERM says
+    what is kept (exit 130 or 143); the progress bar is closed however it ends."""
+    signal.signal(signal.SIGTERM, _on_sigterm)
+    try:
+        return call()
+    except BadInput as err:
+        _fail(str(err))
+    except KeyboardInterrupt as stop:
+        console.print(f"[yellow]interrupted: {interrupted}")
+        raise typer.Exit(EXIT_TERMINATED if isinstance(stop, Terminated) else EXIT_INTERRUPTED) from None
+    finally:
+        if bar:
+            bar.end()
 
 
 @app.command("generate")
@@ -150,18 +162,14 @@ def train_cmd(
     ] = None,
 ) -> None:
     """Train a model (or all, in dependency order) on the run's shards; running it again resumes."""
+    from pipelines.train_job import is_main, train  # torch and friends only for the commands that use them
 
     bar = TrainProgress()
-    try:
-        results = train(pipeline, run, model, overrides, bar.epoch, bar.step)
-    except BadInput as err:
-        bar.end()
-        _fail(str(err))
-    except KeyboardInterrupt:
-        bar.end()
-        console.print("[yellow]interrupted: the last checkpoint is kept; run the same command to resume")
-        raise typer.Exit(EXIT_INTERRUPTED) from None
-    bar.end()
+    results = _guarded(
+        lambda: train(pipeline, run, model, overrides, bar.epoch, bar.step),
+        "the last checkpoint is kept; run the same command to resume",
+        bar,
+    )
     if not is_main():
         return  # rank 0 reports for all
     for name in results:
@@ -178,18 +186,14 @@ def evaluate_cmd(
     ] = None,
 ) -> None:
     """Evaluate the trained models on the test split and write the report (report/report.md)."""
-    signal.signal(signal.SIGTERM, _on_sigterm)
+    from pipelines.evaluate_job import evaluate
+
     bar = TrainProgress()
-    try:
-        report = evaluate(pipeline, run, what, set_ or [], lambda i, n: bar.step("evaluate", i, n))
-    except BadInput as err:
-        bar.end()
-        _fail(str(err))
-    except KeyboardInterrupt as stop:
-        bar.end()
-        console.print("[yellow]interrupted: run the same command to evaluate again")
-        raise typer.Exit(EXIT_TERMINATED if isinstance(stop, Terminated) else EXIT_INTERRUPTED) from None
-    bar.end()
+    report = _guarded(
+        lambda: evaluate(pipeline, run, what, set_ or [], lambda i, n: bar.step("evaluate", i, n)),
+        "run the same command to evaluate again",
+        bar,
+    )
     out.print(f"report: {report}", highlight=False, soft_wrap=True)
 
 
@@ -210,19 +214,15 @@ def run_cmd(
     ] = None,
 ) -> None:
     """Generate, train and evaluate end to end, ending with the report; the same command resumes."""
-    signal.signal(signal.SIGTERM, _on_sigterm)
+    from pipelines.run_job import run_all
+
     opts = ExecOptions(workers, executor, ray_address, None, retries)
     bar = TrainProgress()
-    try:
-        result = run_all(pipeline, run, set_ or [], opts, RichProgress(), bar.epoch, bar.step)
-    except BadInput as err:
-        bar.end()
-        _fail(str(err))
-    except KeyboardInterrupt as stop:
-        bar.end()
-        console.print("[yellow]interrupted: what is finished is kept; run the same command to resume")
-        raise typer.Exit(EXIT_TERMINATED if isinstance(stop, Terminated) else EXIT_INTERRUPTED) from None
-    bar.end()
+    result = _guarded(
+        lambda: run_all(pipeline, run, set_ or [], opts, RichProgress(), bar.epoch, bar.step),
+        "what is finished is kept; run the same command to resume",
+        bar,
+    )
     if result.report is None:
         _finish(result.generation)
     out.print(f"report: {result.report}", highlight=False, soft_wrap=True)
@@ -236,10 +236,9 @@ def plan_cmd(
     seed: Annotated[int, typer.Option(help="Seed of the prior samples the solver starts from.")] = 0,
 ) -> None:
     """Plan a grasp (arm and hand joints) for an observed object; saved as plans/<object>-<method>.json."""
-    try:
-        results = plan(run, trial_object, method, seed)
-    except BadInput as err:
-        _fail(str(err))
+    from pipelines.plan_job import plan
+
+    results = _guarded(lambda: plan(run, trial_object, method, seed), "nothing was saved for this plan")
     for r in results:
         out.print(
             f"{r['method']}: accepted {r['accepted']}, h {r['probability']:.3f}, cost {r['cost']:.3f}, "

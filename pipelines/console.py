@@ -68,7 +68,6 @@ class TrainProgress:
     def __init__(self) -> None:
         self._bar: Progress | None = None
         self._task: TaskID | None = None
-        self._key: tuple[str, int] | None = None
 
     def step(self, model: str, done: int, total: int) -> None:
         if self._bar is None:

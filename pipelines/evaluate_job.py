@@ -13,9 +13,9 @@ from pipelines.config import PipelineConfig, config_hash, with_overrides
 from pipelines.errors import BadInput
 from pipelines.lock import RunLock
 from pipelines.rundir import RunDir
-from pipelines.train_job import check_pipeline, require_stage
+from pipelines.train_job import check_pipeline, require_models, require_stage
 from recongen.catalog import CatalogMesh, read_catalog
-from recontrain.datasets import GraspsDataset, split_of_meshes
+from recontrain.datasets import GraspsDataset
 from recontrain.distributed import pick_device
 from recontrain.evaluation import (
     GRASP_MODELS,
@@ -25,7 +25,7 @@ from recontrain.evaluation import (
     summarise,
     test_views,
 )
-from recontrain.reconstruct import PointSDFField, load_trained, sdf_slice, true_mesh
+from recontrain.reconstruct import PointSDFField, load_trained, sdf_slice
 from recontrain.report import (
     calibration_figure,
     f1_figure,
@@ -36,15 +36,6 @@ from recontrain.report import (
 )
 
 WHAT = ("recon", "grasp", "all")
-
-
-def _require_models(run: RunDir, names: tuple[str, ...]) -> None:
-    missing = [n for n in names if not (run.root / "models" / n / "best.pt").is_file()]
-    if missing:
-        raise BadInput(
-            f"evaluation needs trained {', '.join(missing)}: "
-            f"run `recon-grasp train --run {run.root} --model all`"
-        )
 
 
 def evaluate(
@@ -62,10 +53,10 @@ def evaluate(
     recon, grasp = what in ("recon", "all"), what in ("grasp", "all")
     if recon:
         require_stage(run, "views", "the reconstruction evaluation")
-        _require_models(run, RECON_MODELS)
+        require_models(run, RECON_MODELS, "the reconstruction evaluation")
     if grasp:
         require_stage(run, "grasps", "the grasp evaluation")
-        _require_models(run, GRASP_MODELS)
+        require_models(run, GRASP_MODELS, "the grasp evaluation")
     out = run.root / "report"
     with RunLock(run.root):
         previous = _previous(out)
@@ -80,7 +71,7 @@ def evaluate(
         elif summary:
             info.update({k: previous["run"][k] for k in ("test_objects", "test_views", "resolution")})
         if grasp:
-            splits = split_of_meshes(run.stage_dir("meshes"))
+            splits = {mesh_id: m.split for mesh_id, m in catalog.items()}  # the catalog is read already
             data = GraspsDataset(run.stage_dir("grasps"), splits, "test")
             if not len(data):
                 raise BadInput("the grasps stage has no test-split attempts to evaluate")
@@ -113,13 +104,13 @@ def _reconstruction(
     views = test_views(run.stage_dir("views"), catalog, cfg.evaluate.views_per_object)
     if not views:
         raise BadInput("the views stage has no valid views of test-split objects to evaluate")
-    models = run.root / "models"
-    res = evaluate_reconstruction(views, models, cfg.evaluate.resolution, device, cfg.run.seed, on_view)
+    nets = {name: load_trained(name, run.root / "models", device) for name in RECON_MODELS}
+    res = evaluate_reconstruction(views, nets, cfg.evaluate.resolution, device, cfg.run.seed, on_view)
     write_rows(res.rows, out / "reconstruction.csv")
     info.update({"test_objects": len({v.mesh.mesh_id for v in views}), "test_views": len(views)})
     shown = list(dict.fromkeys(e.view.mesh.mesh_id for e in res.examples))[: cfg.evaluate.gallery_objects]
     examples = [e for e in res.examples if e.view.mesh.mesh_id in shown]
-    truths = {e.view.mesh.mesh_id: true_mesh(e.view.mesh, e.view.mesh_to_object) for e in examples}
+    truths = {e.view.mesh.mesh_id: e.truth for e in examples}
     meshes = out / "meshes"
     meshes.mkdir(exist_ok=True)
     for e in examples:  # exported for a viewer: <object>_<model>.ply beside the truth
@@ -128,9 +119,8 @@ def _reconstruction(
             e.mesh.export(meshes / f"{stem}_{e.model}.ply")
         truths[e.view.mesh.mesh_id].export(meshes / f"{stem}_truth.ply")
     gallery_figure(examples, truths, out / "gallery.png")
-    net = load_trained("pointsdf", models, device)
     slices = {
-        e.view.mesh.mesh_id: sdf_slice(PointSDFField(net, e.view.points, device), truths[e.view.mesh.mesh_id])
+        e.view.mesh.mesh_id: sdf_slice(PointSDFField(nets["pointsdf"], e.view.points, device), e.truth)
         for e in examples
         if e.model == "pointsdf"
     }

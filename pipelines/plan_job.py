@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import json
-import os
 from pathlib import Path
 from typing import Any
 
@@ -12,15 +10,16 @@ import torch
 
 from pipelines.errors import BadInput
 from pipelines.rundir import RunDir
-from pipelines.train_job import require_stage
+from pipelines.train_job import require_models, require_stage
 from recongen.catalog import read_catalog
+from recongen.records import write_json_atomic
 from recongen.robots import ALLEGRO_JOINTS, KUKA_BASE
 from recontrain.distributed import pick_device
 from recontrain.observations import grasp_scenes
 from recontrain.planner import METHODS, Planners
 from recontrain.robot_model import ArmHand
 
-NEEDED = ("pointsdf", "grasp-pointsdf-fixed", "grasp-pointsdf-scratch")
+NEEDED = ("pointsdf", "grasp-pointsdf-fixed", "grasp-pointsdf-scratch", "prior")
 
 
 def plan(run_root: str | Path, mesh_id: str, method: str = "both", seed: int = 0) -> list[dict[str, Any]]:
@@ -33,10 +32,7 @@ def plan(run_root: str | Path, mesh_id: str, method: str = "both", seed: int = 0
         raise BadInput(f"--method {method!r}: one of {', '.join(METHODS)} or both")
     require_stage(run, "grasps", "planning")
     models = run.root / "models"
-    missing = [n for n in NEEDED if not (models / n / "best.pt").is_file()]
-    if missing or not (models / "prior" / "prior.npz").is_file():
-        what = ", ".join(missing or ["prior"])
-        raise BadInput(f"planning needs trained {what}: run `recon-grasp train --run {run.root} --model all`")
+    require_models(run, NEEDED, "planning")
     catalog = {m.mesh_id: m for m in read_catalog(run.stage_dir("meshes"))}
     scenes = grasp_scenes(run.stage_dir("grasps"), catalog, {mesh_id})
     if not scenes:
@@ -63,8 +59,6 @@ def plan(run_root: str | Path, mesh_id: str, method: str = "both", seed: int = 0
             "solver": p.diagnostics,
         }  # fmt: skip
         path = out_dir / f"{mesh_id.replace('/', '_')}-{m}.json"
-        tmp = path.with_name(path.name + ".partial")
-        tmp.write_text(json.dumps(record, indent=1))
-        os.replace(tmp, path)
+        write_json_atomic(path, record)
         results.append({**record, "file": str(path)})
     return results

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import contextlib
-import json
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
@@ -15,6 +14,7 @@ from pipelines.errors import BadInput
 from pipelines.lock import RunLock
 from pipelines.rundir import RunDir
 from pipelines.status import stage_status
+from recongen.records import write_json_atomic
 from recontrain.datasets import GraspsDataset, ViewsDataset, split_of_meshes
 from recontrain.distributed import is_main
 from recontrain.prior import fit_prior
@@ -40,6 +40,17 @@ def require_stage(run: RunDir, stage: str, purpose: str) -> None:
         )
 
 
+def require_models(run: RunDir, names: tuple[str, ...], purpose: str) -> None:
+    """Refuse, naming the command to run, when a trained model (or the prior) is missing."""
+    files = {n: run.root / "models" / n / ("prior.npz" if n == "prior" else "best.pt") for n in names}
+    missing = [n for n, f in files.items() if not f.is_file()]
+    if missing:
+        raise BadInput(
+            f"{purpose} needs trained {', '.join(missing)}: "
+            f"run `recon-grasp train --run {run.root} --model all`"
+        )
+
+
 def check_pipeline(run: RunDir, pipeline: str | Path | None, sections: tuple[str, ...]) -> PipelineConfig:
     """The run's config, or the given pipeline file's where it differs from the run's in `sections` only
     (training or evaluation settings may change; the data keys are frozen with the shards)."""
@@ -62,11 +73,12 @@ def _settings(cfg: PipelineConfig, model: str) -> TrainSettings:
 
 
 def _train_prior(run: RunDir, splits: dict[str, str], cfg: PipelineConfig) -> dict[str, Any]:
-    configs = GraspsDataset(run.stage_dir("grasps"), splits, "train").configs()
+    grasps = GraspsDataset(run.stage_dir("grasps"), splits, "train")
+    configs = grasps.configs()
     if len(configs) < 10:
         raise BadInput(f"the prior needs training grasps; the run has {len(configs)}")
     gmm = fit_prior(configs, seed=cfg.run.seed)
-    top = GraspsDataset(run.stage_dir("grasps"), splits, "train").column("top_grasp").astype(bool)
+    top = grasps.column("top_grasp").astype(bool)
     member = gmm.predict(configs)
     top_share = [top[member == k].mean() if (member == k).any() else 1.0 for k in range(len(gmm.weights_))]
     out = run.root / "models" / "prior"
@@ -74,7 +86,7 @@ def _train_prior(run: RunDir, splits: dict[str, str], cfg: PipelineConfig) -> di
     np.savez(out / "prior.npz", weights=gmm.weights_, means=gmm.means_, covariances=gmm.covariances_,
              side_component=int(np.argmin(top_share)))  # synthesis seeds from the side grasps  # fmt: skip
     metrics = {"train_log_likelihood": float(gmm.score(configs)), "samples": len(configs)}
-    (out / "metrics.json").write_text(json.dumps(metrics))
+    write_json_atomic(out / "metrics.json", metrics)
     return metrics
 
 
@@ -89,10 +101,6 @@ def train(
     """Train one model or `all`; running it again resumes each from its last checkpoint. Under torchrun,
     rank 0 holds the run's lock and writes; every rank trains its part."""
     run = RunDir(run_root)
-    if not run.exists():
-        raise BadInput(
-            f"{run.root} is not a recon-grasp run (no pipeline.toml): run `recon-grasp generate` first"
-        )
     cfg = with_overrides(check_pipeline(run, pipeline, ("train", "evaluate")), overrides or [], ("train",))
     if model != "all" and model not in MODELS:
         raise BadInput(f"unknown model {model!r}; one of {', '.join(MODELS)} or all")

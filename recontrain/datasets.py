@@ -15,6 +15,7 @@ from torch.utils.data import Dataset
 
 from recongen.catalog import read_catalog
 from recongen.records import done_shard_paths
+from recongen.schema import STAGE_COLUMNS
 from recongen.shards import ShardFile
 
 
@@ -94,7 +95,10 @@ class GraspsDataset(_ShardRows):
         for path, row in self.rows:
             by_file.setdefault(path, []).append(row)
         parts = [self._file(path)[name][rows] for path, rows in by_file.items()]  # rows ascend per file
-        return np.concatenate(parts) if parts else np.zeros((0, 14 if name == "config" else 3))
+        if parts:
+            return np.concatenate(parts)
+        col = STAGE_COLUMNS["grasps"][name]
+        return np.zeros((0, *col.shape), dtype=col.dtype)
 
     def configs(self) -> np.ndarray:
         """All configs of the split [M, 14]."""

@@ -14,6 +14,7 @@ import h5py
 import numpy as np
 import torch
 import trimesh
+from torch import nn
 from torch.utils.data import DataLoader
 
 from recongen.catalog import CatalogMesh
@@ -75,6 +76,8 @@ class Reconstruction:
     view: TestView
     model: str
     mesh: trimesh.Trimesh | None
+    truth: trimesh.Trimesh
+    """The true mesh in the view's object frame."""
     metrics: dict[str, float]
     queries: int
     seconds: float
@@ -90,14 +93,14 @@ class ReconResults:
 
 def evaluate_reconstruction(
     views: list[TestView],
-    models_dir: Path,
+    nets: dict[str, nn.Module],
     resolution: int,
     device: torch.device,
     seed: int = 0,
     on_view: Callable[[int, int], None] | None = None,
 ) -> ReconResults:
-    """Both reconstruction models on every test view, with all three metrics against the true mesh."""
-    nets = {name: load_trained(name, models_dir, device) for name in RECON_MODELS}
+    """Both reconstruction models (RECON_MODELS, trained) on every test view, with all three metrics against
+    the true mesh."""
     results, seen = ReconResults(), set()
     for i, view in enumerate(views):
         gt = true_mesh(view.mesh, view.mesh_to_object)
@@ -114,7 +117,7 @@ def evaluate_reconstruction(
                                  "view_index": view.view_index, "model": name, **m, "queries": queries,
                                  "seconds": seconds})  # fmt: skip
             if view.mesh.mesh_id not in seen:
-                results.examples.append(Reconstruction(view, name, mesh, m, queries, seconds))
+                results.examples.append(Reconstruction(view, name, mesh, gt, m, queries, seconds))
         seen.add(view.mesh.mesh_id)
         if on_view:
             on_view(i + 1, len(views))

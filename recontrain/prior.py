@@ -20,8 +20,10 @@ def fit_prior(configs: np.ndarray, seed: int = 0, components: int = 2) -> Gaussi
 class TorchPrior(torch.nn.Module):
     """log g(q) of a fitted mixture, differentiable in q."""
 
-    def __init__(self, gmm: GaussianMixture):
+    def __init__(self, gmm: GaussianMixture, side_component: int = 0):
         super().__init__()
+        self.side_component = side_component
+        """The component most of whose training grasps are side grasps (synthesis seeds are drawn from it)."""
         self.register_buffer("means", torch.as_tensor(gmm.means_, dtype=torch.float64))
         self.register_buffer("prec_chol", torch.as_tensor(gmm.precisions_cholesky_, dtype=torch.float64))
         self.register_buffer("log_weights", torch.as_tensor(np.log(gmm.weights_), dtype=torch.float64))
@@ -37,17 +39,12 @@ class TorchPrior(torch.nn.Module):
         gmm.precisions_cholesky_ = np.stack(
             [np.linalg.inv(np.linalg.cholesky(c)).T for c in z["covariances"]]
         )
-        prior = TorchPrior(gmm)
-        prior.side_component = int(z["side_component"]) if "side_component" in z else 0
-        return prior
+        return TorchPrior(gmm, int(z["side_component"]) if "side_component" in z else 0)
 
     @torch.no_grad()
     def peak(self) -> float:
         """log g at the best of the component means: about the density's maximum."""
         return float(self(self.means).max())
-
-    side_component: int = 0
-    """The component most of whose training grasps are side grasps (seeds are drawn from it)."""
 
     def sample(self, component: int, n: int, rng: np.random.Generator) -> np.ndarray:
         """[n, D] configs drawn from one component."""

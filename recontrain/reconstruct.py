@@ -12,7 +12,7 @@ from torch import nn
 
 from recongen.catalog import CatalogMesh
 from recongen.mesh_scene import MeshScene
-from recontrain.mise import Extraction, SdfFn, mise, occupancy_mesh
+from recontrain.mise import BOX, Extraction, SdfFn, mise, occupancy_mesh
 from recontrain.training import build_network
 
 
@@ -62,7 +62,7 @@ def true_mesh(mesh: CatalogMesh, mesh_to_object: np.ndarray) -> trimesh.Trimesh:
     return trimesh.Trimesh(v, mesh.faces, process=False)
 
 
-def sdf_slice(field: SdfFn, gt: trimesh.Trimesh, n: int = 128, box: float = 0.6) -> dict[str, np.ndarray]:
+def sdf_slice(field: SdfFn, gt: trimesh.Trimesh, n: int = 128, box: float = BOX) -> dict[str, np.ndarray]:
     """The learned and the true SDF on the y = 0 plane of the object frame (the plane holding the camera's
     viewing axis, so the unseen back is in it): [n, n] grids over x (columns) and z (rows)."""
     axis = np.linspace(-box, box, n)

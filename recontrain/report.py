@@ -19,6 +19,7 @@ import trimesh
 
 from recongen.mesh_scene import MeshScene
 from recontrain.evaluation import GRASP_MODELS, METRICS, Reconstruction
+from recontrain.mise import BOX
 
 
 def _paper(iou: tuple[float, float], chamfer: tuple[float, float], normals: tuple[float, float]) -> dict:  # type: ignore[type-arg]
@@ -95,7 +96,7 @@ def calibration_figure(grasps: dict[str, dict[str, Any]], path: Path) -> None:
     plt.close(fig)
 
 
-def shade(mesh: trimesh.Trimesh | None, size: int = 160, box: float = 0.6) -> np.ndarray:
+def shade(mesh: trimesh.Trimesh | None, size: int = 160, box: float = BOX) -> np.ndarray:
     """A ray-cast, Lambert-shaded picture of a mesh (orthographic, from the camera side turned 40 degrees
     about y, so the completed back shows), white where the rays miss."""
     img = np.ones((size, size))
@@ -122,8 +123,8 @@ def gallery_figure(examples: list[Reconstruction], truths: dict[str, trimesh.Tri
         mine = {e.model: e for e in examples if e.view.mesh.mesh_id == mesh_id}
         cloud = next(iter(mine.values())).view.points
         axes[row, 0].scatter(cloud[:, 0], -cloud[:, 1], s=0.5, c=cloud[:, 2], cmap="viridis")
-        axes[row, 0].set_xlim(-0.6, 0.6)
-        axes[row, 0].set_ylim(-0.6, 0.6)
+        axes[row, 0].set_xlim(-BOX, BOX)
+        axes[row, 0].set_ylim(-BOX, BOX)
         axes[row, 0].set_ylabel(mesh_id.rsplit("/", 1)[-1], fontsize=8)
         for col, (model, mesh) in enumerate(
             [("pointsdf", mine.get("pointsdf")), ("voxelcnn", mine.get("voxelcnn")), ("truth", None)], start=1

@@ -81,7 +81,8 @@ class ArmHand:
         self.upper = np.concatenate([self.arm.upper, self.hand.upper[self._hand_cols]])
         mount = np.eye(4)
         mount[2, 3] = FLANGE_TO_PALM
-        self._mount = torch.tensor(mount, dtype=dtype)
+        self.mount = torch.tensor(mount, dtype=dtype)
+        """The flange-to-palm_link transform."""
         points = {**link_surface_points(kuka_urdf(), points_per_link),
                   **link_surface_points(allegro_urdf(), points_per_link)}  # fmt: skip
         self.link_names = [n for n in [*self.arm.links, *self.hand.links] if n in points]
@@ -90,7 +91,7 @@ class ArmHand:
     def forward(self, q: torch.Tensor, base: torch.Tensor | None = None) -> dict[str, torch.Tensor]:
         """Link -> [B, 4, 4] world pose; `base` places the arm's base link (identity when None)."""
         arm = self.arm.forward(q[:, : self.n_arm], base)
-        palm = arm[ARM_FLANGE] @ self._mount.to(q)
+        palm = arm[ARM_FLANGE] @ self.mount.to(q)
         hand_q = torch.empty_like(q[:, self.n_arm :])
         hand_q[:, self._hand_cols] = q[:, self.n_arm :]
         return {**arm, **self.hand.forward(hand_q, palm)}
@@ -105,7 +106,7 @@ class ArmHand:
         arm, arm_axes, arm_at = self.arm.forward_with_axes(q[:, : self.n_arm], base)
         hand_q = torch.empty_like(q[:, self.n_arm :])
         hand_q[:, self._hand_cols] = q[:, self.n_arm :]
-        hand, hand_axes, hand_at = self.hand.forward_with_axes(hand_q, arm[ARM_FLANGE] @ self._mount.to(q))
+        hand, hand_axes, hand_at = self.hand.forward_with_axes(hand_q, arm[ARM_FLANGE] @ self.mount.to(q))
         poses = {**arm, **hand}
         names = [self.link_names[i] for i in links.tolist()]
         t = torch.stack([poses[n][0] for n in names])  # [M, 4, 4]
@@ -129,7 +130,7 @@ class ArmHand:
     def palm(self, q: torch.Tensor, base: torch.Tensor | None = None) -> torch.Tensor:
         """[B, 4, 4] pose of the Allegro palm_link frame."""
         arm = self.arm.forward(q[:, : self.n_arm], base)
-        return arm[ARM_FLANGE] @ self._mount.to(q)
+        return arm[ARM_FLANGE] @ self.mount.to(q)
 
     def link_points(self, q: torch.Tensor, base: torch.Tensor | None = None) -> torch.Tensor:
         """[B, L, P, 3] every link's surface points in the world, L in `link_names` order."""

@@ -117,17 +117,23 @@ class GraspProblem:
         self.bounds = list(zip(robot.lower, robot.upper, strict=True))
         # the arm's base link stands on the table: no joint moves it, so it is no constraint
         fixed = [not robot.arm.ancestors.get(n, [0]) for n in robot.link_names]
-        self._on_table = torch.tensor(fixed)[:, None]
+        self._fixed_links = torch.tensor(fixed)[:, None]
+
+    def _scores(self, q: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """Eq. 4's cost [B], log h and log g for [B, 23] configurations."""
+        config = grasp_config(self.robot, q, self.frame, self.base)
+        log_h, log_g = self.log_h(config), self.log_g(config)
+        return torch.relu(self.s.beta - (log_h + self.s.alpha * log_g)) ** 2, log_h, log_g
+
+    def _table(self, pts: torch.Tensor) -> torch.Tensor:
+        """Table distance of link points [..., L, P, 3]; the links no joint moves count as clear."""
+        return table_sdf(pts, self.table_top).masked_fill(self._fixed_links, 1.0)
 
     def terms(self, q: torch.Tensor) -> dict[str, torch.Tensor]:
         """For [B, 23] q: cost [B], log h, log g, and per link the least object and table distance [B, L]."""
-        config = grasp_config(self.robot, q, self.frame, self.base)
-        log_h, log_g = self.log_h(config), self.log_g(config)
-        score = log_h + self.s.alpha * log_g
-        cost = torch.relu(self.s.beta - score) ** 2
+        cost, log_h, log_g = self._scores(q)
         pts = self.robot.link_points(q, self.base)  # [B, L, P, 3]
-        near_table = table_sdf(pts, self.table_top).masked_fill(self._on_table, 1.0).amin(-1)
-        near_object = self.object_sdf(pts).amin(-1)
+        near_object, near_table = self.object_sdf(pts).amin(-1), self._table(pts).amin(-1)
         return {"cost": cost, "log_h": log_h, "log_g": log_g, "object": near_object, "table": near_table}
 
     def _nearest(self, q: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
@@ -136,8 +142,7 @@ class GraspProblem:
         pts = self.robot.link_points(q, self.base)[0].detach().requires_grad_(True)  # [L, P, 3]
         near_object = self.object_sdf(pts)  # [L, P]
         (grads,) = torch.autograd.grad(near_object.sum(), pts)  # each point's value depends on it alone
-        table = table_sdf(pts, self.table_top).detach().masked_fill(self._on_table, 1.0)
-        values = torch.cat([near_object.detach(), table])  # [2L, P]
+        values = torch.cat([near_object.detach(), self._table(pts).detach()])  # [2L, P]
         up = torch.zeros_like(grads) + torch.tensor([0.0, 0.0, 1.0], dtype=pts.dtype)  # the table's gradient
         grads = torch.cat([grads, up])
         which = values.argmin(-1)
@@ -148,9 +153,7 @@ class GraspProblem:
         """The cost and constraints at x with their gradients. A link's constraint is its nearest point's SDF
         (the min over its points), so its gradient is that SDF's gradient times the point's Jacobian."""
         q = torch.tensor(x[None], dtype=torch.float64, requires_grad=True)
-        config = grasp_config(self.robot, q, self.frame, self.base)
-        score = self.log_h(config) + self.s.alpha * self.log_g(config)
-        cost = torch.relu(self.s.beta - score)[0] ** 2
+        cost = self._scores(q)[0][0]
         (cost_grad,) = torch.autograd.grad(cost, q)
         distance, sdf_grad, which = self._nearest(q.detach())
         n_links = len(self.robot.link_names)

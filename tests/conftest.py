@@ -54,22 +54,27 @@ def recon_grasp(*args: str, **kwargs) -> subprocess.CompletedProcess[str]:  # ty
     return subprocess.run(cmd, capture_output=True, text=True, cwd=REPO, timeout=600, **kwargs)
 
 
-@pytest.fixture(scope="session")
-def tiny_run(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    """A generated run over six boxes (3 train, rest val/test): 3 views and 4 grasps per box, small clouds.
-    Shared by the training tests, which must not write into it (they train into their own copies)."""
-    from pipelines.jobs import ExecOptions, generate
-
-    root = tmp_path_factory.mktemp("data")
-    folder = root / "objs"
+def tiny_pipeline(folder: Path) -> list[str]:
+    """Six boxes written to `folder` and the `--set` overrides of a tiny pipeline over them (3 train, rest
+    val/test): 3 views and 4 grasps per box, 128-point clouds."""
     for i in range(6):
         write_mesh(folder / f"box{i}.obj", trimesh.creation.box((0.04 + 0.01 * i, 0.05, 0.07)))
-    sets = [
+    return [
         f'meshes.sources=[{{kind="dir", path="{folder}"}}]',
         "meshes.split={train=0.5, val=0.25, test=0.25}",
         "views.views_per_mesh=3", "views.points_per_cloud=128", "views.sdf_points=300",
         "views.winding_grid=24", "grasps.grasps_per_mesh=4", "views.log_every=3",
     ]  # fmt: skip
+
+
+@pytest.fixture(scope="session")
+def tiny_run(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """A generated run of the tiny pipeline, shared by the training tests, which must not write into it
+    (they train into their own copies)."""
+    from pipelines.jobs import ExecOptions, generate
+
+    root = tmp_path_factory.mktemp("data")
+    sets = tiny_pipeline(root / "objs")
     assert generate("quickstart", root / "run", sets, None, ExecOptions(workers=2)).exit_code == 0
     return root / "run"
 

@@ -7,11 +7,9 @@ import os
 import re
 from pathlib import Path
 
-import trimesh
-
 from pipelines.lock import RunLock
 from recongen.catalog import read_catalog
-from tests.conftest import builtin_set, recon_grasp, write_mesh
+from tests.conftest import builtin_set, recon_grasp, tiny_pipeline
 
 
 def _sets(items: list[str]) -> list[str]:
@@ -121,21 +119,8 @@ def test_keys_lists_every_key_with_its_doc() -> None:
 
 
 def test_run_end_to_end_writes_a_complete_report(tmp_path: Path) -> None:
-    folder = tmp_path / "objs"
-    for i in range(6):
-        write_mesh(folder / f"box{i}.obj", trimesh.creation.box((0.04 + 0.01 * i, 0.05, 0.07)))
-    sets = [
-        f'meshes.sources=[{{kind="dir", path="{folder}"}}]',
-        "meshes.split={train=0.5, val=0.25, test=0.25}",
-        "views.views_per_mesh=3",
-        "views.points_per_cloud=128",
-        "views.sdf_points=300",
-        "views.winding_grid=24",
-        "grasps.grasps_per_mesh=4",
-        "evaluate.resolution=32",
-        "evaluate.views_per_object=2",
-        "evaluate.gallery_objects=2",
-    ]
+    sets = tiny_pipeline(tmp_path / "objs")
+    sets += ["evaluate.resolution=32", "evaluate.views_per_object=2", "evaluate.gallery_objects=2"]
     sets += [f"train.{m}.epochs=1" for m in ("pointsdf", "voxelcnn", "grasp_pointsdf_scratch",
              "grasp_pointsdf_fixed", "grasp_voxelcnn_scratch", "grasp_voxelcnn_fixed")]  # fmt: skip
     sets += [f"train.{m}.batch_size=4" for m in ("pointsdf", "voxelcnn")]
