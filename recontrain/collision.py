@@ -39,6 +39,35 @@ def learned_sdf(net: nn.Module, points: np.ndarray, frame: ObjectFrame, device: 
     return sdf
 
 
+def _sampled(grid: torch.Tensor, half: float, frame: ObjectFrame, align_corners: bool) -> PointSdf:
+    """A world-frame SDF in metres from object-frame values on a grid [R, R, R] ([x, y, z] storage) that
+    spans +-half: trilinear inside, plus the distance to the grid's box outside."""
+    grid = grid.to(torch.float64)[None, None]
+
+    def sdf(world: torch.Tensor) -> torch.Tensor:
+        p = frame.to_object(world)
+        # grid_sample's (x, y, z) index the last three axes from the back: [x, y, z] storage is (D, H, W)
+        g = (p / half).flip(-1).reshape(1, 1, 1, -1, 3).to(grid)
+        value = F.grid_sample(grid, g, mode="bilinear", padding_mode="border", align_corners=align_corners)
+        return (value.reshape(p.shape[:-1]).to(world) + _box_distance(p, half)) / frame.scale
+
+    return sdf
+
+
+def learned_sdf_grid(
+    net: nn.Module, points: np.ndarray, frame: ObjectFrame, device: torch.device, resolution: int = 16
+) -> PointSdf:
+    """PointSDF of one cloud sampled once on a resolution^3 lattice over the +-0.6 box: a cheap stand-in for
+    `learned_sdf` that finds each link's nearest points, where the network itself is then asked."""
+    net.eval()
+    axis = torch.linspace(-BOX, BOX, resolution)
+    lattice = torch.stack(torch.meshgrid(axis, axis, axis, indexing="ij"), -1).reshape(1, -1, 3)
+    with torch.no_grad():
+        embedding = net.encoder(torch.as_tensor(points, dtype=torch.float32, device=device)[None])
+        values = net.decode(embedding, lattice.to(device))[0].cpu()
+    return _sampled(values.reshape(resolution, resolution, resolution), BOX, frame, align_corners=True)
+
+
 def partial_view_sdf(points: np.ndarray, frame: ObjectFrame) -> PointSdf:
     """The SDF of the observed points alone, voxelised at 32^3 as VoxelCNN's input (the paper's baseline):
     signed Euclidean distance transform of the voxels, trilinear between voxel centres, in metres."""
@@ -47,15 +76,5 @@ def partial_view_sdf(points: np.ndarray, frame: ObjectFrame) -> PointSdf:
     voxel = 1.0 / 26  # voxelize puts the unit box into the central 26^3
     outside = ndimage.distance_transform_edt(~occ)
     inside = ndimage.distance_transform_edt(occ)
-    sdf_grid = torch.as_tensor((outside - inside) * voxel, dtype=torch.float64)[None, None]
     half = grid * voxel / 2  # the grid spans +-half in the object frame
-
-    def sdf(world: torch.Tensor) -> torch.Tensor:
-        p = frame.to_object(world)
-        # grid_sample's (x, y, z) index the last three axes from the back: [x, y, z] storage is (D, H, W)
-        g = (p / half).flip(-1).reshape(1, 1, 1, -1, 3).to(sdf_grid)
-        value = F.grid_sample(sdf_grid, g, mode="bilinear", padding_mode="border", align_corners=False)
-        value = value.reshape(p.shape[:-1]).to(world) + _box_distance(p, half)
-        return value / frame.scale
-
-    return sdf
+    return _sampled(torch.as_tensor((outside - inside) * voxel), half, frame, align_corners=False)

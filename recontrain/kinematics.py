@@ -78,19 +78,11 @@ def parse_urdf_joints(path: Path | str) -> tuple[str, list[Joint]]:
     return str(roots[0]), ordered
 
 
-def _axis_angle(axis: torch.Tensor, angle: torch.Tensor) -> torch.Tensor:
-    """[B, 3, 3] rotations by `angle` [B] about a unit `axis` [3] (Rodrigues)."""
-    k = torch.zeros(3, 3, dtype=angle.dtype, device=angle.device)
-    k[0, 1], k[0, 2], k[1, 0], k[1, 2], k[2, 0], k[2, 1] = (
-        -axis[2],
-        axis[1],
-        axis[2],
-        -axis[0],
-        -axis[1],
-        axis[0],
-    )
-    s, c = torch.sin(angle)[:, None, None], torch.cos(angle)[:, None, None]
-    return torch.eye(3, dtype=angle.dtype, device=angle.device) + s * k + (1 - c) * (k @ k)
+def _skew(axes: torch.Tensor) -> torch.Tensor:
+    """[J, 3, 3] cross-product matrices of unit axes [J, 3]."""
+    k = torch.zeros(len(axes), 3, 3, dtype=axes.dtype)
+    k[:, 0, 1], k[:, 0, 2], k[:, 1, 2] = -axes[:, 2], axes[:, 1], -axes[:, 0]
+    return k - k.transpose(1, 2)
 
 
 class Chain:
@@ -105,6 +97,11 @@ class Chain:
         self.links = [self.root, *[j.child for j in self.joints]]
         self._origins = [torch.tensor(j.origin, dtype=dtype) for j in self.joints]
         self._axes = [torch.tensor(j.axis, dtype=dtype) for j in self.joints]
+        movable = [j for j in self.joints if j.kind in MOVABLE]
+        axes = torch.tensor(np.array([j.axis for j in movable]).reshape(-1, 3), dtype=dtype)
+        self._k = _skew(axes)  # Rodrigues for every joint at once: R = I + sin q K + (1 - cos q) K^2
+        self._k2 = self._k @ self._k
+        self._prismatic_axes = axes * torch.tensor([[j.kind == "prismatic"] for j in movable], dtype=dtype)
         parent_joint = {j.child: j for j in self.joints}
         self.ancestors: dict[str, list[int]] = {}
         """Link -> the columns of q (movable joints) between the root and it."""
@@ -122,31 +119,39 @@ class Chain:
         the root link (identity when None)."""
         return self.forward_with_axes(q, base)[0]
 
+    def _motions(self, q: torch.Tensor) -> torch.Tensor:
+        """[B, J, 4, 4]: every movable joint's motion at q, built in one batched step."""
+        b, j = q.shape
+        s, c = torch.sin(q)[..., None, None], torch.cos(q)[..., None, None]
+        revolute = self._prismatic_axes.to(q).abs().sum(-1) == 0
+        rot = torch.eye(3, dtype=q.dtype, device=q.device) + s * self._k.to(q) + (1 - c) * self._k2.to(q)
+        rot = torch.where(revolute[None, :, None, None], rot, torch.eye(3, dtype=q.dtype, device=q.device))
+        shift = q[..., None] * self._prismatic_axes.to(q)  # zero for revolute joints
+        top = torch.cat([rot, shift[..., None]], -1)
+        bottom = torch.tensor([0.0, 0.0, 0.0, 1.0], dtype=q.dtype, device=q.device).expand(b, j, 1, 4)
+        return torch.cat([top, bottom], -2)
+
     def forward_with_axes(
         self, q: torch.Tensor, base: torch.Tensor | None = None
     ) -> tuple[dict[str, torch.Tensor], torch.Tensor, torch.Tensor]:
         """The link poses, and each movable joint's world axis [B, J, 3] and a point on it [B, J, 3] (for
         geometric Jacobians: a revolute joint moves a point p at axis x (p - origin))."""
         b = q.shape[0]
-        axes = torch.zeros(b, len(self.joint_names), 3, dtype=q.dtype, device=q.device)
-        points = torch.zeros_like(axes)
+        motions = self._motions(q)
         eye = torch.eye(4, dtype=q.dtype, device=q.device).expand(b, 4, 4)
         poses = {self.root: eye if base is None else base.to(q).expand(b, 4, 4)}
-        column = {name: i for i, name in enumerate(self.joint_names)}
+        axes, points = [], []
+        col = 0
         for joint, origin, axis in zip(self.joints, self._origins, self._axes, strict=True):
             t = poses[joint.parent] @ origin.to(q)
             if joint.kind in MOVABLE:
-                col = column[joint.name]
-                axes[:, col], points[:, col] = t[:, :3, :3] @ axis.to(q), t[:, :3, 3]
-                angle = q[:, col]
-                motion = torch.eye(4, dtype=q.dtype, device=q.device).repeat(b, 1, 1)
-                if joint.kind == "prismatic":
-                    motion[:, :3, 3] = angle[:, None] * axis.to(q)
-                else:
-                    motion[:, :3, :3] = _axis_angle(axis.to(q), angle)
-                t = t @ motion
+                axes.append(t[:, :3, :3] @ axis.to(q))
+                points.append(t[:, :3, 3])
+                t = t @ motions[:, col]
+                col += 1
             poses[joint.child] = t
-        return poses, axes, points
+        empty = q.new_zeros(b, 0, 3)
+        return poses, torch.stack(axes, 1) if axes else empty, torch.stack(points, 1) if points else empty
 
     def is_prismatic(self) -> np.ndarray:
         return np.array([j.kind == "prismatic" for j in self.joints if j.kind in MOVABLE])

@@ -4,14 +4,17 @@ Partial-View-Grasping (PointSDF-Scratch classifier, the partial cloud voxelised 
 
 from __future__ import annotations
 
+import contextlib
+from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 import torch
 import torch.nn.functional as F
+from threadpoolctl import threadpool_limits
 
-from recontrain.collision import learned_sdf, partial_view_sdf
+from recontrain.collision import learned_sdf, learned_sdf_grid, partial_view_sdf
 from recontrain.prior import TorchPrior
 from recontrain.reconstruct import load_trained
 from recontrain.robot_model import ArmHand
@@ -56,8 +59,10 @@ class Planners:
             logit = net.from_embedding(emb.expand(len(c), -1), extent.expand(len(c), -1), c)
             return F.logsigmoid(logit).to(config)
 
+        coarse = None
         if method == "reconstruction":
             sdf = learned_sdf(self.pointsdf, obs.points, obs.frame, self.device)
+            coarse = learned_sdf_grid(self.pointsdf, obs.points, obs.frame, self.device, settings.sdf_grid)
         else:
             sdf = partial_view_sdf(obs.points, obs.frame)
         peak = self.prior.peak()
@@ -67,13 +72,30 @@ class Planners:
             # the hinge at beta on its own, whatever the classifier says
             return self.prior(config) - peak
 
-        return GraspProblem(self.robot, self.base, obs.frame, sdf, log_h, log_g, settings)
+        return GraspProblem(
+            self.robot, self.base, obs.frame, sdf, log_h, log_g, settings, object_coarse=coarse
+        )
 
     def plan(
         self, method: str, obs: Observation, rng: np.random.Generator, settings: PlanSettings | None = None
     ) -> Plan:
         """Seeds from the prior's side grasps (IK to the arm), then SLSQP from each until one is accepted."""
         settings = settings or PlanSettings()
-        problem = self.problem(method, obs, settings)
-        seeds = prior_seeds(self.prior, self.robot, obs.frame, self.base, settings.max_seeds, rng)
-        return problem.plan(seeds)
+        with single_threaded():
+            problem = self.problem(method, obs, settings)
+            seeds = prior_seeds(self.prior, self.robot, obs.frame, self.base, settings.max_seeds, rng)
+            return problem.plan(seeds)
+
+
+@contextlib.contextmanager
+def single_threaded() -> Iterator[None]:
+    """Planning is thousands of tiny tensor ops and SLSQP steps, where intra-op threads cost more than they
+    give (measured on a busy 2-core machine: a 29x64-point transform 0.05 ms on one thread, 6 ms on two; an
+    SLSQP iteration 0.26 ms with one BLAS thread, 0.85 ms with two)."""
+    before = torch.get_num_threads()
+    torch.set_num_threads(1)
+    try:
+        with threadpool_limits(limits=1):
+            yield
+    finally:
+        torch.set_num_threads(before)

@@ -8,6 +8,7 @@ with the flange's orientation.
 from __future__ import annotations
 
 import xml.etree.ElementTree as ET
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -18,6 +19,20 @@ from recongen.robots import ALLEGRO_JOINTS, FLANGE_TO_PALM, allegro_urdf, kuka_u
 from recontrain.kinematics import Chain, rpy_to_matrix
 
 ARM_FLANGE = "lbr_iiwa_link_7"
+
+
+@dataclass
+class Kinematics:
+    """One FK pass of the arm-hand model for [B, 23] configurations."""
+
+    poses: dict[str, torch.Tensor]
+    """Link -> [B, 4, 4] world pose."""
+    palm: torch.Tensor
+    """[B, 4, 4] Allegro palm_link pose."""
+    axes: torch.Tensor
+    """[B, 23, 3] every joint's world axis, in q's columns."""
+    at: torch.Tensor
+    """[B, 23, 3] a point on each joint's axis."""
 
 
 def _geometry(el: ET.Element, urdf: Path) -> trimesh.Trimesh | None:
@@ -88,44 +103,52 @@ class ArmHand:
         self.link_names = [n for n in [*self.arm.links, *self.hand.links] if n in points]
         self._points = torch.tensor(np.stack([points[n] for n in self.link_names]), dtype=dtype)
 
-    def forward(self, q: torch.Tensor, base: torch.Tensor | None = None) -> dict[str, torch.Tensor]:
-        """Link -> [B, 4, 4] world pose; `base` places the arm's base link (identity when None)."""
-        arm = self.arm.forward(q[:, : self.n_arm], base)
+        # which of q's 23 columns move each link: the Jacobian's sparsity, fixed by the trees
+        hand_to_q = [self.n_arm + self._hand_cols.index(c) for c in range(16)]
+        self._moved_by = torch.zeros(len(self.link_names), 23, dtype=dtype)
+        for i, n in enumerate(self.link_names):
+            cols = self.arm.ancestors[n] if n in self.arm.ancestors else [*range(self.n_arm)]
+            if n in self.hand.ancestors:
+                cols = cols + [hand_to_q[c] for c in self.hand.ancestors[n]]
+            self._moved_by[i, cols] = 1.0
+
+    def state(self, q: torch.Tensor, base: torch.Tensor | None = None) -> Kinematics:
+        """One FK pass for [B, 23] configurations: link poses, joint axes and points, the palm."""
+        arm, arm_axes, arm_at = self.arm.forward_with_axes(q[:, : self.n_arm], base)
         palm = arm[ARM_FLANGE] @ self.mount.to(q)
         hand_q = torch.empty_like(q[:, self.n_arm :])
         hand_q[:, self._hand_cols] = q[:, self.n_arm :]
-        return {**arm, **self.hand.forward(hand_q, palm)}
+        hand, hand_axes, hand_at = self.hand.forward_with_axes(hand_q, palm)
+        axes = torch.cat([arm_axes, hand_axes[:, self._hand_cols]], 1)  # hand URDF columns -> q's
+        at = torch.cat([arm_at, hand_at[:, self._hand_cols]], 1)
+        return Kinematics({**arm, **hand}, palm, axes, at)
 
-    @torch.no_grad()
+    def forward(self, q: torch.Tensor, base: torch.Tensor | None = None) -> dict[str, torch.Tensor]:
+        """Link -> [B, 4, 4] world pose; `base` places the arm's base link (identity when None)."""
+        return self.state(q, base).poses
+
+    def points_of(self, k: Kinematics) -> torch.Tensor:
+        """[B, L, P, 3] every link's surface points in the world, L in `link_names` order."""
+        t = torch.stack([k.poses[n] for n in self.link_names], 1)  # [B, L, 4, 4]
+        pts = self._points.to(t)
+        return torch.einsum("blij,lpj->blpi", t[..., :3, :3], pts) + t[:, :, None, :3, 3]
+
+    def jacobian_of(self, k: Kinematics, links: torch.Tensor, which: torch.Tensor) -> torch.Tensor:
+        """[M, 3, 23] geometric Jacobians d point / d q of M link points (link index [M] into link_names,
+        point index [M]) of the first configuration of `k`; revolute joints only (iiwa and Allegro)."""
+        with torch.no_grad():
+            t = torch.stack([k.poses[self.link_names[i]][0] for i in links.tolist()])  # [M, 4, 4]
+            local = self._points.to(t)[links, which]
+            world = torch.einsum("mij,mj->mi", t[:, :3, :3], local) + t[:, :3, 3]
+            axes, at = k.axes[0].detach(), k.at[0].detach()
+            jac = torch.linalg.cross(axes[None].expand(len(links), -1, -1), world[:, None] - at[None], dim=-1)
+            return (jac * self._moved_by.to(jac)[links][..., None]).transpose(1, 2)
+
     def point_jacobian(
         self, q: torch.Tensor, links: torch.Tensor, which: torch.Tensor, base: torch.Tensor | None = None
-    ) -> tuple[torch.Tensor, torch.Tensor]:
-        """For one configuration q [23] and M link points (link index [M] into link_names, point index [M]):
-        the points in the world [M, 3] and their geometric Jacobians d point / d q [M, 3, 23]."""
-        q = q[None]
-        arm, arm_axes, arm_at = self.arm.forward_with_axes(q[:, : self.n_arm], base)
-        hand_q = torch.empty_like(q[:, self.n_arm :])
-        hand_q[:, self._hand_cols] = q[:, self.n_arm :]
-        hand, hand_axes, hand_at = self.hand.forward_with_axes(hand_q, arm[ARM_FLANGE] @ self.mount.to(q))
-        poses = {**arm, **hand}
-        names = [self.link_names[i] for i in links.tolist()]
-        t = torch.stack([poses[n][0] for n in names])  # [M, 4, 4]
-        local = self._points.to(q)[links, which]
-        world = torch.einsum("mij,mj->mi", t[:, :3, :3], local) + t[:, :3, 3]
-        # every joint's world axis and a point on it, in the 23 columns of q
-        hand_to_q = torch.tensor([self.n_arm + self._hand_cols.index(c) for c in range(16)])
-        axes = torch.zeros(23, 3, dtype=q.dtype)
-        at = torch.zeros(23, 3, dtype=q.dtype)
-        axes[: self.n_arm], at[: self.n_arm] = arm_axes[0], arm_at[0]
-        axes[hand_to_q], at[hand_to_q] = hand_axes[0], hand_at[0]
-        mask = torch.zeros(len(names), 23, dtype=q.dtype)
-        for m, n in enumerate(names):
-            cols = self.arm.ancestors.get(n, []) if n in arm else [*range(self.n_arm)]
-            if n in hand:
-                cols = cols + hand_to_q[self.hand.ancestors[n]].tolist()
-            mask[m, cols] = 1.0
-        jac = torch.linalg.cross(axes[None].expand(len(names), -1, -1), world[:, None] - at[None], dim=-1)
-        return world, (jac * mask[..., None]).transpose(1, 2)  # revolute joints only (iiwa and Allegro)
+    ) -> torch.Tensor:
+        """For one configuration q [23]: the Jacobians [M, 3, 23] of M link points (see jacobian_of)."""
+        return self.jacobian_of(self.state(q[None], base), links, which)
 
     def palm(self, q: torch.Tensor, base: torch.Tensor | None = None) -> torch.Tensor:
         """[B, 4, 4] pose of the Allegro palm_link frame."""
@@ -134,7 +157,4 @@ class ArmHand:
 
     def link_points(self, q: torch.Tensor, base: torch.Tensor | None = None) -> torch.Tensor:
         """[B, L, P, 3] every link's surface points in the world, L in `link_names` order."""
-        poses = self.forward(q, base)
-        t = torch.stack([poses[n] for n in self.link_names], 1)  # [B, L, 4, 4]
-        pts = self._points.to(q)
-        return torch.einsum("blij,lpj->blpi", t[..., :3, :3], pts) + t[:, :, None, :3, 3]
+        return self.points_of(self.state(q, base))

@@ -55,9 +55,12 @@ def matrix_to_rpy(r: torch.Tensor) -> torch.Tensor:
     return torch.stack([roll, pitch, yaw], -1)
 
 
-def grasp_config(robot: ArmHand, q: torch.Tensor, frame: ObjectFrame, base: torch.Tensor) -> torch.Tensor:
-    """[B, 23] arm-hand configurations -> [B, 14] classifier inputs, differentiable."""
-    palm = robot.palm(q, base)
+def grasp_config(
+    robot: ArmHand, q: torch.Tensor, frame: ObjectFrame, base: torch.Tensor, palm: torch.Tensor | None = None
+) -> torch.Tensor:
+    """[B, 23] arm-hand configurations -> [B, 14] classifier inputs, differentiable; `palm` [B, 4, 4] when
+    the caller's FK pass already has it."""
+    palm = robot.palm(q, base) if palm is None else palm
     position = frame.to_object(palm[:, :3, 3])
     rotation = torch.as_tensor(frame.r_wc, dtype=q.dtype).T @ palm[:, :3, :3]
     return torch.cat([position, matrix_to_rpy(rotation), q[:, PROXIMAL_COLUMNS]], -1)
@@ -79,6 +82,10 @@ class PlanSettings:
     accept_cost: float = 5.0
     max_seeds: int = 5
     max_iterations: int = 60
+    candidates: int = 4
+    sdf_grid: int = 16
+    """Lattice points a side of the learned SDF's coarse stand-in (one network query each, once a plan)."""
+    """Points per link where the exact object SDF is evaluated, picked by the coarse stand-in."""
 
 
 @dataclass
@@ -110,8 +117,12 @@ class GraspProblem:
         log_g: ConfigScore,
         settings: PlanSettings = PlanSettings(),
         table_top: float = 0.0,
+        object_coarse: PointSdf | None = None,
     ):
+        """`object_coarse`: a cheap stand-in for `object_sdf` (say, sampled on a grid) that picks each link's
+        few candidate nearest points, where the exact SDF is then evaluated; None evaluates it everywhere."""
         self.robot, self.frame, self.s = robot, frame, settings
+        self.object_coarse = object_coarse
         self.base = torch.as_tensor(base, dtype=torch.float64)
         self.object_sdf, self.log_h, self.log_g, self.table_top = object_sdf, log_h, log_g, table_top
         self.bounds = list(zip(robot.lower, robot.upper, strict=True))
@@ -119,9 +130,11 @@ class GraspProblem:
         fixed = [not robot.arm.ancestors.get(n, [0]) for n in robot.link_names]
         self._fixed_links = torch.tensor(fixed)[:, None]
 
-    def _scores(self, q: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    def _scores(
+        self, q: torch.Tensor, palm: torch.Tensor | None = None
+    ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
         """Eq. 4's cost [B], log h and log g for [B, 23] configurations."""
-        config = grasp_config(self.robot, q, self.frame, self.base)
+        config = grasp_config(self.robot, q, self.frame, self.base, palm)
         log_h, log_g = self.log_h(config), self.log_g(config)
         return torch.relu(self.s.beta - (log_h + self.s.alpha * log_g)) ** 2, log_h, log_g
 
@@ -131,34 +144,44 @@ class GraspProblem:
 
     def terms(self, q: torch.Tensor) -> dict[str, torch.Tensor]:
         """For [B, 23] q: cost [B], log h, log g, and per link the least object and table distance [B, L]."""
-        cost, log_h, log_g = self._scores(q)
-        pts = self.robot.link_points(q, self.base)  # [B, L, P, 3]
+        k = self.robot.state(q, self.base)
+        cost, log_h, log_g = self._scores(q, k.palm)
+        pts = self.robot.points_of(k)  # [B, L, P, 3]
         near_object, near_table = self.object_sdf(pts).amin(-1), self._table(pts).amin(-1)
         return {"cost": cost, "log_h": log_h, "log_g": log_g, "object": near_object, "table": near_table}
 
-    def _nearest(self, q: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
-        """Per link and obstacle (object, table), the point of the link nearest it: its distance [2L], the
-        SDF's gradient there [2L, 3] and which link point it is [2L]."""
-        pts = self.robot.link_points(q, self.base)[0].detach().requires_grad_(True)  # [L, P, 3]
-        near_object = self.object_sdf(pts)  # [L, P]
-        (grads,) = torch.autograd.grad(near_object.sum(), pts)  # each point's value depends on it alone
-        values = torch.cat([near_object.detach(), self._table(pts).detach()])  # [2L, P]
-        up = torch.zeros_like(grads) + torch.tensor([0.0, 0.0, 1.0], dtype=pts.dtype)  # the table's gradient
-        grads = torch.cat([grads, up])
-        which = values.argmin(-1)
-        rows = torch.arange(len(which))
-        return values[rows, which].detach(), grads[rows, which], which
+    def _nearest(self, pts: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """Per link and obstacle (object, table), the point of the link [L, P, 3] nearest it: its distance
+        [2L], the SDF's gradient there [2L, 3] and which link point it is [2L]."""
+        rows = torch.arange(len(pts))
+        table = self._table(pts)  # [L, P]
+        table_which = table.argmin(-1)
+        if self.object_coarse is None:
+            candidates = torch.arange(pts.shape[1]).expand(len(pts), -1)
+        else:  # the exact SDF only at each link's few nearest points by the stand-in
+            k = min(self.s.candidates, pts.shape[1])
+            candidates = self.object_coarse(pts).topk(k, -1, largest=False).indices  # [L, k]
+        sub = pts[rows[:, None], candidates].detach().requires_grad_(True)
+        near = self.object_sdf(sub)  # [L, k]
+        (grads,) = torch.autograd.grad(near.sum(), sub)  # each point's value depends on it alone
+        best = near.argmin(-1)
+        up = torch.tensor([0.0, 0.0, 1.0], dtype=pts.dtype).expand(len(pts), 3)  # the table's gradient
+        distance = torch.cat([near[rows, best], table[rows, table_which]]).detach()
+        which = torch.cat([candidates[rows, best], table_which])
+        return distance, torch.cat([grads[rows, best], up]), which
 
     def _values_and_gradients(self, x: np.ndarray) -> tuple[dict[str, np.ndarray], dict[str, np.ndarray]]:
-        """The cost and constraints at x with their gradients. A link's constraint is its nearest point's SDF
-        (the min over its points), so its gradient is that SDF's gradient times the point's Jacobian."""
+        """The cost and constraints at x with their gradients, from one FK pass. A link's constraint is its
+        nearest point's SDF (the min over its points), so its gradient is that SDF's gradient times the
+        point's Jacobian."""
         q = torch.tensor(x[None], dtype=torch.float64, requires_grad=True)
-        cost = self._scores(q)[0][0]
+        k = self.robot.state(q, self.base)
+        cost = self._scores(q, k.palm)[0][0]
         (cost_grad,) = torch.autograd.grad(cost, q)
-        distance, sdf_grad, which = self._nearest(q.detach())
+        distance, sdf_grad, which = self._nearest(self.robot.points_of(k)[0].detach())
         n_links = len(self.robot.link_names)
         links = torch.arange(2 * n_links) % n_links
-        _, jac = self.robot.point_jacobian(q.detach()[0], links, which, self.base)  # [2L, 3, 23]
+        jac = self.robot.jacobian_of(k, links, which)  # [2L, 3, 23]
         cons_jac = torch.einsum("ci,cij->cj", sdf_grad, jac)
         values = {"cost": cost.item(), "cons": (distance - self.s.margin).numpy()}
         return values, {"cost": cost_grad[0].numpy(), "cons": cons_jac.numpy()}
