@@ -228,6 +228,41 @@ def run_cmd(
     out.print(f"report: {result.report}", highlight=False, soft_wrap=True)
 
 
+@app.command("trial")
+def trial_cmd(
+    run: Annotated[Path, typer.Option("--run", "--run-dir", help="Run directory with trained models.")],
+    pipeline: Annotated[str | None, typer.Argument(help="Pipeline file (default: the run's own).")] = None,
+    workers: Workers = None,
+    executor: Executor = "local",
+    ray_address: RayAddress = None,
+    retries: Retries = 1,
+    set_: Annotated[
+        list[str] | None, typer.Option("--set", help="Override a trial.* key: trial.objects=4.")
+    ] = None,
+) -> None:
+    """Simulated grasp trials of both planners on the held-out objects (cf. Fig. 7), one resumable shard per
+    object; adds the trials' section to the report."""
+    from pipelines.trial_job import trial
+
+    opts = ExecOptions(workers, executor, ray_address, None, retries)
+    progress = RichProgress()
+    result = _guarded(
+        lambda: trial(pipeline, run, set_ or [], opts, progress),
+        "finished objects are kept; run the same command to resume",
+    )
+    s = result.stage
+    console.print(
+        f"[{'red' if s.failed else 'green'}]trials[/]: {s.done} done, {s.skipped} skipped, {s.failed} failed "
+        f"of {s.shards} objects; {s.samples} trials",
+        highlight=False,
+    )
+    for index, what, reason in problem_shards(RunDir(run), "trials", ("failed", "skipped")):
+        console.print(f"  shard {index} {escape(what)}: {escape(reason)}", highlight=False)
+    if result.report is not None:
+        out.print(f"report: {result.report}", highlight=False, soft_wrap=True)
+    raise typer.Exit(1 if s.failed else 0)
+
+
 @app.command("plan")
 def plan_cmd(
     run: Annotated[Path, typer.Option("--run", help="Run directory with trained models and grasps shards.")],

@@ -177,6 +177,22 @@ class EvaluateConfig:
 
 
 @dataclass
+class TrialConfig:
+    objects: int = 0
+    """Held-out (test-split) objects to try, taken in turn from each collection; 0: every one."""
+    orientations: int = 3
+    """Resting yaws per object (the paper: 3); each is seen by every camera placement."""
+    placements: list[str] = field(default_factory=lambda: ["high", "low"])
+    """Camera placements ('high', 'low')."""
+    methods: list[str] = field(default_factory=lambda: ["reconstruction", "partial-view"])
+    """Planners: 'reconstruction' (learned SDF, Fixed net) and 'partial-view' (the cloud, Scratch net)."""
+    max_seeds: int = 5
+    """Prior seeds per plan before the best unaccepted solution is taken."""
+    path_steps: int = 32
+    """Configurations checked along the straight joint-space path from the parked arm to the plan."""
+
+
+@dataclass
 class PipelineConfig:
     run: RunConfig = field(default_factory=RunConfig)
     """Run identity and seed."""
@@ -190,6 +206,8 @@ class PipelineConfig:
     """Training of each model."""
     evaluate: EvaluateConfig = field(default_factory=EvaluateConfig)
     """Reconstruction and grasp evaluation."""
+    trial: TrialConfig = field(default_factory=TrialConfig)
+    """Simulated grasp trials of the two planners on held-out objects."""
 
 
 # ---------------------------------------------------------------- docs
@@ -326,7 +344,19 @@ def _check_values(cfg: PipelineConfig) -> None:
     bad = [p for p in cfg.grasps.placements if p not in ("high", "low")]
     if bad or not cfg.grasps.placements:
         raise ConfigError(f"grasps.placements: each one of 'high', 'low', got {cfg.grasps.placements}")
+    t = cfg.trial
+    bad = [p for p in t.placements if p not in ("high", "low")]
+    if bad or not t.placements:
+        raise ConfigError(f"trial.placements: each one of 'high', 'low', got {t.placements}")
+    methods = ("reconstruction", "partial-view")
+    if not t.methods or any(m not in methods for m in t.methods) or len(set(t.methods)) < len(t.methods):
+        raise ConfigError(f"trial.methods: distinct ones of {', '.join(map(repr, methods))}, got {t.methods}")
+    if t.objects < 0:
+        raise ConfigError(f"trial.objects: must be >= 0 (0: every test object), got {t.objects}")
     positive = {
+        "trial.orientations": t.orientations,
+        "trial.max_seeds": t.max_seeds,
+        "trial.path_steps": t.path_steps,
         "train.sdf_points_per_view": cfg.train.sdf_points_per_view,
         "grasps.orientations_per_mesh": cfg.grasps.orientations_per_mesh,
         "grasps.max_size": cfg.grasps.max_size,

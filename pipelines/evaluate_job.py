@@ -59,11 +59,10 @@ def evaluate(
         require_models(run, GRASP_MODELS, "the grasp evaluation")
     out = run.root / "report"
     with RunLock(run.root):
-        previous = _previous(out)
+        previous = previous_report(out)
         device = pick_device(cfg.train.device)
         catalog = {m.mesh_id: m for m in read_catalog(run.stage_dir("meshes"))}
-        info = {"name": cfg.run.name, "pipeline_hash": config_hash(cfg), "seed": cfg.run.seed,
-                "resolution": cfg.evaluate.resolution, "test_objects": 0, "test_views": 0}  # fmt: skip
+        info = run_info(cfg)
         summary, grasps = previous.get("reconstruction"), previous.get("grasps")
         out.mkdir(parents=True, exist_ok=True)
         if recon:
@@ -79,16 +78,9 @@ def evaluate(
         if grasps:
             f1_figure(grasps, out / "f1.png")
             calibration_figure(grasps, out / "calibration.png")
-        figures = _existing_figures(out, bool(summary), bool(grasps))
-        return write_report(out, info, summary, grasps, figures)
-
-
-def _previous(out: Path) -> dict[str, Any]:
-    """The last report's numbers, so `--what grasp` keeps the reconstruction part and vice versa."""
-    try:
-        return json.loads((out / "metrics.json").read_text())
-    except (FileNotFoundError, json.JSONDecodeError):
-        return {}
+        trials = previous.get("trials")
+        figures = existing_figures(out, bool(summary), bool(grasps), bool(trials))
+        return write_report(out, info, summary, grasps, figures, trials)
 
 
 def _reconstruction(
@@ -134,11 +126,28 @@ FIGURES = {
     "dashed: the true surface",
     "f1.png": "F1 of the four grasp classifiers (cf. Fig. 4)",
     "calibration.png": "Calibration of the grasp classifiers on the test attempts",
+    "trials.png": "Success rate of the two planners per held-out object and camera placement (cf. Fig. 7)",
 }
 
 
-def _existing_figures(out: Path, recon: bool, grasp: bool) -> list[tuple[str, str]]:
+def existing_figures(out: Path, recon: bool, grasp: bool, trials: bool = False) -> list[tuple[str, str]]:
+    """The report's figures for the parts it has, those on disk."""
     wanted = (["gallery.png", "sdf_slices.png"] if recon else []) + (
         ["f1.png", "calibration.png"] if grasp else []
     )
+    wanted += ["trials.png"] if trials else []
     return [(f, FIGURES[f]) for f in wanted if (out / f).is_file()]
+
+
+def run_info(cfg: PipelineConfig) -> dict[str, Any]:
+    """The report's header facts; the test counts are filled in by the reconstruction evaluation."""
+    return {"name": cfg.run.name, "pipeline_hash": config_hash(cfg), "seed": cfg.run.seed,
+            "resolution": cfg.evaluate.resolution, "test_objects": 0, "test_views": 0}  # fmt: skip
+
+
+def previous_report(out: Path) -> dict[str, Any]:
+    """The last report's numbers, so `--what grasp` keeps the reconstruction part and vice versa."""
+    try:
+        return json.loads((out / "metrics.json").read_text())
+    except (FileNotFoundError, json.JSONDecodeError):
+        return {}

@@ -17,7 +17,7 @@ from recongen.mcap_log import McapLog
 from recongen.mesh_scene import MeshScene
 from recongen.robots import proximal_of
 from recongen.scene_camera import PLACEMENTS, look_at, mesh_in_camera, to_camera, to_world
-from recongen.views import ViewSettings, observe
+from recongen.views import ViewFrames, ViewSettings, observe
 
 MAX_REPLANS = 5
 
@@ -52,6 +52,37 @@ def grasp_config(palm_position: np.ndarray, palm_rotation: np.ndarray, joints: n
     """The 14-D classifier input: palm xyz and roll-pitch-yaw in the object frame, the 8 proximal joints."""
     rpy = Rotation.from_matrix(palm_rotation).as_euler("xyz")
     return np.concatenate([palm_position, rpy, proximal_of(joints)])
+
+
+@dataclass
+class TableView:
+    """One camera's observation of the resting object: the cloud in its object frame and the poses."""
+
+    frames: ViewFrames
+    """One view's cloud, centre, scale and extent."""
+    to_object: np.ndarray
+    """[1, 4, 4] canonical mesh frame -> object frame."""
+    rotation: np.ndarray
+    """Mesh to camera rotation."""
+    r_wc: np.ndarray
+    eye: np.ndarray
+
+
+def observe_on_table(
+    scene: MeshScene,
+    mesh: CatalogMesh,
+    placement: str,
+    obj_pos: np.ndarray,
+    obj_quat: np.ndarray,
+    s: ViewSettings,
+    rng: np.random.Generator,
+) -> TableView:
+    """What the `placement` camera sees of the object resting at this pose (s: one view's settings)."""
+    eye = PLACEMENTS[placement]
+    r_wc = look_at(eye)
+    rot, trans = mesh_in_camera(r_wc, eye, obj_pos, obj_quat)
+    _, frames, to_object = observe(scene, mesh.scale, rot[None], trans[None], s, rng)
+    return TableView(frames, to_object, rot, r_wc, eye)
 
 
 @dataclass(frozen=True)
@@ -89,10 +120,8 @@ def _attempts(
     for k, (_, placement) in enumerate(combos):
         if k % len(g.placements) == 0:
             obj_pos, obj_quat = sim.load_object(physical, mesh.volume, rng.uniform(0, 2 * np.pi))
-        eye = PLACEMENTS[placement]
-        r_wc = look_at(eye)
-        rot, trans = mesh_in_camera(r_wc, eye, obj_pos, obj_quat)
-        _, frames, to_object = observe(scene, mesh.scale, rot[None], trans[None], s, rng)
+        seen = observe_on_table(scene, mesh, placement, obj_pos, obj_quat, s, rng)
+        frames, to_object, rot, r_wc, eye = seen.frames, seen.to_object, seen.rotation, seen.r_wc, seen.eye
         if frames.cloud_pixels[0] == 0:  # nothing seen, nothing to plan from: said in the log, not invented
             log.log(f"{mesh.mesh_id}: the {placement} camera sees nothing at this pose", "warning", t_ns=k)
             continue

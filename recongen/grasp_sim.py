@@ -248,6 +248,12 @@ class GraspSim:
         self._step(
             ph.approach_time, start + np.linspace(0, 1, 32)[:, None] * (np.asarray(position) - start), quat
         )
+        return self._close_and_lift(np.asarray(position), np.asarray(quat), joints)
+
+    def _close_and_lift(self, position: np.ndarray, quat: np.ndarray, joints: np.ndarray) -> GraspOutcome:
+        """From the preshape at the palm pose: close, lift the palm 15 cm, hold; label by rise and contact."""
+        c = {"physicsClientId": self.cid}
+        ph = self.physics
         closed = np.where(
             np.isin(np.arange(16), [0, 4, 8, 12]), joints, UPPER
         )  # spread joints keep the preshape
@@ -262,7 +268,7 @@ class GraspSim:
                 **c,
             )
         self._step(ph.close_time)
-        path = np.asarray(position) + np.linspace(0, 1, 64)[:, None] * np.array([0.0, 0.0, ph.lift_height])
+        path = position + np.linspace(0, 1, 64)[:, None] * np.array([0.0, 0.0, ph.lift_height])
         self._step(ph.lift_time, path, quat)
         self._step(ph.hold_time, path[-1:], quat)
         if ph.shake:
@@ -277,3 +283,64 @@ class GraspSim:
         if fingers < ph.min_fingers:
             return GraspOutcome(False, lift, fingers, f"only {fingers} finger(s) touching")
         return GraspOutcome(True, lift, fingers, "")
+
+    # ------------------------------------------------------------------ planned configurations (arm mode)
+
+    def _set_configuration(self, arm: np.ndarray, hand: np.ndarray) -> None:
+        """Put arm and hand at these joints at once, their motors holding them there."""
+        c = {"physicsClientId": self.cid}
+        for j, angle in zip(self.arm_joints, arm, strict=True):
+            p.resetJointState(self.kuka, j, angle, **c)
+            p.setJointMotorControl2(self.kuka, j, p.POSITION_CONTROL, angle, force=300, **c)
+        self._hand_to_flange()
+        for j, angle in zip(self.joint_ids, hand, strict=True):
+            p.resetJointState(self.hand, j, angle, **c)
+            p.setJointMotorControl2(
+                self.hand, j, p.POSITION_CONTROL, angle, force=self.physics.close_force, **c
+            )
+
+    def _robot_collides(self) -> str:
+        """'' or what the arm or hand penetrates (object or table) deeper than the physics tolerance."""
+        c = {"physicsClientId": self.cid}
+        p.performCollisionDetection(**c)
+        for body, what in ((self.object, "object"), (self.table, "table")):
+            if body is None:
+                continue
+            for robot, links in ((self.hand, None), (self.kuka, range(len(self.arm_joints)))):
+                deep = [
+                    pt
+                    for pt in p.getClosestPoints(robot, body, 0.0, **c)
+                    if pt[8] < -self.physics.penetration and (links is None or pt[3] in links)
+                ]
+                if deep:
+                    return f"{'hand' if robot == self.hand else 'arm'} penetrates the {what}"
+        return ""
+
+    def path_collision(self, arm: np.ndarray, hand: np.ndarray, steps: int = 32) -> tuple[float, str]:
+        """The straight joint-space path from the parked arm (joints 0, hand open at 0) to a configuration,
+        checked at `steps` points: the first fraction of the path where arm or hand collides, and with
+        what (nan and '' when clear). No motion planner: the paper sets the planned configuration."""
+        if self.kuka is None:
+            raise ValueError("path checks need the arm (mode 'arm')")
+        p.restoreState(self._state, physicsClientId=self.cid)
+        target = np.concatenate([arm, hand])
+        for t in np.linspace(0.0, 1.0, steps + 1)[1:]:
+            q = t * target
+            self._set_configuration(q[: len(arm)], q[len(arm) :])
+            why = self._robot_collides()
+            if why:
+                return float(t), why
+        return float("nan"), ""
+
+    def attempt_configuration(self, arm: np.ndarray, hand: np.ndarray) -> GraspOutcome:
+        """Set the planned arm-hand configuration, close, lift 15 cm, hold. A configuration that penetrates
+        the object or the table fails as it is: a real arm would have struck it on the way."""
+        if self.kuka is None:
+            raise ValueError("planned configurations need the arm (mode 'arm')")
+        p.restoreState(self._state, physicsClientId=self.cid)
+        self._set_configuration(arm, hand)
+        why = self._robot_collides()
+        if why:
+            return GraspOutcome(False, 0.0, 0, f"planned configuration: {why}")
+        position, quat = self.palm_link_pose()
+        return self._close_and_lift(position, quat, hand)

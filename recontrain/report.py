@@ -20,6 +20,7 @@ import trimesh
 from recongen.mesh_scene import MeshScene
 from recontrain.evaluation import GRASP_MODELS, METRICS, Reconstruction
 from recontrain.mise import BOX
+from recontrain.trial_report import objects_table, trials_table
 
 
 def _paper(iou: tuple[float, float], chamfer: tuple[float, float], normals: tuple[float, float]) -> dict:  # type: ignore[type-arg]
@@ -185,13 +186,18 @@ def write_report(
     summary: dict[str, Any] | None,
     grasps: dict[str, dict[str, Any]] | None,
     figures: list[tuple[str, str]],
+    trials: dict[str, Any] | None = None,
 ) -> Path:
     """report.md and metrics.json in `out`; `figures` are (file, caption) already written there."""
+    recon = (
+        f"{run_info['test_objects']} test objects, {run_info['test_views']} test views evaluated, "
+        f"meshes by MISE to {run_info['resolution']}^3"
+        if summary
+        else "reconstruction not evaluated"
+    )
     lines = [f"# recon-grasp report: run `{run_info['name']}`", "",
-             f"Pipeline hash `{run_info['pipeline_hash']}`, seed {run_info['seed']}; "
-             f"{run_info['test_objects']} test objects, {run_info['test_views']} test views evaluated, "
-             f"meshes by MISE to {run_info['resolution']}^3. Every number below was computed by this run.",
-             ""]  # fmt: skip
+             f"Pipeline hash `{run_info['pipeline_hash']}`, seed {run_info['seed']}; {recon}. "
+             "Every number below was computed by this run.", ""]  # fmt: skip
     if summary:
         lines += ["## Reconstruction of held-out objects (cf. Table I)", "",
                   "Mean (std) over test objects (each object's views averaged first), meshes normalised to a "
@@ -200,11 +206,19 @@ def write_report(
                   table_i(summary), "", "Per view: `reconstruction.csv`.", ""]  # fmt: skip
     if grasps:
         lines += ["## Grasp success classifiers (cf. Fig. 4)", "", grasp_table(grasps), ""]
+    if trials:
+        lines += ["## Simulated grasp trials on held-out objects (cf. Fig. 7)", "",
+                  "Each object rests on the table in a few orientations, each seen by the high and the low "
+                  "camera; each planner plans the whole arm-hand configuration for that cloud, which is set "
+                  "in pybullet (no motion planner), closed and lifted 15 cm. Penetration: a robot point "
+                  "deeper than 3 mm inside the true mesh; path: the straight joint-space line from the "
+                  "parked arm.", "", trials_table(trials), "", "Successes per object:", "",
+                  objects_table(trials), ""]  # fmt: skip
     for file, caption in figures:
         lines += [f"![{caption}]({file})", "", f"*{caption}*", ""]
     out.mkdir(parents=True, exist_ok=True)
     metrics = {"run": run_info, "reconstruction": summary, "paper_table_i": PAPER_TABLE_I,
-               "grasps": grasps}  # fmt: skip
+               "grasps": grasps, "trials": trials}  # fmt: skip
     (out / "metrics.json").write_text(json.dumps(_finite(metrics), indent=1, allow_nan=False))
     report = out / "report.md"
     report.write_text("\n".join(lines))

@@ -86,6 +86,8 @@ class PlanSettings:
     sdf_grid: int = 16
     """Lattice points a side of the learned SDF's coarse stand-in (one network query each, once a plan)."""
     """Points per link where the exact object SDF is evaluated, picked by the coarse stand-in."""
+    exact_within: float = 0.03
+    """Metres: links whose coarse distance is above this keep the stand-in's value (far from any contact)."""
 
 
 @dataclass
@@ -158,11 +160,17 @@ class GraspProblem:
         table_which = table.argmin(-1)
         if self.object_coarse is None:
             candidates = torch.arange(pts.shape[1]).expand(len(pts), -1)
-        else:  # the exact SDF only at each link's few nearest points by the stand-in
+            sub = pts[rows[:, None], candidates].detach().requires_grad_(True)
+            near = self.object_sdf(sub)  # [L, P]
+        else:  # the exact SDF only at each close link's few nearest points by the stand-in
+            approx = self.object_coarse(pts)
             k = min(self.s.candidates, pts.shape[1])
-            candidates = self.object_coarse(pts).topk(k, -1, largest=False).indices  # [L, k]
-        sub = pts[rows[:, None], candidates].detach().requires_grad_(True)
-        near = self.object_sdf(sub)  # [L, k]
+            candidates = approx.topk(k, -1, largest=False).indices  # [L, k]
+            close = approx.amin(-1) < self.s.exact_within
+            sub = pts[rows[:, None], candidates].detach().requires_grad_(True)
+            near = self.object_coarse(sub).clone()
+            if close.any():
+                near[close] = self.object_sdf(sub[close])
         (grads,) = torch.autograd.grad(near.sum(), sub)  # each point's value depends on it alone
         best = near.argmin(-1)
         up = torch.tensor([0.0, 0.0, 1.0], dtype=pts.dtype).expand(len(pts), 3)  # the table's gradient

@@ -1,0 +1,110 @@
+"""The `trials` stage: one shard per held-out object, both planners tried in pybullet (Sec. V-C). Run by
+`recon-grasp trial` once the models are trained, not by `generate`."""
+
+from __future__ import annotations
+
+import dataclasses
+import itertools
+from functools import cache
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from pipelines.config import PipelineConfig, TrialConfig, build, config_hash
+from pipelines.rundir import RunDir
+from pipelines.stage import ShardOutput, ShardSkipped, ShardTask, Stage
+from pipelines.stages.views import plan_per_mesh, view_settings
+from recongen.catalog import read_catalog_shard
+from recongen.grasp_settings import ObjectLoadError
+from recongen.mcap_log import McapLog
+from recongen.robots import KUKA_BASE
+from recongen.shards import write_shard
+
+PLANNER_MODELS = ("pointsdf", "grasp-pointsdf-fixed", "grasp-pointsdf-scratch", "prior")
+
+
+def trial_objects(run: RunDir, objects: int) -> list[dict[str, Any]]:
+    """The test-split meshes, taken in turn from each collection (so a few cover every one); all if 0."""
+    groups: dict[str, list[dict[str, Any]]] = {}
+    for spec in plan_per_mesh(run):
+        (mesh,) = read_catalog_shard(run.shard_path("meshes", spec["mesh_shard"]))
+        if mesh.split == "test":
+            groups.setdefault(mesh.source, []).append(spec)
+    turns = itertools.zip_longest(*groups.values())
+    ordered = [s for turn in turns for s in turn if s is not None]
+    return ordered[:objects] if objects else ordered
+
+
+@cache
+def _planners(models: str, stamp: tuple[float, ...]) -> Any:
+    """The run's planners, loaded once per worker process (and again if a model file changes)."""
+    from recontrain.planner import Planners
+    from recontrain.robot_model import ArmHand
+
+    base = np.eye(4)
+    base[:3, 3] = KUKA_BASE
+    return Planners(Path(models), ArmHand(), base)
+
+
+def planners_of(run: RunDir) -> Any:
+    models = run.root / "models"
+    files = [models / n / ("prior.npz" if n == "prior" else "best.pt") for n in PLANNER_MODELS]
+    return _planners(str(models), tuple(f.stat().st_mtime for f in files))
+
+
+class TrialsStage(Stage):
+    name = "trials"
+    ref = "pipelines.stages.trials:TRIALS"
+    requires = ("grasps",)
+
+    def plan(self, cfg: PipelineConfig, run: RunDir) -> list[dict[str, Any]]:
+        settings = dataclasses.asdict(cfg.trial)  # frozen with the plan: every shard is tried alike
+        return [{**s, "trial": settings} for s in trial_objects(run, cfg.trial.objects)]
+
+    def run_shard(self, cfg: PipelineConfig, run: RunDir, task: ShardTask) -> ShardOutput:
+        from recongen.grasp_sim import GraspSim  # pybullet's banner must not reach the CLI's own output
+        from recontrain.synthesis import PlanSettings
+        from recontrain.trials import TrialSettings, run_trials
+
+        (mesh,) = read_catalog_shard(run.shard_path("meshes", task.spec["mesh_shard"]))
+        if mesh.scale > cfg.grasps.max_size:
+            raise ShardSkipped(
+                f"too large to grasp: {mesh.scale:.2f} m > grasps.max_size", {"mesh_id": mesh.mesh_id}
+            )
+        trial: TrialConfig = build(TrialConfig, task.spec["trial"])
+        settings = TrialSettings(
+            view_settings(cfg),
+            cfg.grasps.physics,
+            trial.orientations,
+            tuple(trial.placements),
+            tuple(trial.methods),
+            trial.path_steps,
+            PlanSettings(max_seeds=trial.max_seeds),
+        )
+        planners = planners_of(run)
+        with McapLog(run.log_path(self.name, task.index)) as log:
+            sim = GraspSim(cfg.grasps.physics, "arm")
+            try:
+                rows = run_trials(mesh, settings, planners, sim, task.seed, log)
+            except ObjectLoadError as err:
+                raise ShardSkipped(str(err), {"mesh_id": mesh.mesh_id}) from None
+            finally:
+                sim.close()
+            if not rows:
+                raise ShardSkipped("the cameras saw nothing of the object", {"mesh_id": mesh.mesh_id})
+            success = np.array(rows["success"])
+            log.log(f"{mesh.mesh_id}: {success.sum()} of {len(success)} trials lifted the object", t_ns=0)
+        attrs = {
+            "shard_index": task.index,
+            "seed": task.seed,
+            "pipeline_hash": config_hash(cfg),
+            "mesh_shard": task.spec["mesh_shard"],
+            **{f"trial_{k}": str(v) for k, v in task.spec["trial"].items()},
+            **cfg.grasps.physics.attrs(),
+        }
+        write_shard(run.shard_path(self.name, task.index), self.name, attrs, rows)
+        return ShardOutput(len(success), {"mesh_id": mesh.mesh_id, "successes": int(success.sum())})
+
+
+TRIALS = TrialsStage()
