@@ -266,20 +266,37 @@ def trial_cmd(
 @app.command("plan")
 def plan_cmd(
     run: Annotated[Path, typer.Option("--run", help="Run directory with trained models and grasps shards.")],
-    trial_object: Annotated[str, typer.Option(help="Mesh id of an object the grasps stage observed.")],
+    trial_object: Annotated[
+        str | None, typer.Option(help="Mesh id of an object the grasps stage observed.")
+    ] = None,
+    cloud: Annotated[
+        Path | None,
+        typer.Option(help="A point cloud of the object (.ply, .pcd) in the world frame: table top z = 0."),
+    ] = None,
+    camera: Annotated[str, typer.Option(help="With --cloud: the placement it was seen from.")] = "high",
     method: Annotated[str, typer.Option(help="reconstruction, partial-view or both.")] = "both",
     seed: Annotated[int, typer.Option(help="Seed of the prior samples the solver starts from.")] = 0,
 ) -> None:
-    """Plan a grasp (arm and hand joints) for an observed object; saved as plans/<object>-<method>.json."""
-    from pipelines.plan_job import plan
+    """Plan a grasp (arm and hand joints) for an observed object or a cloud; saved under plans/."""
+    from pipelines.plan_job import plan, plan_cloud
 
-    results = _guarded(lambda: plan(run, trial_object, method, seed), "nothing was saved for this plan")
+    if (trial_object is None) == (cloud is None):
+        _fail("give one of --trial-object MESH_ID or --cloud FILE")
+    results = _guarded(
+        lambda: (
+            plan(run, trial_object, method, seed)
+            if trial_object is not None
+            else plan_cloud(run, cloud, camera, method, seed)
+        ),  # type: ignore[arg-type]
+        "nothing was saved for this plan",
+    )
     for r in results:
+        truth = r.get("penetrates_true_object")  # known only for a simulated object
+        touches = "" if truth is None else f", penetrates the true object: {truth}"
         out.print(
             f"{r['method']}: accepted {r['accepted']}, h {r['probability']:.3f}, cost {r['cost']:.3f}, "
             f"{r['seeds_tried']} seeds, {r['seconds']:.1f} s, clear of the table by "
-            f"{r['min_table_distance_m'] * 1000:.1f} mm, penetrates the true object: "
-            f"{r['penetrates_true_object']} -> {r['file']}",
+            f"{r['min_table_distance_m'] * 1000:.1f} mm{touches} -> {r['file']}",
             highlight=False,
             soft_wrap=True,
         )

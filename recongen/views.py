@@ -215,16 +215,25 @@ def make_clouds(
     for i in range(v):
         rr, cc = np.nonzero(np.isfinite(crop.depth[i]))
         cam = camera.back_project(rr + crop.row0[i], cc + crop.col0[i], crop.depth[i, rr, cc])
-        cloud = _sample_cloud(cam, s.points, s.cloud_sampling, rng)
         out.cloud_pixels[i], out.valid[i] = len(cam), len(cam) >= s.min_cloud_points
         if len(cam) == 0:  # no frame to take from the cloud: the object's own centre and size
             out.center[i], out.scale[i] = translations[i], fallback_scale
             continue
-        lo, hi = cloud.min(0), cloud.max(0)
-        out.center[i], out.extent[i] = (lo + hi) / 2, hi - lo
-        out.scale[i] = 1.0 / UNIT_BOX_MARGIN / max(float(out.extent[i].max()), 1e-9)
-        out.points[i] = (cloud - out.center[i]) * out.scale[i]
+        out.points[i], out.center[i], out.extent[i], out.scale[i] = frame_cloud(
+            cam, s.points, s.cloud_sampling, rng
+        )
     return out
+
+
+def frame_cloud(
+    camera_points: np.ndarray, count: int, how: str, rng: np.random.Generator
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, float]:
+    """A camera-frame cloud drawn down to `count` points and put in its object frame: (points, centre,
+    extent, scale), centred on its box, its longest side scaled to 1/1.03."""
+    cloud = _sample_cloud(camera_points, count, how, rng)
+    lo, hi = cloud.min(0), cloud.max(0)
+    scale = 1.0 / UNIT_BOX_MARGIN / max(float((hi - lo).max()), 1e-9)
+    return (cloud - (lo + hi) / 2) * scale, (lo + hi) / 2, hi - lo, scale
 
 
 def canonical_to_object(

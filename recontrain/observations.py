@@ -13,6 +13,8 @@ from scipy.spatial.transform import Rotation
 from recongen.catalog import CatalogMesh
 from recongen.mesh_scene import MeshScene
 from recongen.records import done_shard_paths
+from recongen.scene_camera import PLACEMENTS, look_at, to_camera
+from recongen.views import frame_cloud
 from recontrain.planner import Observation
 from recontrain.synthesis import ObjectFrame
 
@@ -46,3 +48,18 @@ def grasp_scenes(
                 obs = Observation(f["points"][row], f["extent"][row], frame)
                 out.append(Scene(mesh_id, int(f["attempt_index"][row]), obs, MeshScene(world, mesh.faces)))
     return out
+
+
+def observation_from_cloud(
+    world: np.ndarray, camera: str, count: int, how: str, rng: np.random.Generator
+) -> Observation:
+    """A user's cloud of the object (world frame: the table top at z = 0, the arm at -x) as seen from the
+    `camera` placement: drawn to the run's cloud size and put in its object frame (camera axes)."""
+    if camera not in PLACEMENTS:
+        raise ValueError(f"unknown camera placement {camera!r}; one of {', '.join(PLACEMENTS)}")
+    eye = PLACEMENTS[camera]
+    r_wc = look_at(eye)
+    points, center, extent, scale = frame_cloud(to_camera(world, r_wc, eye), count, how, rng)
+    return Observation(
+        points.astype(np.float32), extent.astype(np.float32), ObjectFrame(r_wc, eye, center, scale)
+    )

@@ -7,9 +7,11 @@ import os
 import re
 from pathlib import Path
 
+import numpy as np
+
 from pipelines.lock import RunLock
 from recongen.catalog import read_catalog
-from tests.conftest import builtin_set, recon_grasp, tiny_pipeline
+from tests.conftest import arrays_of, builtin_set, recon_grasp, tiny_pipeline
 
 
 def _sets(items: list[str]) -> list[str]:
@@ -158,6 +160,44 @@ def test_run_end_to_end_writes_a_complete_report(tmp_path: Path) -> None:
     grasp_only = recon_grasp("evaluate", "--run", str(run), "--what", "grasp")
     assert grasp_only.returncode == 0
     assert json.loads((run / "report" / "metrics.json").read_text())["reconstruction"] == recon  # kept
+    _trials_and_a_cloud_plan(run, recon)
+
+
+def _trials_and_a_cloud_plan(run: Path, recon: dict) -> None:  # type: ignore[type-arg]
+    """`trial` on the trained run: the Fig. 7 section, a shard made twice is the same, changed settings are
+    refused; and `plan --cloud` on a cloud written from a trial's observation."""
+    sets = _sets(["trial.objects=1", "trial.orientations=1", 'trial.placements=["high"]'])
+    proc = recon_grasp("trial", "--run", str(run), "--workers", "1", *sets)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    text = (run / "report" / "report.md").read_text()
+    assert "cf. Fig. 7" in text and "Reconstruction-Grasping" in text and "cf. Table I" in text
+    metrics = json.loads((run / "report" / "metrics.json").read_text())
+    assert metrics["reconstruction"] == recon and metrics["grasps"]  # the earlier parts are kept
+    trials = metrics["trials"]
+    assert set(trials) == {"reconstruction", "partial-view"}
+    for method in trials.values():
+        r = method["all"]
+        assert r["trials"] == 1 and 0 <= r["success_rate"] <= 1 and r["planning_seconds_mean"] > 0
+        assert 0 <= r["penetration_rate"] <= 1 and 0 <= r["path_collision_rate"] <= 1
+    assert (run / "report" / "trials.png").read_bytes()[:4] == b"\x89PNG"
+    shard = run / "trials" / "shard-00000.h5"
+    first = arrays_of(shard)
+    shard.unlink()
+    (run / "trials" / "shard-00000.json").unlink()
+    assert recon_grasp("trial", "--run", str(run), "--workers", "1", *sets).returncode == 0
+    again = arrays_of(shard)
+    for key in first:
+        if key != "planning_seconds":  # the same plans and outcomes, the time aside
+            assert np.array_equal(first[key], again[key]), key
+    changed = recon_grasp("trial", "--run", str(run), *_sets(["trial.orientations=2"]))
+    assert_one_line_error(changed, "trial.orientations")
+    cloud = run / "cloud.ply"
+    _write_world_cloud(shard, cloud)
+    planned = recon_grasp("plan", "--run", str(run), "--cloud", str(cloud), "--method", "partial-view")
+    assert planned.returncode == 0, planned.stderr[-2000:]
+    saved = json.loads((run / "plans" / "cloud-partial-view.json").read_text())
+    assert saved["camera"] == "high" and len(saved["arm_joints"]) == 7
+    assert_one_line_error(recon_grasp("plan", "--run", str(run), "--cloud", str(run / "none.ply")), "no such")
 
 
 def test_train_and_evaluate_refuse_a_run_without_shards(tmp_path: Path) -> None:
@@ -168,3 +208,15 @@ def test_train_and_evaluate_refuse_a_run_without_shards(tmp_path: Path) -> None:
     assert_one_line_error(recon_grasp("evaluate", "--run", str(run)), "views stage")
     assert_one_line_error(recon_grasp("train", "--run", str(run), "--set", "views.sdf_points=8"), "frozen")
     assert_one_line_error(recon_grasp("evaluate", "--run", str(run), "--what", "both"), "--what")
+
+
+def _write_world_cloud(shard: Path, path: Path) -> None:
+    """The first trial's observed cloud, back in the world frame, as a .ply a user might bring."""
+    import open3d as o3d
+    from scipy.spatial.transform import Rotation
+
+    a = arrays_of(shard)
+    camera = a["camera_pose"][0].astype(np.float64)
+    world = (a["points"][0] / a["scale"][0] + a["center"][0]) @ Rotation.from_quat(camera[3:]).as_matrix().T
+    pcd = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(world + camera[:3]))
+    assert o3d.io.write_point_cloud(str(path), pcd)
