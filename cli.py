@@ -311,7 +311,7 @@ def status_cmd(
     rd = RunDir(run)
     if not rd.exists():
         _fail(f"{run} is not a recon-grasp run (no pipeline.toml)")
-    stages = run_status(rd, list(GENERATION_STAGES))
+    stages = run_status(rd, [*GENERATION_STAGES, "trials"])  # trials once `trial` has planned them
     if as_json:
         print(json.dumps({"stages": {k: v.counts() for k, v in stages.items()}}, indent=1))
         return
@@ -324,7 +324,7 @@ def status_cmd(
     )
     for col in ("stage", "shards", "done", "failed", "skipped", "pending", "samples", "time", "rate"):
         table.add_column(col, justify="left" if col == "stage" else "right")
-    for name in GENERATION_STAGES:
+    for name in [*GENERATION_STAGES, *(["trials"] if "trials" in stages else [])]:
         st = stages.get(name)
         if st is None:
             table.add_row(name, "[dim]not planned", *[""] * 7)

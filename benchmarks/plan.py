@@ -2,14 +2,17 @@
 and how often each plan's configuration penetrates the true object, on a trained run's test observations
 (the grasps stage's clouds of held-out objects, with their camera and object poses).
 
-Targets (issue 7): under 2 s per plan (the paper: 37.8 s), and fewer penetrations for Reconstruction-Grasping.
+Baseline, in the same run: the naive planner, which asks the network (or the voxel SDF) at every link point
+and keeps torch's and BLAS's default threads. Targets (issue 7): under 2 s per plan (the paper: 37.8 s), and
+fewer penetrations for Reconstruction-Grasping.
 
-    python benchmarks/plan.py --run runs/quickstart [--plans 6]
+    python benchmarks/plan.py --run runs/quickstart [--plans 6] [--no-baseline]
 """
 
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import time
 from pathlib import Path
 
@@ -21,40 +24,58 @@ from recongen.robots import KUKA_BASE
 from recontrain.observations import grasp_scenes
 from recontrain.planner import METHODS, Planners
 from recontrain.robot_model import ArmHand
+from recontrain.seeding import prior_seeds
+from recontrain.synthesis import PlanSettings
+from recontrain.trials import penetration
+
+
+def naive_plan(planners: Planners, method: str, obs, rng: np.random.Generator):  # type: ignore[no-untyped-def]
+    """The same solver without the stand-in SDF and with default threading."""
+    settings = dataclasses.replace(PlanSettings(), sdf_grid=0)
+    problem = planners.problem(method, obs, settings)
+    seeds = prior_seeds(planners.prior, planners.robot, obs.frame, planners.base, settings.max_seeds, rng)
+    return problem.plan(seeds)
 
 
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--run", type=Path, default=Path("runs/quickstart"))
     ap.add_argument("--plans", type=int, default=6, help="held-out objects to plan for")
+    ap.add_argument("--no-baseline", action="store_true", help="skip the naive planner")
     args = ap.parse_args()
-    torch.set_num_threads(2)
     robot = ArmHand()
     base = np.eye(4)
     base[:3, 3] = KUKA_BASE
     planners = Planners(args.run / "models", robot, base)
     catalog = {m.mesh_id: m for m in read_catalog(args.run / "meshes")}
-    observations = [(s.observation, s.truth, s.mesh_id) for s in grasp_scenes(args.run / "grasps", catalog)]
-    observations = observations[: args.plans]
-    print(f"{len(observations)} held-out objects from {args.run}")
+    scenes = grasp_scenes(args.run / "grasps", catalog)[: args.plans]
+    print(f"{len(scenes)} held-out objects from {args.run}; torch threads {torch.get_num_threads()}")
+    variants = {"optimised": planners.plan} | ({} if args.no_baseline else {"naive": None})
     for method in METHODS:
-        times, accepted, penetrating, depth = [], 0, 0, []
-        for i, (obs, truth, mesh_id) in enumerate(observations):
-            start = time.perf_counter()
-            plan = planners.plan(method, obs, np.random.default_rng(i))
-            times.append(time.perf_counter() - start)
-            pts = robot.link_points(torch.tensor(plan.q[None]), torch.tensor(base))[0].reshape(-1, 3).numpy()
-            inside = truth.inside(pts)
-            penetrating += bool(inside.any())
-            depth.append(float(truth.distance(pts[inside]).max()) if inside.any() else 0.0)
-            accepted += plan.accepted
-            print(f"  {method:>14} {mesh_id:<28} {times[-1]:5.2f} s, {plan.seeds_tried} seeds, "
-                  f"h {plan.probability:.2f}, cost {plan.cost:.2f}, accepted {plan.accepted}, "
-                  f"penetrates {bool(inside.any())} ({depth[-1] * 1000:.1f} mm)")  # fmt: skip
-        n = max(len(observations), 1)
-        print(f"{method}: {np.mean(times):.2f} s per plan (median {np.median(times):.2f}, target < 2 s), "
-              f"accepted {accepted}/{n}, penetrating the true object {penetrating}/{n} "
-              f"(mean depth {np.mean(depth) * 1000:.1f} mm)")  # fmt: skip
+        for variant in variants:
+            times, per_seed, accepted, penetrating, depth = [], [], 0, 0, []
+            for i, s in enumerate(scenes):
+                rng = np.random.default_rng(i)
+                start = time.perf_counter()
+                if variant == "naive":
+                    plan = naive_plan(planners, method, s.observation, rng)
+                else:
+                    plan = planners.plan(method, s.observation, rng)
+                times.append(time.perf_counter() - start)
+                per_seed.append(times[-1] / plan.seeds_tried)
+                d = penetration(planners, plan.q, s.truth)
+                depth.append(d)
+                penetrating += d > 0.003
+                accepted += plan.accepted
+                iters = [int(x["iterations"]) for x in plan.diagnostics]  # type: ignore[call-overload]
+                print(f"  {method:>14} {variant:>9} {s.mesh_id:<28} {times[-1]:5.2f} s, {plan.seeds_tried} "
+                      f"seeds, iterations {iters}, h {plan.probability:.2f}, cost {plan.cost:.2f}, "
+                      f"accepted {plan.accepted}, penetrates {d > 0.003} ({d * 1000:.1f} mm)")  # fmt: skip
+            n = max(len(scenes), 1)
+            print(f"{method} {variant}: {np.mean(times):.2f} s per plan (median {np.median(times):.2f}; "
+                  f"{np.mean(per_seed):.2f} s per seed; target < 2 s per plan), accepted {accepted}/{n}, "
+                  f"penetrating the true object {penetrating}/{n} "
+                  f"(mean depth {np.mean(depth) * 1000:.1f} mm)")  # fmt: skip
 
 
 if __name__ == "__main__":

@@ -62,7 +62,10 @@ class Planners:
         coarse = None
         if method == "reconstruction":
             sdf = learned_sdf(self.pointsdf, obs.points, obs.frame, self.device)
-            coarse = learned_sdf_grid(self.pointsdf, obs.points, obs.frame, self.device, settings.sdf_grid)
+            if settings.sdf_grid:
+                coarse = learned_sdf_grid(
+                    self.pointsdf, obs.points, obs.frame, self.device, settings.sdf_grid
+                )
         else:
             sdf = partial_view_sdf(obs.points, obs.frame)
         peak = self.prior.peak()
