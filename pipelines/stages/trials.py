@@ -29,8 +29,8 @@ def trial_objects(run: RunDir, objects: int) -> list[dict[str, Any]]:
     groups: dict[str, list[dict[str, Any]]] = {}
     for spec in plan_per_mesh(run):
         (mesh,) = read_catalog_shard(run.shard_path("meshes", spec["mesh_shard"]))
-        if mesh.split == "test":
-            groups.setdefault(mesh.source, []).append(spec)
+        if mesh.split == "test":  # a collection: the mesh id less its last part, as the report groups
+            groups.setdefault(mesh.mesh_id.rsplit("/", 1)[0], []).append(spec)
     turns = itertools.zip_longest(*groups.values())
     ordered = [s for turn in turns for s in turn if s is not None]
     return ordered[:objects] if objects else ordered
