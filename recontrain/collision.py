@@ -20,9 +20,13 @@ def _box_distance(p: torch.Tensor, half: float) -> torch.Tensor:
     return torch.linalg.norm(torch.relu(p.abs() - half), dim=-1)
 
 
-def learned_sdf(net: nn.Module, points: np.ndarray, frame: ObjectFrame, device: torch.device) -> PointSdf:
-    """PointSDF's SDF of one cloud, in metres. Outside the +-0.6 box the network never saw a label, so there
-    the distance to the box stands in (a lower bound wherever the object lies inside the box)."""
+def learned_sdf(
+    net: nn.Module, points: np.ndarray, frame: ObjectFrame, device: torch.device, lattice: int = 0
+) -> tuple[PointSdf, PointSdf | None]:
+    """PointSDF's SDF of one cloud, in metres, and (lattice > 0) a cheap stand-in for it: the network sampled
+    once on a lattice^3 grid over the +-0.6 box, which finds each link's nearest points where the network
+    itself is then asked. Outside the box the network never saw a label, so there the distance to the box
+    stands in (a lower bound wherever the object lies inside the box)."""
     net.eval()
     with torch.no_grad():
         embedding = net.encoder(torch.as_tensor(points, dtype=torch.float32, device=device)[None])
@@ -36,7 +40,13 @@ def learned_sdf(net: nn.Module, points: np.ndarray, frame: ObjectFrame, device: 
             value = value.masked_scatter(near, net.decode(embedding, q)[0].to(world))
         return value / frame.scale
 
-    return sdf
+    if not lattice:
+        return sdf, None
+    axis = torch.linspace(-BOX, BOX, lattice)
+    nodes = torch.stack(torch.meshgrid(axis, axis, axis, indexing="ij"), -1).reshape(1, -1, 3)
+    with torch.no_grad():
+        values = net.decode(embedding, nodes.to(device))[0].cpu().reshape(lattice, lattice, lattice)
+    return sdf, _sampled(values, BOX, frame, align_corners=True)
 
 
 def _sampled(grid: torch.Tensor, half: float, frame: ObjectFrame, align_corners: bool) -> PointSdf:
@@ -52,20 +62,6 @@ def _sampled(grid: torch.Tensor, half: float, frame: ObjectFrame, align_corners:
         return (value.reshape(p.shape[:-1]).to(world) + _box_distance(p, half)) / frame.scale
 
     return sdf
-
-
-def learned_sdf_grid(
-    net: nn.Module, points: np.ndarray, frame: ObjectFrame, device: torch.device, resolution: int = 16
-) -> PointSdf:
-    """PointSDF of one cloud sampled once on a resolution^3 lattice over the +-0.6 box: a cheap stand-in for
-    `learned_sdf` that finds each link's nearest points, where the network itself is then asked."""
-    net.eval()
-    axis = torch.linspace(-BOX, BOX, resolution)
-    lattice = torch.stack(torch.meshgrid(axis, axis, axis, indexing="ij"), -1).reshape(1, -1, 3)
-    with torch.no_grad():
-        embedding = net.encoder(torch.as_tensor(points, dtype=torch.float32, device=device)[None])
-        values = net.decode(embedding, lattice.to(device))[0].cpu()
-    return _sampled(values.reshape(resolution, resolution, resolution), BOX, frame, align_corners=True)
 
 
 def partial_view_sdf(points: np.ndarray, frame: ObjectFrame) -> PointSdf:

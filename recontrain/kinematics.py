@@ -102,6 +102,7 @@ class Chain:
         self._k = _skew(axes)  # Rodrigues for every joint at once: R = I + sin q K + (1 - cos q) K^2
         self._k2 = self._k @ self._k
         self._prismatic_axes = axes * torch.tensor([[j.kind == "prismatic"] for j in movable], dtype=dtype)
+        self._revolute = torch.tensor([j.kind != "prismatic" for j in movable])
         parent_joint = {j.child: j for j in self.joints}
         self.ancestors: dict[str, list[int]] = {}
         """Link -> the columns of q (movable joints) between the root and it."""
@@ -123,9 +124,12 @@ class Chain:
         """[B, J, 4, 4]: every movable joint's motion at q, built in one batched step."""
         b, j = q.shape
         s, c = torch.sin(q)[..., None, None], torch.cos(q)[..., None, None]
-        revolute = self._prismatic_axes.to(q).abs().sum(-1) == 0
         rot = torch.eye(3, dtype=q.dtype, device=q.device) + s * self._k.to(q) + (1 - c) * self._k2.to(q)
-        rot = torch.where(revolute[None, :, None, None], rot, torch.eye(3, dtype=q.dtype, device=q.device))
+        rot = torch.where(
+            self._revolute.to(q.device)[None, :, None, None],
+            rot,
+            torch.eye(3, dtype=q.dtype, device=q.device),
+        )
         shift = q[..., None] * self._prismatic_axes.to(q)  # zero for revolute joints
         top = torch.cat([rot, shift[..., None]], -1)
         bottom = torch.tensor([0.0, 0.0, 0.0, 1.0], dtype=q.dtype, device=q.device).expand(b, j, 1, 4)

@@ -14,7 +14,7 @@ import torch
 import torch.nn.functional as F
 from threadpoolctl import threadpool_limits
 
-from recontrain.collision import learned_sdf, learned_sdf_grid, partial_view_sdf
+from recontrain.collision import learned_sdf, partial_view_sdf
 from recontrain.prior import TorchPrior
 from recontrain.reconstruct import load_trained
 from recontrain.robot_model import ArmHand
@@ -59,15 +59,10 @@ class Planners:
             logit = net.from_embedding(emb.expand(len(c), -1), extent.expand(len(c), -1), c)
             return F.logsigmoid(logit).to(config)
 
-        coarse = None
         if method == "reconstruction":
-            sdf = learned_sdf(self.pointsdf, obs.points, obs.frame, self.device)
-            if settings.sdf_grid:
-                coarse = learned_sdf_grid(
-                    self.pointsdf, obs.points, obs.frame, self.device, settings.sdf_grid
-                )
+            sdf, coarse = learned_sdf(self.pointsdf, obs.points, obs.frame, self.device, settings.sdf_grid)
         else:
-            sdf = partial_view_sdf(obs.points, obs.frame)
+            sdf, coarse = partial_view_sdf(obs.points, obs.frame), None
         peak = self.prior.peak()
 
         def log_g(config: torch.Tensor) -> torch.Tensor:

@@ -83,10 +83,10 @@ class PlanSettings:
     max_seeds: int = 5
     max_iterations: int = 60
     candidates: int = 4
+    """Points per link where the exact object SDF is evaluated, picked by the coarse stand-in."""
     sdf_grid: int = 16
     """Lattice points a side of the learned SDF's coarse stand-in (one network query each, once a plan);
     0: no stand-in, the network at every link point."""
-    """Points per link where the exact object SDF is evaluated, picked by the coarse stand-in."""
     exact_within: float = 0.03
     """Metres: links whose coarse distance is above this keep the stand-in's value (far from any contact)."""
 

@@ -30,7 +30,8 @@ def test_learned_sdf_is_the_network_inside_and_the_box_outside() -> None:
     torch.manual_seed(0)
     net = PointSDF().eval()
     cloud = np.random.default_rng(1).uniform(-0.5, 0.5, (1000, 3)).astype(np.float32)
-    sdf = learned_sdf(net, cloud, FRAME, torch.device("cpu"))
+    sdf, stand_in = learned_sdf(net, cloud, FRAME, torch.device("cpu"))
+    assert stand_in is None
     inside = np.array([[0.1, -0.2, 0.3]])
     with torch.no_grad():
         direct = net(torch.from_numpy(cloud)[None], torch.tensor(inside, dtype=torch.float32)[None])[0, 0]
@@ -38,3 +39,18 @@ def test_learned_sdf_is_the_network_inside_and_the_box_outside() -> None:
     assert torch.isclose(sdf(world)[0], direct.double() / FRAME.scale, atol=1e-6)
     outside = torch.tensor([[0.1 + 1.6 / FRAME.scale, 0.0, 0.2]], dtype=torch.float64)  # 1.0 past the box
     assert torch.isclose(sdf(outside)[0], torch.tensor(1.0 / FRAME.scale, dtype=torch.float64))
+
+
+def test_the_lattice_stand_in_is_the_network_at_its_nodes_and_trilinear_between() -> None:
+    torch.manual_seed(0)
+    net = PointSDF().eval()
+    cloud = np.random.default_rng(1).uniform(-0.5, 0.5, (1000, 3)).astype(np.float32)
+    sdf, stand_in = learned_sdf(net, cloud, FRAME, torch.device("cpu"), lattice=9)
+    assert stand_in is not None
+    world = lambda p: torch.tensor(np.asarray(p) / FRAME.scale + FRAME.center)  # noqa: E731
+    axis = np.linspace(-0.6, 0.6, 9)
+    nodes = np.array([[axis[1], axis[4], axis[7]], [axis[8], axis[0], axis[2]], [axis[3], axis[3], axis[5]]])
+    assert torch.allclose(stand_in(world(nodes)), sdf(world(nodes)), atol=1e-6)  # the axes are not mixed up
+    step = np.array([axis[1] - axis[0], 0.0, 0.0])
+    ends = sdf(world([nodes[0], nodes[0] + step]))
+    assert torch.isclose(stand_in(world([nodes[0] + step / 2]))[0], ends.mean(), atol=1e-6)
