@@ -6,7 +6,6 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-import torch
 
 from pipelines.errors import BadInput
 from pipelines.rundir import RunDir
@@ -20,19 +19,16 @@ from recontrain.observations import grasp_scenes, observation_from_cloud
 from recontrain.planner import METHODS, Planners
 from recontrain.robot_model import ArmHand
 from recontrain.synthesis import Plan
+from recontrain.trials import penetration
 
 NEEDED = ("pointsdf", "grasp-pointsdf-fixed", "grasp-pointsdf-scratch", "prior")
 
 
-def _planners(run: RunDir) -> tuple[Planners, ArmHand, np.ndarray]:
+def _planners(run: RunDir) -> Planners:
     require_models(run, NEEDED, "planning")
-    robot, base = ArmHand(), np.eye(4)
+    base = np.eye(4)
     base[:3, 3] = KUKA_BASE
-    return (
-        Planners(run.root / "models", robot, base, pick_device(run.load_config().train.device)),
-        robot,
-        base,
-    )
+    return Planners(run.root / "models", ArmHand(), base, pick_device(run.load_config().train.device))
 
 
 def _methods(method: str) -> list[str]:
@@ -73,13 +69,14 @@ def plan(run_root: str | Path, mesh_id: str, method: str = "both", seed: int = 0
         near = sorted(m for m in catalog if catalog[m].split == "test")[:5]
         raise BadInput(f"no grasps-stage observation of {mesh_id!r}; test objects include {', '.join(near)}")
     scene = scenes[0]
-    planners, robot, base = _planners(run)
+    planners = _planners(run)
     results = []
     for m in methods:
         p = planners.plan(m, scene.observation, np.random.default_rng((cfg.run.seed, seed)))
-        pts = robot.link_points(torch.tensor(p.q[None]), torch.tensor(base))[0].reshape(-1, 3).numpy()
+        depth = penetration(planners, p.q, scene.truth)
         record = {"mesh_id": mesh_id, "attempt_index": scene.attempt, **_record(p, m),
-                  "penetrates_true_object": bool(scene.truth.inside(pts).any())}  # fmt: skip
+                  "penetration_depth_m": depth,
+                  "penetrates_true_object": depth > cfg.grasps.physics.penetration}  # fmt: skip
         results.append(_save(run, mesh_id.replace("/", "_"), record))
     return results
 
@@ -99,7 +96,7 @@ def plan_cloud(
     world = read_cloud(Path(cloud))
     rng = np.random.default_rng((cfg.run.seed, seed))
     obs = observation_from_cloud(world, camera, cfg.views.points_per_cloud, cfg.views.cloud_sampling, rng)
-    planners, _, _ = _planners(run)
+    planners = _planners(run)
     results = []
     for m in methods:
         p = planners.plan(m, obs, np.random.default_rng((cfg.run.seed, seed)))
