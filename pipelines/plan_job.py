@@ -1,4 +1,5 @@
-"""The `plan` job: a grasp for one object the grasps stage observed, by either planner, saved under plans/."""
+"""The `plan` job: a grasp by either planner for an object the grasps stage observed, or for a cloud file;
+saved under plans/."""
 
 from __future__ import annotations
 
