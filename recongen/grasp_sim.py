@@ -17,6 +17,7 @@ from recongen.robots import (
     FINGERS,
     FLANGE_TO_PALM,
     KUKA_BASE,
+    LOWER,
     UPPER,
     allegro_urdf,
     kuka_urdf,
@@ -317,15 +318,17 @@ class GraspSim:
         return ""
 
     def path_collision(self, arm: np.ndarray, hand: np.ndarray, steps: int = 32) -> tuple[float, str]:
-        """The straight joint-space path from the parked arm (joints 0, hand open at 0) to a configuration,
-        checked at `steps` points: the first fraction of the path where arm or hand collides, and with
-        what (nan and '' when clear). No motion planner: the paper sets the planned configuration."""
+        """The straight joint-space path from the parked arm (joints 0, the hand open: 0 within its limits)
+        to a configuration, checked at `steps` points: the first fraction of the path where arm or hand
+        collides, and with what (nan and '' when clear). No motion planner: the paper sets the planned
+        configuration."""
         if self.kuka is None:
             raise ValueError("path checks need the arm (mode 'arm')")
         p.restoreState(self._state, physicsClientId=self.cid)
+        start = np.concatenate([np.zeros(len(arm)), np.clip(np.zeros(16), LOWER, UPPER)])
         target = np.concatenate([arm, hand])
         for t in np.linspace(0.0, 1.0, steps + 1)[1:]:
-            q = t * target
+            q = start + t * (target - start)
             self._set_configuration(q[: len(arm)], q[len(arm) :])
             why = self._robot_collides()
             if why:
