@@ -31,7 +31,8 @@ def _simulator(physics: PhysicsSettings, mode: str) -> Any:
     return GraspSim(physics, mode)
 
 
-def _pose7(position: np.ndarray, rotation: np.ndarray) -> np.ndarray:
+def pose7(position: np.ndarray, rotation: np.ndarray) -> np.ndarray:
+    """xyz and quaternion xyzw of a pose given by its position and 3x3 rotation."""
     return np.concatenate([position, Rotation.from_matrix(rotation).as_quat()])
 
 
@@ -174,9 +175,9 @@ def _attempts(
                 "rotation": rot,
                 "mesh_to_object": to_object[0] @ mesh.file_to_canonical,
                 "cloud_pixels": frames.cloud_pixels[0],
-                "camera_pose": _pose7(eye, r_wc),
+                "camera_pose": pose7(eye, r_wc),
                 "object_pose": np.concatenate([obj_pos, obj_quat]),
-                "palm_pose": _pose7(pos_obj, rot_obj),
+                "palm_pose": pose7(pos_obj, rot_obj),
                 "palm_world": np.concatenate([plan.palm_position, plan.palm_quat]),
                 "joints": plan.joints,
                 "config": grasp_config(pos_obj, rot_obj, plan.joints),

@@ -181,17 +181,22 @@ class GraspSim:
         p.changeConstraint(self.palm, com, quat, maxForce=self.physics.palm_force, **c)
         return ""
 
+    def _deep_contacts(self, robot: int, body: int, links: range | None = None) -> list[tuple[object, ...]]:
+        """pybullet's contact points of `robot` (its `links`, or all) deeper into `body` than the tolerance;
+        collision detection must have run."""
+        return [
+            pt
+            for pt in p.getClosestPoints(robot, body, 0.0, physicsClientId=self.cid)
+            if pt[8] < -self.physics.penetration and (links is None or pt[3] in links)
+        ]
+
     def _penetration(self) -> str:
         c = {"physicsClientId": self.cid}
         p.performCollisionDetection(**c)
         for body, what in ((self.object, "object"), (self.table, "table")):
             if body is None:
                 continue
-            deep = [
-                pt
-                for pt in p.getClosestPoints(self.hand, body, 0.0, **c)
-                if pt[8] < -self.physics.penetration
-            ]
+            deep = self._deep_contacts(self.hand, body)
             if deep:
                 link = min(deep, key=lambda pt: pt[8])[3]
                 part = "palm" if link < 0 else p.getJointInfo(self.hand, link, **c)[12].decode()
@@ -308,12 +313,7 @@ class GraspSim:
             if body is None:
                 continue
             for robot, links in ((self.hand, None), (self.kuka, range(len(self.arm_joints)))):
-                deep = [
-                    pt
-                    for pt in p.getClosestPoints(robot, body, 0.0, **c)
-                    if pt[8] < -self.physics.penetration and (links is None or pt[3] in links)
-                ]
-                if deep:
+                if self._deep_contacts(robot, body, links):
                     return f"{'hand' if robot == self.hand else 'arm'} penetrates the {what}"
         return ""
 

@@ -147,5 +147,12 @@ class StageReader:
 
     def column(self, name: str) -> np.ndarray:
         """One row column concatenated over every done shard."""
-        parts = [shard[name] for shard in self]
-        return np.concatenate(parts) if parts else np.empty(0)
+        return self.columns([name])[name]
+
+    def columns(self, names: list[str]) -> dict[str, np.ndarray]:
+        """Several row columns, each concatenated over every done shard, opening each shard once."""
+        parts: dict[str, list[np.ndarray]] = {n: [] for n in names}
+        for shard in self:
+            for n in names:
+                parts[n].append(shard[n])
+        return {n: np.concatenate(p) if p else np.empty(0) for n, p in parts.items()}

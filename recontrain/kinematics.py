@@ -45,16 +45,22 @@ def _floats(text: str | None, default: str) -> np.ndarray:
     return np.array([float(v) for v in (text or default).split()])
 
 
+def origin_matrix(el: ET.Element) -> np.ndarray:
+    """The 4x4 of an element's URDF <origin> (identity without one)."""
+    origin = el.find("origin")
+    m = np.eye(4)
+    if origin is not None:
+        m[:3, :3] = rpy_to_matrix(_floats(origin.get("rpy"), "0 0 0"))
+        m[:3, 3] = _floats(origin.get("xyz"), "0 0 0")
+    return m
+
+
 def parse_urdf_joints(path: Path | str) -> tuple[str, list[Joint]]:
     """The root link and the joints of a URDF, parents before children."""
     root = ET.parse(path).getroot()
     joints = []
     for j in root.findall("joint"):
-        origin = j.find("origin")
-        m = np.eye(4)
-        if origin is not None:
-            m[:3, :3] = rpy_to_matrix(_floats(origin.get("rpy"), "0 0 0"))
-            m[:3, 3] = _floats(origin.get("xyz"), "0 0 0")
+        m = origin_matrix(j)
         axis_el = j.find("axis")
         axis = _floats(axis_el.get("xyz") if axis_el is not None else None, "1 0 0")
         limit = j.find("limit")
@@ -156,6 +162,3 @@ class Chain:
             poses[joint.child] = t
         empty = q.new_zeros(b, 0, 3)
         return poses, torch.stack(axes, 1) if axes else empty, torch.stack(points, 1) if points else empty
-
-    def is_prismatic(self) -> np.ndarray:
-        return np.array([j.kind == "prismatic" for j in self.joints if j.kind in MOVABLE])

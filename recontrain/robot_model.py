@@ -16,7 +16,7 @@ import torch
 import trimesh
 
 from recongen.robots import ALLEGRO_JOINTS, FLANGE_TO_PALM, allegro_urdf, kuka_urdf
-from recontrain.kinematics import Chain, rpy_to_matrix
+from recontrain.kinematics import Chain, origin_matrix
 
 ARM_FLANGE = "lbr_iiwa_link_7"
 
@@ -63,12 +63,7 @@ def link_surface_points(urdf: Path | str, per_link: int = 64, seed: int = 0) -> 
         mesh = _geometry(el, urdf) if el is not None else None
         if mesh is None or mesh.area <= 0:
             continue
-        origin = el.find("origin")  # type: ignore[union-attr]
-        m = np.eye(4)
-        if origin is not None:
-            m[:3, :3] = rpy_to_matrix(np.array([float(v) for v in origin.get("rpy", "0 0 0").split()]))
-            m[:3, 3] = [float(v) for v in origin.get("xyz", "0 0 0").split()]
-        mesh = mesh.copy().apply_transform(m)
+        mesh = mesh.copy().apply_transform(origin_matrix(el))  # type: ignore[arg-type]
         # farthest-point subset of a dense sample: even coverage, so no face of a link is left unguarded
         dense, _ = trimesh.sample.sample_surface_even(mesh, 20 * per_link, seed=seed)
         if len(dense) < per_link:

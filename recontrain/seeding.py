@@ -9,7 +9,7 @@ import torch
 from scipy.spatial.transform import Rotation
 
 from recontrain.prior import TorchPrior
-from recontrain.robot_model import ArmHand
+from recontrain.robot_model import ARM_FLANGE, ArmHand
 from recontrain.synthesis import PROXIMAL_COLUMNS, ObjectFrame
 
 ARM_HOME = np.array([0.0, 0.6, 0.0, -1.4, 0.0, 1.1, 0.0])
@@ -33,7 +33,7 @@ def arm_ik(
     lo, hi = robot.arm.lower, robot.arm.upper
     for _ in range(iterations):
         poses, axes, at = robot.arm.forward_with_axes(torch.tensor(q[None]), b)
-        palm = (poses["lbr_iiwa_link_7"] @ robot.mount)[0].numpy()
+        palm = (poses[ARM_FLANGE] @ robot.mount)[0].numpy()
         err_p = target[:3, 3] - palm[:3, 3]
         err_r = Rotation.from_matrix(target[:3, :3] @ palm[:3, :3].T).as_rotvec()
         err = np.concatenate([err_p, 0.3 * err_r])  # 0.3 m per radian: position first

@@ -161,7 +161,7 @@ class GraspProblem:
         table_which = table.argmin(-1)
         if self.object_coarse is None:
             candidates = torch.arange(pts.shape[1]).expand(len(pts), -1)
-            sub = pts[rows[:, None], candidates].detach().requires_grad_(True)
+            sub = pts.detach().clone().requires_grad_(True)
             near = self.object_sdf(sub)  # [L, P]
         else:  # the exact SDF only at each close link's few nearest points by the stand-in
             approx = self.object_coarse(pts)
@@ -187,7 +187,9 @@ class GraspProblem:
         k = self.robot.state(q, self.base)
         cost = self._scores(q, k.palm)[0][0]
         (cost_grad,) = torch.autograd.grad(cost, q)
-        distance, sdf_grad, which = self._nearest(self.robot.points_of(k)[0].detach())
+        with torch.no_grad():  # the constraints' gradients come from the geometric Jacobian, not autograd
+            pts = self.robot.points_of(k)[0]
+        distance, sdf_grad, which = self._nearest(pts)
         n_links = len(self.robot.link_names)
         links = torch.arange(2 * n_links) % n_links
         jac = self.robot.jacobian_of(k, links, which)  # [2L, 3, 23]

@@ -21,11 +21,7 @@ METHOD_LABELS = {"reconstruction": "Reconstruction-Grasping", "partial-view": "P
 
 def trial_columns(stage_dir: Path) -> dict[str, np.ndarray]:
     """The columns the summary needs, over every done trials shard."""
-    reader = StageReader(stage_dir)
-    out = {c: reader.column(c) for c in COLUMNS}
-    for c in ("mesh_id", "method", "placement"):
-        out[c] = np.array([v.decode() if isinstance(v, bytes) else str(v) for v in out[c]])
-    return out
+    return StageReader(stage_dir).columns(list(COLUMNS))
 
 
 def _rates(c: dict[str, np.ndarray], keep: np.ndarray) -> dict[str, Any]:

@@ -14,7 +14,7 @@ import torch
 from scipy.spatial.transform import Rotation
 
 from recongen.catalog import CatalogMesh
-from recongen.grasp_collect import observe_on_table
+from recongen.grasp_collect import observe_on_table, pose7
 from recongen.grasp_settings import PhysicsSettings
 from recongen.mcap_log import McapLog
 from recongen.mesh_scene import MeshScene
@@ -33,10 +33,6 @@ class TrialSettings:
     methods: tuple[str, ...] = tuple(METHODS)
     path_steps: int = 32
     plan: PlanSettings = field(default_factory=PlanSettings)
-
-
-def _pose7(position: np.ndarray, rotation: np.ndarray) -> np.ndarray:
-    return np.concatenate([position, Rotation.from_matrix(rotation).as_quat()])
 
 
 def penetration(planners: Planners, q: np.ndarray, truth: MeshScene) -> float:
@@ -92,7 +88,7 @@ def run_trials(
                     "extent": f.extent[0], "center": f.center[0], "scale": f.scale[0],
                     "rotation": seen.rotation, "mesh_to_object": seen.to_object[0] @ mesh.file_to_canonical,
                     "cloud_pixels": f.cloud_pixels[0], "trial_index": trial, "orientation": o,
-                    "placement": placement, "method": method, "camera_pose": _pose7(seen.eye, seen.r_wc),
+                    "placement": placement, "method": method, "camera_pose": pose7(seen.eye, seen.r_wc),
                     "object_pose": np.concatenate([obj_pos, obj_quat]), "arm_joints": plan.q[:7],
                     "hand_joints": plan.q[7:], "accepted": plan.accepted, "probability": plan.probability,
                     "cost": plan.cost, "log_prior": plan.log_prior, "seeds_tried": plan.seeds_tried,

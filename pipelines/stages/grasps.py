@@ -10,11 +10,21 @@ from pipelines.config import PipelineConfig, config_hash
 from pipelines.rundir import RunDir
 from pipelines.stage import ShardOutput, ShardSkipped, ShardTask, Stage
 from pipelines.stages.views import plan_per_mesh, view_settings
-from recongen.catalog import read_catalog_shard
+from recongen.catalog import CatalogMesh, read_catalog_shard
 from recongen.grasp_collect import GraspCollection, collect_grasps
 from recongen.grasp_settings import ObjectLoadError
 from recongen.mcap_log import McapLog
 from recongen.shards import write_shard
+
+
+def graspable_mesh(cfg: PipelineConfig, run: RunDir, task: ShardTask) -> CatalogMesh:
+    """The shard's catalog mesh; skipped (with the reason) when it is too large for the Allegro."""
+    (mesh,) = read_catalog_shard(run.shard_path("meshes", task.spec["mesh_shard"]))
+    if mesh.scale > cfg.grasps.max_size:
+        raise ShardSkipped(
+            f"too large to grasp: {mesh.scale:.2f} m > grasps.max_size", {"mesh_id": mesh.mesh_id}
+        )
+    return mesh
 
 
 class GraspsStage(Stage):
@@ -26,11 +36,7 @@ class GraspsStage(Stage):
         return plan_per_mesh(run)
 
     def run_shard(self, cfg: PipelineConfig, run: RunDir, task: ShardTask) -> ShardOutput:
-        (mesh,) = read_catalog_shard(run.shard_path("meshes", task.spec["mesh_shard"]))
-        if mesh.scale > cfg.grasps.max_size:
-            raise ShardSkipped(
-                f"too large to grasp: {mesh.scale:.2f} m > grasps.max_size", {"mesh_id": mesh.mesh_id}
-            )
+        mesh = graspable_mesh(cfg, run, task)
         g, sensor = cfg.grasps, view_settings(cfg)
         collection = GraspCollection(
             g.grasps_per_mesh,

@@ -14,6 +14,7 @@ import numpy as np
 from pipelines.config import PipelineConfig, TrialConfig, build, config_hash
 from pipelines.rundir import RunDir
 from pipelines.stage import ShardOutput, ShardSkipped, ShardTask, Stage
+from pipelines.stages.grasps import graspable_mesh
 from pipelines.stages.views import plan_per_mesh, view_settings
 from recongen.catalog import read_catalog_shard
 from recongen.grasp_settings import ObjectLoadError
@@ -67,11 +68,7 @@ class TrialsStage(Stage):
         from recontrain.synthesis import PlanSettings
         from recontrain.trials import TrialSettings, run_trials
 
-        (mesh,) = read_catalog_shard(run.shard_path("meshes", task.spec["mesh_shard"]))
-        if mesh.scale > cfg.grasps.max_size:
-            raise ShardSkipped(
-                f"too large to grasp: {mesh.scale:.2f} m > grasps.max_size", {"mesh_id": mesh.mesh_id}
-            )
+        mesh = graspable_mesh(cfg, run, task)
         trial: TrialConfig = build(TrialConfig, task.spec["trial"])
         settings = TrialSettings(
             view_settings(cfg),
