@@ -158,6 +158,9 @@ class TrainConfig:
     """Grasp classifier on the frozen VoxelCNN encoder."""
     sdf_points_per_view: int = 256
     """SDF labels drawn at random from each view every epoch (the authors: 64-256)."""
+    bn_recalibration_batches: int = 16
+    """After each epoch, batch-norm statistics are re-estimated over this many training batches with the
+    epoch's final weights (0: keep the running averages, as the authors do)."""
     loader_workers: int = 0
     """DataLoader worker processes (each opens its own HDF5 handles)."""
     device: str = "auto"
@@ -353,6 +356,8 @@ def _check_values(cfg: PipelineConfig) -> None:
         raise ConfigError(f"trial.methods: distinct ones of {', '.join(map(repr, methods))}, got {t.methods}")
     if t.objects < 0:
         raise ConfigError(f"trial.objects: must be >= 0 (0: every test object), got {t.objects}")
+    if (bn := cfg.train.bn_recalibration_batches) < 0:
+        raise ConfigError(f"train.bn_recalibration_batches: must be >= 0 (0: off), got {bn}")
     positive = {
         "trial.orientations": t.orientations,
         "trial.max_seeds": t.max_seeds,

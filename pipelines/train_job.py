@@ -67,9 +67,8 @@ def check_pipeline(run: RunDir, pipeline: str | Path | None, sections: tuple[str
 def _settings(cfg: PipelineConfig, model: str) -> TrainSettings:
     m = getattr(cfg.train, model.replace("-", "_"))
     t = cfg.train
-    return TrainSettings(
-        m.epochs, m.batch_size, m.lr, workers=t.loader_workers, device=t.device, seed=cfg.run.seed, amp=t.amp
-    )
+    return TrainSettings(m.epochs, m.batch_size, m.lr, workers=t.loader_workers, device=t.device,
+                         seed=cfg.run.seed, amp=t.amp, bn_batches=t.bn_recalibration_batches)  # fmt: skip
 
 
 def _train_prior(run: RunDir, splits: dict[str, str], cfg: PipelineConfig) -> dict[str, Any]:

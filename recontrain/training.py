@@ -5,6 +5,7 @@ checkpoint, and one metrics.jsonl line per epoch."""
 from __future__ import annotations
 
 import contextlib
+import itertools
 import json
 import os
 import time
@@ -47,6 +48,8 @@ class TrainSettings:
     seed: int = 0
     amp: bool = True
     """bfloat16 autocast on CUDA (ignored on CPU, where it is slower)."""
+    bn_batches: int = 16
+    """Training batches over which batch-norm statistics are re-estimated after each epoch; 0: off."""
 
 
 def build_network(name: str, models_dir: Path) -> nn.Module:
@@ -67,13 +70,49 @@ def build_network(name: str, models_dir: Path) -> nn.Module:
     return GraspNet(encoder, fixed=name in ENCODER_OF)
 
 
-def loss_of(name: str, net: nn.Module, batch: dict[str, torch.Tensor]) -> torch.Tensor:
+def forward_of(name: str, net: nn.Module, batch: dict[str, torch.Tensor]) -> torch.Tensor:
+    """The network's output on a batch: SDFs, occupancy logits or grasp logits."""
     if name == "pointsdf":
-        return F.mse_loss(net(batch["points"], batch["queries"]), batch["sdf"])
+        return net(batch["points"], batch["queries"])
     if name == "voxelcnn":
-        return F.binary_cross_entropy_with_logits(net(batch["points"]), batch["occupancy"])
-    logits = net(batch["points"], batch["extent"], batch["config"])
-    return F.binary_cross_entropy_with_logits(logits, batch["label"])
+        return net(batch["points"])
+    return net(batch["points"], batch["extent"], batch["config"])
+
+
+def loss_of(name: str, net: nn.Module, batch: dict[str, torch.Tensor]) -> torch.Tensor:
+    out = forward_of(name, net, batch)
+    if name == "pointsdf":
+        return F.mse_loss(out, batch["sdf"])
+    return F.binary_cross_entropy_with_logits(out, batch["occupancy" if name == "voxelcnn" else "label"])
+
+
+@torch.no_grad()
+def recalibrate_batch_norm(
+    name: str, net: nn.Module, loader: DataLoader, device: torch.device, batches: int, amp: Any = None
+) -> int:
+    """Re-estimate the running statistics of the trainable batch-norm layers as plain averages over `batches`
+    training batches, with the weights as they now are and dropout off. Over a few hundred steps the running
+    averages trail fast-moving weights: quickstart PointSDF meshes came out empty from stale statistics alone.
+    A frozen encoder keeps its statistics. Returns the batches used."""
+    norms = [m for m in net.modules() if isinstance(m, nn.modules.batchnorm._BatchNorm)]
+    norms = [m for m in norms if any(p.requires_grad for p in m.parameters())]
+    if not norms or batches <= 0:
+        return 0
+    net.eval()  # dropout off; only the layers below see batch statistics
+    momenta = [m.momentum for m in norms]
+    for m in norms:
+        m.reset_running_stats()
+        m.momentum = None  # None: a cumulative average over the batches
+        m.train()
+    used = 0
+    for batch in itertools.islice(loader, batches):
+        with amp or contextlib.nullcontext():
+            forward_of(name, net, {k: v.to(device) for k, v in batch.items()})
+        used += 1
+    for m, momentum in zip(norms, momenta, strict=True):
+        m.momentum = momentum
+    net.eval()
+    return used
 
 
 def _schedule(name: str, opt: torch.optim.Optimizer) -> torch.optim.lr_scheduler.LRScheduler:
@@ -169,6 +208,7 @@ def train_network(
             if on_step and main:
                 on_step(i + 1, len(loader))
         sched.step()
+        recalibrate_batch_norm(name, net, _train_loader(train_set, s, epoch), device, s.bn_batches, amp)
         total, count = distributed.sum_across([total, count], device)
         val = evaluate_loss(name, net, val_set, s.batch_size, device, amp)
         metrics = {"epoch": epoch, "step": step, "train_loss": total / max(count, 1), "val_loss": val,
