@@ -1,6 +1,6 @@
 """Training of every model on the views and grasps datasets: Adam with the REFERENCE.md schedules, gradient
-clipping, a checkpoint every epoch written atomically, the best-on-validation kept, resume from the latest
-checkpoint, and one metrics.jsonl line per epoch."""
+clipping, batch-norm statistics re-estimated after each epoch, a checkpoint every epoch written atomically,
+the best-on-validation kept, resume from the latest checkpoint, and one metrics.jsonl line per epoch."""
 
 from __future__ import annotations
 
@@ -88,17 +88,22 @@ def loss_of(name: str, net: nn.Module, batch: dict[str, torch.Tensor]) -> torch.
 
 @torch.no_grad()
 def recalibrate_batch_norm(
-    name: str, net: nn.Module, loader: DataLoader, device: torch.device, batches: int, amp: Any = None
+    name: str,
+    net: nn.Module,
+    loader: DataLoader,
+    device: torch.device,
+    batches: int,
+    amp: torch.autocast | None = None,
 ) -> int:
     """Re-estimate the running statistics of the trainable batch-norm layers as plain averages over `batches`
     training batches, with the weights as they now are and dropout off. Over a few hundred steps the running
-    averages trail fast-moving weights: quickstart PointSDF meshes came out empty from stale statistics alone.
-    A frozen encoder keeps its statistics. Returns the batches used."""
+    averages trail fast-moving weights: in one quickstart-sized run the stale statistics alone left PointSDF's
+    test meshes empty. A frozen encoder keeps its statistics. Returns the batches used."""
     norms = [m for m in net.modules() if isinstance(m, nn.modules.batchnorm._BatchNorm)]
     norms = [m for m in norms if any(p.requires_grad for p in m.parameters())]
     if not norms or batches <= 0:
         return 0
-    net.eval()  # dropout off; only the layers below see batch statistics
+    net.eval()  # dropout off; only the layers being re-estimated use batch statistics
     momenta = [m.momentum for m in norms]
     for m in norms:
         m.reset_running_stats()
