@@ -12,6 +12,7 @@ MISE and marching cubes, so it tracks the report's IoU at a fraction of the cost
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import tempfile
 import time
 from pathlib import Path
@@ -20,13 +21,14 @@ import numpy as np
 import torch
 
 from pipelines.rundir import RunDir
+from pipelines.train_job import train_and_val, train_settings
 from recongen.catalog import read_catalog
 from recongen.mesh_scene import MeshScene
-from recontrain.datasets import ViewsDataset, split_of_meshes
-from recontrain.evaluation import group_of, test_views
-from recontrain.metrics import IOU_BOX, normalising_transform
+from recontrain.datasets import split_of_meshes
+from recontrain.evaluation import group_of, summarise, test_views
+from recontrain.metrics import IOU_BOX, normalising_transform, occupancy_iou
 from recontrain.reconstruct import PointSDFField, load_trained, true_mesh
-from recontrain.training import TrainSettings, train_network
+from recontrain.training import train_network
 
 
 def scorer(run: RunDir, per_object: int, points: int) -> tuple[list, list]:  # type: ignore[type-arg]
@@ -43,19 +45,13 @@ def scorer(run: RunDir, per_object: int, points: int) -> tuple[list, list]:  # t
 
 
 def sign_iou(net: torch.nn.Module, views: list, truth: list) -> dict[str, float]:  # type: ignore[type-arg]
-    """Mean IoU per object, then over objects: overall and per collection."""
-    per_object: dict[str, list[float]] = {}
+    """Mean IoU, views averaged per object first as in the report: overall and per collection."""
+    rows = []
     for v, (x, inside) in zip(views, truth, strict=True):
         pred = PointSDFField(net, v.points, torch.device("cpu"))(x) <= 0
-        union = (pred | inside).sum()
-        per_object.setdefault(v.mesh.mesh_id, []).append(
-            float((pred & inside).sum() / union) if union else 1.0
-        )
-    means = {k: float(np.mean(v)) for k, v in per_object.items()}
-    out = {"all": float(np.mean(list(means.values())))}
-    for group in sorted({group_of(k) for k in means}):
-        out[group] = float(np.mean([m for k, m in means.items() if group_of(k) == group]))
-    return out
+        rows.append({"model": "pointsdf", "mesh_id": v.mesh.mesh_id, "group": group_of(v.mesh.mesh_id),
+                     "iou": occupancy_iou(pred, inside)})  # fmt: skip
+    return {group: stats["iou"]["mean"] for group, stats in summarise(rows)["pointsdf"].items()}
 
 
 def main() -> None:
@@ -67,13 +63,8 @@ def main() -> None:
     a = ap.parse_args()
     run = RunDir(a.run)
     cfg = run.load_config()
-    m = cfg.train.pointsdf
-    s = TrainSettings(
-        a.epochs, m.batch_size, m.lr, seed=cfg.run.seed, bn_batches=cfg.train.bn_recalibration_batches
-    )
-    splits = split_of_meshes(run.stage_dir("meshes"))
-    sets = [ViewsDataset(run.stage_dir("views"), splits, x, cfg.train.sdf_points_per_view, cfg.run.seed)
-            for x in ("train", "val")]  # fmt: skip
+    s = dataclasses.replace(train_settings(cfg, "pointsdf"), epochs=a.epochs)
+    sets = train_and_val(run, split_of_meshes(run.stage_dir("meshes")), cfg, "pointsdf")
     views, truth = scorer(run, a.per_object, a.points)
     print(f"{len(sets[0])} training views, {len(views)} test views; batch {s.batch_size}, lr {s.lr}")
     with tempfile.TemporaryDirectory() as scratch:

@@ -64,7 +64,8 @@ def check_pipeline(run: RunDir, pipeline: str | Path | None, sections: tuple[str
     return given
 
 
-def _settings(cfg: PipelineConfig, model: str) -> TrainSettings:
+def train_settings(cfg: PipelineConfig, model: str) -> TrainSettings:
+    """The run config's training settings of one network."""
     m = getattr(cfg.train, model.replace("-", "_"))
     t = cfg.train
     return TrainSettings(m.epochs, m.batch_size, m.lr, workers=t.loader_workers, device=t.device,
@@ -87,6 +88,17 @@ def _train_prior(run: RunDir, splits: dict[str, str], cfg: PipelineConfig) -> di
     metrics = {"train_log_likelihood": float(gmm.score(configs)), "samples": len(configs)}
     write_json_atomic(out / "metrics.json", metrics)
     return metrics
+
+
+def train_and_val(
+    run: RunDir, splits: dict[str, str], cfg: PipelineConfig, name: str
+) -> list[ViewsDataset] | list[GraspsDataset]:
+    """A network's training and validation sets from its stage's shards."""
+    stage = run.stage_dir(_stage_of(name))
+    if _stage_of(name) == "views":
+        n = cfg.train.sdf_points_per_view
+        return [ViewsDataset(stage, splits, s, n, cfg.run.seed) for s in ("train", "val")]
+    return [GraspsDataset(stage, splits, s) for s in ("train", "val")]
 
 
 def train(
@@ -118,18 +130,13 @@ def train(
                 if is_main():  # a few seconds of scikit-learn: not worth splitting
                     results[name] = _train_prior(run, splits, cfg)
                 continue
-            stage = run.stage_dir(_stage_of(name))
-            if _stage_of(name) == "views":
-                n = cfg.train.sdf_points_per_view
-                sets = [ViewsDataset(stage, splits, s, n, cfg.run.seed) for s in ("train", "val")]
-            else:
-                sets = [GraspsDataset(stage, splits, s) for s in ("train", "val")]
+            sets = train_and_val(run, splits, cfg, name)
             if not len(sets[0]) or not len(sets[1]):
                 raise BadInput(f"{name}: the {_stage_of(name)} stage has no train or no val samples")
             models = run.root / "models"
             epoch_cb = (lambda m, _n=name: on_epoch(_n, m)) if on_epoch else None
             step_cb = (lambda i, n, _n=name: on_step(_n, i, n)) if on_step else None
             results[name] = train_network(
-                name, sets[0], sets[1], models / name, models, _settings(cfg, name), epoch_cb, step_cb
+                name, sets[0], sets[1], models / name, models, train_settings(cfg, name), epoch_cb, step_cb
             )
     return results

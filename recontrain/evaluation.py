@@ -126,7 +126,7 @@ def evaluate_reconstruction(
 
 def summarise(rows: list[dict[str, Any]]) -> dict[str, dict[str, dict[str, dict[str, float]]]]:
     """model -> group ('all' too) -> metric -> {mean, std, objects, views}. Views are averaged per object
-    first, so an object with more views does not weigh more."""
+    first, so an object with more views does not weigh more. Metrics the rows lack are left out."""
     out: dict[str, dict[str, dict[str, dict[str, float]]]] = {}
     for model in sorted({r["model"] for r in rows}):
         mine = [r for r in rows if r["model"] == model]
@@ -134,7 +134,7 @@ def summarise(rows: list[dict[str, Any]]) -> dict[str, dict[str, dict[str, dict[
             sel = [r for r in mine if group in ("all", r["group"])]
             objects = sorted({r["mesh_id"] for r in sel})
             stats = {}
-            for metric in METRICS:
+            for metric in (m for m in METRICS if m in sel[0]):
                 per_object = [np.mean([r[metric] for r in sel if r["mesh_id"] == o]) for o in objects]
                 stats[metric] = {"mean": float(np.mean(per_object)), "std": float(np.std(per_object)),
                                  "objects": len(objects), "views": len(sel)}  # fmt: skip

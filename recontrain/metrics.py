@@ -61,7 +61,11 @@ def iou(pred: trimesh.Trimesh, gt: trimesh.Trimesh, n: int = IOU_POINTS, seed: i
     (scans, broken CAD) are handled."""
     pts = np.random.default_rng(seed).uniform(-IOU_BOX, IOU_BOX, (n, 3))
     a = MeshScene(pred.vertices, pred.faces).inside(pts)
-    b = MeshScene(gt.vertices, gt.faces).inside(pts)
+    return occupancy_iou(a, MeshScene(gt.vertices, gt.faces).inside(pts))
+
+
+def occupancy_iou(a: np.ndarray, b: np.ndarray) -> float:
+    """|A and B| / |A or B| of two inside masks over the same points; 1 when both are empty."""
     union = (a | b).sum()
     return float((a & b).sum() / union) if union else 1.0
 
