@@ -1,6 +1,7 @@
 """Training throughput on this CPU: PointSDF samples per second (batch 16, 1000 points, 256 SDF points per
 view) with PointConv's density over each neighbourhood against the same encoder with density over all N points
-(the public PyTorch port's way), in one run; and the grasp net and VoxelCNN.
+(the public PyTorch port's way), in one run; the same step under bfloat16 autocast where the CPU has it
+natively; and the grasp net and VoxelCNN.
 
 Target (issue 5): the neighbourhood version at least 3x faster.
 
@@ -26,6 +27,7 @@ from recontrain.pointconv import (
     knn,
 )
 from recontrain.pointsdf import PointSDF
+from recontrain.training import autocast_for, native_bfloat16
 from recontrain.voxelcnn import VoxelCNN
 
 
@@ -58,6 +60,32 @@ def density_kernels(points: torch.Tensor) -> None:
           f"({total['all N'] / total['neighbourhood']:.2f}x)")  # fmt: skip
 
 
+def bf16_rates(points: torch.Tensor, queries: torch.Tensor, sdf: torch.Tensor, steps: int) -> None:
+    """The same PointSDF step under bfloat16 autocast (`train.amp`), where this CPU computes it natively."""
+    cpu = torch.device("cpu")
+    if not native_bfloat16(cpu):
+        print("PointSDF, bfloat16 autocast: this CPU has no native bfloat16 (train.amp is ignored here)")
+        return
+    rates = {}
+    for enabled in (False, True):
+        torch.manual_seed(0)
+        net = PointSDF()
+        opt = torch.optim.Adam(net.parameters(), lr=1e-5)
+
+        def step(net=net, opt=opt, enabled=enabled) -> None:  # type: ignore[no-untyped-def]
+            opt.zero_grad()
+            with autocast_for(cpu, enabled):
+                loss = F.mse_loss(net(points, queries).float(), sdf)
+            loss.backward()
+            opt.step()
+
+        rates[enabled] = samples_per_second(step, len(points), steps)
+    print(
+        f"PointSDF, bfloat16 autocast: {rates[True]:.1f} samples/s against float32 {rates[False]:.1f} "
+        f"({rates[True] / rates[False]:.2f}x)"
+    )
+
+
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--steps", type=int, default=3)
@@ -79,6 +107,7 @@ def main() -> None:
         print(f"PointSDF, {label}: {rates[label]:.1f} samples/s")
     speedup = rates["neighbourhood density"] / rates["density over all N"]
     print(f"  speed-up {speedup:.2f}x (target >= 3x): {'PASS' if speedup >= 3 else 'FAIL'}")
+    bf16_rates(points, queries, sdf, args.steps)
     density_kernels(points)
     nb, big_n = 4, 4096  # a denser cloud, where the N^2 kernel starts to dominate the step
     big = torch.rand(nb, big_n, 3) - 0.5

@@ -47,9 +47,26 @@ class TrainSettings:
     device: str = "auto"
     seed: int = 0
     amp: bool = True
-    """bfloat16 autocast on CUDA (ignored on CPU, where it is slower)."""
+    """bfloat16 autocast where the device computes bfloat16 natively (`native_bfloat16`), else ignored."""
     bn_batches: int = 16
     """Training batches over which batch-norm statistics are re-estimated after each epoch; 0: off."""
+
+
+def native_bfloat16(device: torch.device) -> bool:
+    """CUDA, or a CPU whose oneDNN has bfloat16 kernels (AVX512-BF16 or AMX): there a training step of the
+    PointConv nets measured 1.4x faster under bfloat16 autocast (benchmarks/train.py); elsewhere it is
+    emulated and slower."""
+    if device.type == "cuda":
+        return True
+    try:
+        return device.type == "cpu" and bool(torch.ops.mkldnn._is_mkldnn_bf16_supported())
+    except (AttributeError, RuntimeError):  # a build without oneDNN
+        return False
+
+
+def autocast_for(device: torch.device, enabled: bool) -> torch.autocast:
+    """The training steps' bfloat16 autocast (off unless enabled and native on this device)."""
+    return torch.autocast(device.type, torch.bfloat16, enabled=enabled and native_bfloat16(device))
 
 
 def build_network(name: str, models_dir: Path) -> nn.Module:
@@ -80,7 +97,7 @@ def forward_of(name: str, net: nn.Module, batch: dict[str, torch.Tensor]) -> tor
 
 
 def loss_of(name: str, net: nn.Module, batch: dict[str, torch.Tensor]) -> torch.Tensor:
-    out = forward_of(name, net, batch)
+    out = forward_of(name, net, batch).float()  # the loss in float32 under bfloat16 autocast
     if name == "pointsdf":
         return F.mse_loss(out, batch["sdf"])
     return F.binary_cross_entropy_with_logits(out, batch["occupancy" if name == "voxelcnn" else "label"])
@@ -191,7 +208,7 @@ def train_network(
             model = nn.parallel.DistributedDataParallel(net, device_ids=[device.index])
         else:
             model = nn.parallel.DistributedDataParallel(net)
-    amp = torch.autocast("cuda", torch.bfloat16, enabled=s.amp and device.type == "cuda")
+    amp = autocast_for(device, s.amp)
     metrics: dict[str, Any] = {}
     for epoch in range(start, s.epochs):
         if hasattr(train_set, "epoch"):

@@ -1,5 +1,6 @@
 """Training on real tiny shards: metrics per epoch, checkpoints, resume, a frozen encoder for `fixed`, the
-normalisation stored with the model, a killed run resumed, and a 2-rank DDP run on CPU."""
+normalisation stored with the model, a killed run resumed, a 2-rank DDP run on CPU, and bfloat16 autocast
+only where the device has it natively."""
 
 from __future__ import annotations
 
@@ -11,10 +12,19 @@ import sys
 import time
 from pathlib import Path
 
+import pytest
 import torch
 
 from recontrain.datasets import GraspsDataset, ViewsDataset, split_of_meshes
-from recontrain.training import TrainSettings, build_network, recalibrate_batch_norm, train_network
+from recontrain.training import (
+    TrainSettings,
+    autocast_for,
+    build_network,
+    loss_of,
+    native_bfloat16,
+    recalibrate_batch_norm,
+    train_network,
+)
 from recontrain.voxelcnn import VoxelCNN
 from tests.conftest import REPO, copy_run
 
@@ -137,3 +147,21 @@ def test_batch_norm_recalibration_averages_the_batches() -> None:
         expected = inputs.transpose(0, 1).flatten(1).mean(1)
         assert torch.allclose(m.running_mean, expected, atol=1e-5)
         assert m.momentum == 0.1  # restored for the next epoch's training
+
+
+def test_bfloat16_autocast_only_where_native_and_losses_stay_float32(monkeypatch: pytest.MonkeyPatch) -> None:
+    cpu = torch.device("cpu")
+    layer = torch.nn.Linear(3, 2)
+    x = torch.rand(4, 3)
+    with autocast_for(cpu, enabled=False):
+        assert layer(x).dtype == torch.float32
+    with autocast_for(cpu, enabled=True):
+        want = torch.bfloat16 if native_bfloat16(cpu) else torch.float32
+        assert layer(x).dtype == want
+        net = VoxelCNN()
+        batch = {"points": torch.rand(2, 64, 3) - 0.5, "occupancy": torch.zeros(2, 32, 32, 32)}
+        assert loss_of("voxelcnn", net, batch).dtype == torch.float32
+    monkeypatch.setattr(torch.ops.mkldnn, "_is_mkldnn_bf16_supported", lambda: False)
+    assert not native_bfloat16(cpu)  # an older CPU: `train.amp` is ignored, not emulated
+    with autocast_for(cpu, enabled=True):
+        assert layer(x).dtype == torch.float32
