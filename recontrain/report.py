@@ -68,13 +68,30 @@ def grasp_table(grasps: dict[str, dict[str, Any]]) -> str:
         auc = "n/a" if math.isnan(s["roc_auc"]) else f"{s['roc_auc']:.3f}"
         lines.append(f"| {name} | {s['f1']:.3f} | {s['precision']:.3f} | {s['recall']:.3f} | "
                      f"{s['accuracy']:.3f} | {auc} | {s['samples']} ({s['positives']}) |")  # fmt: skip
+    if grasps:
+        s = next(iter(grasps.values()))
+        rate = s["positives"] / max(s["samples"], 1)
+        lines.append(f"| reference: every attempt called a success | {all_positive_f1(s):.3f} | {rate:.3f} | "
+                     f"1.000 | {rate:.3f} | 0.500 | {s['samples']} ({s['positives']}) |")  # fmt: skip
     return "\n".join(lines)
+
+
+def all_positive_f1(scores: dict[str, Any]) -> float:
+    """F1 of calling every test attempt a success, 2p / (1 + p) at success rate p: the score a classifier
+    must beat to have learnt anything at threshold 0.5."""
+    p = scores["positives"] / max(scores["samples"], 1)
+    return 2 * p / (1 + p)
 
 
 def f1_figure(grasps: dict[str, dict[str, Any]], path: Path) -> None:
     names = [n for n in GRASP_MODELS if n in grasps]
     fig, ax = plt.subplots(figsize=(6, 3.2))
     ax.bar([n.replace("grasp-", "") for n in names], [grasps[n]["f1"] for n in names], color="#4c72b0")
+    if names:
+        ax.axhline(
+            all_positive_f1(grasps[names[0]]), color="k", ls="--", lw=1, label="every attempt a success"
+        )
+        ax.legend(fontsize=8, loc="upper right")
     ax.set_ylabel("F1 at 0.5")
     ax.set_ylim(0, 1)
     ax.set_title("Grasp success classifiers on the test grasps (cf. Fig. 4)")
