@@ -167,7 +167,7 @@ class TrainConfig:
     """'auto' (CUDA when present), 'cpu' or 'cuda[:N]'. Under torchrun each rank takes its LOCAL_RANK GPU."""
     amp: bool = True
     """bfloat16 mixed precision where the device has native bfloat16: CUDA, or a CPU with AVX512-BF16 or AMX
-    (1.4x faster PointConv steps on such a CPU); ignored elsewhere."""
+    (PointConv steps 1.4-1.7x faster on such a CPU); ignored elsewhere."""
 
 
 @dataclass

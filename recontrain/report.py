@@ -77,8 +77,8 @@ def grasp_table(grasps: dict[str, dict[str, Any]]) -> str:
 
 
 def all_positive_f1(scores: dict[str, Any]) -> float:
-    """F1 of calling every test attempt a success, 2p / (1 + p) at success rate p: the score a classifier
-    must beat to have learnt anything at threshold 0.5."""
+    """F1 of calling every test attempt a success, 2p / (1 + p) at success rate p: the F1 that takes no
+    classifier at all, to read the classifiers' F1 at threshold 0.5 against."""
     p = scores["positives"] / max(scores["samples"], 1)
     return 2 * p / (1 + p)
 
