@@ -158,6 +158,10 @@ class TrainConfig:
     """Grasp classifier on the frozen VoxelCNN encoder."""
     sdf_points_per_view: int = 256
     """SDF labels drawn at random from each view every epoch (the authors: 64-256)."""
+    select_by: Literal["val_loss", "val_iou"] = "val_loss"
+    """PointSDF's best.pt: the epoch of the lowest validation loss (the authors), or of the highest IoU of
+    the SDF's sign on 2 views of each validation object (`recontrain/selection.py`), which on thin objects
+    can part ways with the loss."""
     bn_recalibration_batches: int = 16
     """After each epoch, batch-norm statistics are re-estimated over this many training batches with the
     epoch's final weights (0: keep the running averages, as the authors do)."""

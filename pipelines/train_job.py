@@ -14,16 +14,21 @@ from pipelines.errors import BadInput
 from pipelines.lock import RunLock
 from pipelines.rundir import RunDir
 from pipelines.status import stage_status
+from recongen.catalog import read_catalog
 from recongen.records import write_json_atomic
 from recontrain.datasets import GraspsDataset, ViewsDataset, split_of_meshes
 from recontrain.distributed import is_main
+from recontrain.evaluation import test_views
 from recontrain.prior import fit_prior
+from recontrain.selection import SignIoU
 from recontrain.training import ENCODER_OF, NETWORKS, TrainSettings, train_network
 
 MODELS = (*NETWORKS, "prior")
 ORDER = ("pointsdf", "voxelcnn", "grasp-pointsdf-scratch", "grasp-pointsdf-fixed", "grasp-voxelcnn-scratch",
          "grasp-voxelcnn-fixed", "prior")  # fmt: skip
 """`all` trains in this order: a fixed grasp net needs its reconstruction model first."""
+VAL_VIEWS_PER_OBJECT = 2
+"""Views of each validation object that `train.select_by = "val_iou"` scores PointSDF on."""
 
 
 def _stage_of(model: str) -> str:
@@ -101,6 +106,20 @@ def train_and_val(
     return [GraspsDataset(stage, splits, s) for s in ("train", "val")]
 
 
+def val_scorer(run: RunDir, cfg: PipelineConfig) -> SignIoU | None:
+    """PointSDF's sign IoU on the first views of each validation object (None on rank > 0: it never
+    writes)."""
+    if not is_main():
+        return None
+    catalog = {m.mesh_id: m for m in read_catalog(run.stage_dir("meshes"))}
+    views = test_views(run.stage_dir("views"), catalog, VAL_VIEWS_PER_OBJECT, split="val")
+    if not views:
+        raise BadInput(
+            "train.select_by = 'val_iou' needs valid views of validation objects; the run has none"
+        )
+    return SignIoU(views)
+
+
 def train(
     pipeline: str | Path | None,
     run_root: str | Path,
@@ -136,7 +155,7 @@ def train(
             models = run.root / "models"
             epoch_cb = (lambda m, _n=name: on_epoch(_n, m)) if on_epoch else None
             step_cb = (lambda i, n, _n=name: on_step(_n, i, n)) if on_step else None
-            results[name] = train_network(
-                name, sets[0], sets[1], models / name, models, train_settings(cfg, name), epoch_cb, step_cb
-            )
+            score = val_scorer(run, cfg) if name == "pointsdf" and cfg.train.select_by == "val_iou" else None
+            results[name] = train_network(name, sets[0], sets[1], models / name, models,
+                                          train_settings(cfg, name), epoch_cb, step_cb, score)  # fmt: skip
     return results

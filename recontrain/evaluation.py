@@ -47,8 +47,10 @@ class TestView:
     mesh_to_object: np.ndarray
 
 
-def test_views(views_dir: Path, catalog: dict[str, CatalogMesh], per_object: int) -> list[TestView]:
-    """The first `per_object` valid views of every test-split object, in shard order."""
+def test_views(
+    views_dir: Path, catalog: dict[str, CatalogMesh], per_object: int, split: str = "test"
+) -> list[TestView]:
+    """The first `per_object` valid views of every object of `split` (the test split), in shard order."""
     out: list[TestView] = []
     taken: dict[str, int] = {}
     for path in done_shard_paths(views_dir):
@@ -59,7 +61,7 @@ def test_views(views_dir: Path, catalog: dict[str, CatalogMesh], per_object: int
                 mesh = catalog.get(mesh_id)
                 if (
                     mesh is None
-                    or mesh.split != "test"
+                    or mesh.split != split
                     or not valid[row]
                     or taken.get(mesh_id, 0) >= per_object
                 ):

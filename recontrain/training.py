@@ -166,6 +166,8 @@ def _normalise_from(net: nn.Module, data: Dataset) -> None:
 
 StepCallback = Callable[[int, int], None]
 """(steps done in this epoch, steps in the epoch), on rank 0."""
+Scorer = Callable[[nn.Module, torch.device], float]
+"""A validation score of the network as it is, higher better (`selection.SignIoU`), on rank 0."""
 
 
 def train_network(
@@ -177,9 +179,11 @@ def train_network(
     s: TrainSettings,
     on_epoch: Callable[[dict[str, Any]], None] | None = None,
     on_step: StepCallback | None = None,
+    score: Scorer | None = None,
 ) -> dict[str, Any]:
-    """Train (or resume) one network; returns the last epoch's metrics. Under torchrun each rank trains on
-    its part of every epoch (DDP) and rank 0 alone writes."""
+    """Train (or resume) one network; returns the last epoch's metrics. best.pt is the epoch of the lowest
+    validation loss or, given `score`, of the highest score (`val_score` in the metrics). Under torchrun each
+    rank trains on its part of every epoch (DDP) and rank 0 alone writes."""
     device = distributed.pick_device(s.device)
     parallel = distributed.init(device)
     main = distributed.is_main()
@@ -189,13 +193,14 @@ def train_network(
     net = build_network(name, models_dir).to(device)
     opt = torch.optim.Adam([p for p in net.parameters() if p.requires_grad], lr=s.lr)
     sched = _schedule(name, opt)
-    last, start, step, best = model_dir / "last.pt", 0, 0, float("inf")
+    last, start, step, best, best_score = model_dir / "last.pt", 0, 0, float("inf"), float("-inf")
     if last.is_file():  # running the same command again resumes
         ckpt = torch.load(last, map_location=device, weights_only=False)
         net.load_state_dict(ckpt["model"])
         opt.load_state_dict(ckpt["optimizer"])
         sched.load_state_dict(ckpt["scheduler"])
         start, step, best = ckpt["epoch"] + 1, ckpt["step"], ckpt["best_val"]
+        best_score = ckpt.get("best_score", float("-inf"))
     else:
         _normalise_from(net, train_set)
     if main:
@@ -235,10 +240,15 @@ def train_network(
         val = evaluate_loss(name, net, val_set, s.batch_size, device, amp)
         metrics = {"epoch": epoch, "step": step, "train_loss": total / max(count, 1), "val_loss": val,
                    "lr": opt.param_groups[0]["lr"], "seconds": time.perf_counter() - t0}  # fmt: skip
+        better = val < best
+        if score is not None and main:
+            metrics["val_score"] = value = score(net, device)
+            better, best_score = value > best_score, max(best_score, value)
         ckpt = {"model": net.state_dict(), "optimizer": opt.state_dict(), "scheduler": sched.state_dict(),
-                "epoch": epoch, "step": step, "best_val": min(best, val)}  # fmt: skip
+                "epoch": epoch, "step": step, "best_val": min(best, val),
+                "best_score": best_score}  # fmt: skip
         if main:
-            if val < best:
+            if better:
                 _save_atomic(ckpt, model_dir / "best.pt")
             _save_atomic(ckpt, last)
             with open(model_dir / "metrics.jsonl", "a") as f:

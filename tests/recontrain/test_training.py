@@ -165,3 +165,22 @@ def test_bfloat16_autocast_only_where_native_and_losses_stay_float32(monkeypatch
     assert not native_bfloat16(cpu)  # an older CPU: `train.amp` is ignored, not emulated
     with autocast_for(cpu, enabled=True):
         assert layer(x).dtype == torch.float32
+
+
+def test_best_checkpoint_by_score_and_the_score_survives_a_resume(tiny_run: Path, tmp_path: Path) -> None:
+    splits = split_of_meshes(tiny_run / "meshes")
+    views = [ViewsDataset(tiny_run / "views", splits, s, 32) for s in ("train", "val")]
+    model_dir = tmp_path / "models" / "pointsdf"
+    given = iter([0.2, 0.6, 0.4, 0.5, 0.7])  # the epochs' scores: best at epoch 1, then at epoch 4
+
+    def score(net: torch.nn.Module, device: torch.device) -> float:
+        assert not net.training  # scored as evaluated: dropout off, re-estimated statistics
+        return next(given)
+
+    train_network("pointsdf", *views, model_dir, model_dir.parent, TrainSettings(3, 2, 1e-4), score=score)
+    assert [m["val_score"] for m in _metrics(model_dir)] == [0.2, 0.6, 0.4]
+    assert torch.load(model_dir / "best.pt", weights_only=False)["epoch"] == 1  # whatever the val losses
+    train_network("pointsdf", *views, model_dir, model_dir.parent, TrainSettings(4, 2, 1e-4), score=score)
+    assert torch.load(model_dir / "best.pt", weights_only=False)["epoch"] == 1  # 0.5 < 0.6 kept from before
+    train_network("pointsdf", *views, model_dir, model_dir.parent, TrainSettings(5, 2, 1e-4), score=score)
+    assert torch.load(model_dir / "best.pt", weights_only=False)["epoch"] == 4
