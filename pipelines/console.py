@@ -88,8 +88,9 @@ class TrainProgress:
         self._bar.update(self._task, completed=done, total=total, description=model)
 
     def epoch(self, model: str, m: dict[str, float]) -> None:
+        score = f", val IoU {m['val_score']:.3f}" if "val_score" in m else ""  # train.select_by = "val_iou"
         text = (
-            f"{model} epoch {m['epoch']}: train {m['train_loss']:.4f}, val {m['val_loss']:.4f} "
+            f"{model} epoch {m['epoch']}: train {m['train_loss']:.4f}, val {m['val_loss']:.4f}{score} "
             f"({m['seconds']:.1f} s)"
         )
         if self._bar is not None and self._task is not None:
