@@ -24,10 +24,10 @@ from pipelines.rundir import RunDir
 from pipelines.train_job import VAL_VIEWS_PER_OBJECT, train_and_val, train_settings
 from recongen.catalog import read_catalog
 from recontrain.datasets import split_of_meshes
-from recontrain.evaluation import test_views
+from recontrain.evaluation import views_of_split
 from recontrain.reconstruct import load_trained
 from recontrain.selection import SignIoU
-from recontrain.training import build_network, train_network
+from recontrain.training import train_network
 
 
 def main() -> None:
@@ -44,8 +44,9 @@ def main() -> None:
     s = dataclasses.replace(train_settings(cfg, "pointsdf"), epochs=a.epochs)
     sets = train_and_val(run, split_of_meshes(run.stage_dir("meshes")), cfg, "pointsdf")
     catalog = {m.mesh_id: m for m in read_catalog(run.stage_dir("meshes"))}
-    test = SignIoU(test_views(run.stage_dir("views"), catalog, a.per_object), a.points)
-    val = SignIoU(test_views(run.stage_dir("views"), catalog, VAL_VIEWS_PER_OBJECT, split="val"), a.points)
+    views = run.stage_dir("views")
+    test = SignIoU(views_of_split(views, catalog, a.per_object), a.points)
+    val = SignIoU(views_of_split(views, catalog, VAL_VIEWS_PER_OBJECT, split="val"), a.points)
     print(f"{len(sets[0])} training views, {len(test.views)} test views, {len(val.views)} val views scored; "
           f"batch {s.batch_size}, lr {s.lr}, best epoch by {a.select}")  # fmt: skip
     with tempfile.TemporaryDirectory() as scratch:
@@ -54,11 +55,9 @@ def main() -> None:
 
         def report(metrics: dict) -> None:  # type: ignore[type-arg]
             cpu = torch.device("cpu")
-            epoch_net = build_network("pointsdf", models)
-            epoch_net.load_state_dict(
-                torch.load(models / "pointsdf" / "last.pt", weights_only=False)["model"]
-            )
-            own_val, own_test = val(epoch_net, cpu), test(epoch_net, cpu)
+            epoch_net = load_trained("pointsdf", models, cpu, checkpoint="last.pt")
+            own_test = test(epoch_net, cpu)
+            own_val = metrics["val_score"] if "val_score" in metrics else val(epoch_net, cpu)  # scored once
             scores = test.per_group(load_trained("pointsdf", models, cpu), cpu)
             minutes = (time.perf_counter() - start) / 60
             groups = "  ".join(f"{k.rsplit('/', 1)[-1]} {v:.3f}" for k, v in scores.items())

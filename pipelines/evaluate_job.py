@@ -23,7 +23,7 @@ from recontrain.evaluation import (
     evaluate_grasps,
     evaluate_reconstruction,
     summarise,
-    test_views,
+    views_of_split,
 )
 from recontrain.reconstruct import PointSDFField, load_trained, sdf_slice
 from recontrain.report import (
@@ -93,7 +93,7 @@ def _reconstruction(
     on_view: Callable[[int, int], None] | None,
 ) -> dict[str, Any]:
     """Table I's evaluation: every test view reconstructed by both models, the CSV, gallery and slices."""
-    views = test_views(run.stage_dir("views"), catalog, cfg.evaluate.views_per_object)
+    views = views_of_split(run.stage_dir("views"), catalog, cfg.evaluate.views_per_object)
     if not views:
         raise BadInput("the views stage has no valid views of test-split objects to evaluate")
     nets = {name: load_trained(name, run.root / "models", device) for name in RECON_MODELS}

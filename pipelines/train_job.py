@@ -18,7 +18,7 @@ from recongen.catalog import read_catalog
 from recongen.records import write_json_atomic
 from recontrain.datasets import GraspsDataset, ViewsDataset, split_of_meshes
 from recontrain.distributed import is_main
-from recontrain.evaluation import test_views
+from recontrain.evaluation import views_of_split
 from recontrain.prior import fit_prior
 from recontrain.selection import SignIoU
 from recontrain.training import ENCODER_OF, NETWORKS, TrainSettings, train_network
@@ -112,7 +112,7 @@ def val_scorer(run: RunDir, cfg: PipelineConfig) -> SignIoU | None:
     if not is_main():
         return None
     catalog = {m.mesh_id: m for m in read_catalog(run.stage_dir("meshes"))}
-    views = test_views(run.stage_dir("views"), catalog, VAL_VIEWS_PER_OBJECT, split="val")
+    views = views_of_split(run.stage_dir("views"), catalog, VAL_VIEWS_PER_OBJECT, split="val")
     if not views:
         raise BadInput(
             "train.select_by = 'val_iou' needs valid views of validation objects; the run has none"

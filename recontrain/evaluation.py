@@ -47,7 +47,7 @@ class TestView:
     mesh_to_object: np.ndarray
 
 
-def test_views(
+def views_of_split(
     views_dir: Path, catalog: dict[str, CatalogMesh], per_object: int, split: str = "test"
 ) -> list[TestView]:
     """The first `per_object` valid views of every object of `split` (the test split), in shard order."""

@@ -16,13 +16,13 @@ from recontrain.mise import BOX, Extraction, SdfFn, mise, occupancy_mesh
 from recontrain.training import build_network
 
 
-def load_trained(name: str, models_dir: Path, device: torch.device) -> nn.Module:
-    """The best-on-validation checkpoint of a network, in eval mode."""
-    best = models_dir / name / "best.pt"
-    if not best.is_file():
+def load_trained(name: str, models_dir: Path, device: torch.device, checkpoint: str = "best.pt") -> nn.Module:
+    """A network's best-on-validation checkpoint (or `last.pt`, the latest epoch's), in eval mode."""
+    path = models_dir / name / checkpoint
+    if not path.is_file():
         raise FileNotFoundError(f"no trained {name} in {models_dir}: train it first")
     net = build_network(name, models_dir)
-    net.load_state_dict(torch.load(best, map_location="cpu", weights_only=False)["model"])
+    net.load_state_dict(torch.load(path, map_location="cpu", weights_only=False)["model"])
     return net.to(device).eval()
 
 

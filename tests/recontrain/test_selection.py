@@ -41,7 +41,7 @@ class Oracle(nn.Module):
 
 def test_sign_iou_of_the_truth_of_nothing_and_of_half(tiny_run: Path) -> None:
     catalog = {m.mesh_id: m for m in read_catalog(tiny_run / "meshes")}
-    views = evaluation.test_views(tiny_run / "views", catalog, 2, split="val")
+    views = evaluation.views_of_split(tiny_run / "views", catalog, 2, split="val")
     assert views and all(catalog[v.mesh.mesh_id].split == "val" for v in views)
     score = SignIoU(views, points=4000)
     cpu = torch.device("cpu")
