@@ -20,6 +20,7 @@ from pathlib import Path
 
 import torch
 
+from pipelines.config import volume_of
 from pipelines.rundir import RunDir
 from pipelines.train_job import VAL_VIEWS_PER_OBJECT, train_and_val, train_settings
 from recongen.catalog import read_catalog
@@ -45,8 +46,9 @@ def main() -> None:
     sets = train_and_val(run, split_of_meshes(run.stage_dir("meshes")), cfg, "pointsdf")
     catalog = {m.mesh_id: m for m in read_catalog(run.stage_dir("meshes"))}
     views = run.stage_dir("views")
-    test = SignIoU(views_of_split(views, catalog, a.per_object), a.points)
-    val = SignIoU(views_of_split(views, catalog, VAL_VIEWS_PER_OBJECT, split="val"), a.points)
+    volume = volume_of(cfg)
+    test = SignIoU(views_of_split(views, catalog, a.per_object), a.points, volume=volume)
+    val = SignIoU(views_of_split(views, catalog, VAL_VIEWS_PER_OBJECT, split="val"), a.points, volume=volume)
     print(f"{len(sets[0])} training views, {len(test.views)} test views, {len(val.views)} val views scored; "
           f"batch {s.batch_size}, lr {s.lr}, best epoch by {a.select}")  # fmt: skip
     with tempfile.TemporaryDirectory() as scratch:

@@ -30,6 +30,7 @@ from pipelines.errors import BadInput
 from recongen.grasp_planner import PlannerSettings
 from recongen.grasp_settings import PhysicsSettings
 from recongen.kinect_noise import KinectNoise
+from recongen.volume import Volume
 
 
 class ConfigError(BadInput):
@@ -104,8 +105,13 @@ class ViewsConfig:
     """Fractions of SDF points near the surface, one per variance below; the rest are uniform."""
     sdf_near_variances: list[float] = field(default_factory=lambda: [0.0025, 0.00025])
     """Variances of the Gaussian offsets of the near-surface SDF points (object-frame units)."""
-    sdf_uniform_half: float = 0.6
-    """Uniform SDF points fill the box +-this (object frame)."""
+    volume_center: list[float] = field(default_factory=lambda: list(Volume.center))
+    """Centre of the reconstruction volume (object frame): the cube where the uniform SDF points lie and
+    PointSDF is later meshed, sliced and collision-checked. 0.25 behind the cloud's centre by default, where
+    the unseen side is (`recongen/volume.py`)."""
+    volume_half: float = Volume.half
+    """Half-side of the reconstruction volume (the authors sample +-0.6 around a mesh scaled to 1/1.03; here
+    the cloud, not the mesh, is scaled, so the cube is larger)."""
     winding_grid: int = 64
     """Lattice size of the per-mesh winding-number grid that the 32^3 occupancy is interpolated from."""
     log_every: int = 20
@@ -140,6 +146,9 @@ class ModelTrainConfig:
     """Clouds per optimisation step."""
     lr: float = 1e-5
     """Adam learning rate."""
+    lr_schedule: Literal["paper", "cosine"] = "paper"
+    """'paper': constant for PointSDF and VoxelCNN, / 10 at epochs 30 and 60 for the grasp nets; 'cosine': a
+    half cosine from lr to 0 over `epochs`, which settles a short run's last epochs."""
 
 
 @dataclass
@@ -158,6 +167,12 @@ class TrainConfig:
     """Grasp classifier on the frozen VoxelCNN encoder."""
     sdf_points_per_view: int = 256
     """SDF labels drawn at random from each view every epoch (the authors: 64-256)."""
+    encoder_head: Literal["flatten", "max"] = "flatten"
+    """How the PointConv encoder (PointSDF's and the PointSDF grasp nets') pools its last 36 centroids:
+    'flatten' concatenates them (the authors'), 'max' takes their maximum, which learns from far fewer clouds
+    (`recontrain/pointconv.py`)."""
+    query_dropout: float = 0.2
+    """Dropout in PointSDF's query branch (the authors: 0.2)."""
     select_by: Literal["val_loss", "val_iou"] = "val_loss"
     """PointSDF's best.pt: the epoch of the lowest validation loss (the authors), or of the highest IoU of
     the SDF's sign on 2 views of each validation object (`recontrain/selection.py`), which on thin objects
@@ -325,6 +340,11 @@ def build(cls: type, raw: dict[str, Any], prefix: str = "", base: Any = None) ->
     return cls(**values)
 
 
+def volume_of(cfg: PipelineConfig) -> Volume:
+    """The run's reconstruction volume, from its views settings."""
+    return Volume(tuple(cfg.views.volume_center), cfg.views.volume_half)  # type: ignore[arg-type]
+
+
 def _check_values(cfg: PipelineConfig) -> None:
     """Range checks that types alone cannot express."""
     s = cfg.meshes.split
@@ -347,8 +367,13 @@ def _check_values(cfg: PipelineConfig) -> None:
         raise ConfigError("views.sdf_near_fractions: one per views.sdf_near_variances, summing to at most 1")
     if min(v.sdf_near_fractions + v.sdf_near_variances, default=0) < 0 or v.kinect.edge_window % 2 == 0:
         raise ConfigError("views: fractions and variances must be >= 0 and kinect.edge_window odd")
+    if len(v.volume_center) != 3 or v.volume_half <= 0:
+        raise ConfigError(f"views.volume_center: three numbers and volume_half > 0, got {v.volume_center}, "
+                          f"{v.volume_half}")  # fmt: skip
     if v.winding_grid < 9:
         raise ConfigError(f"views.winding_grid: needs at least 9 lattice points a side, got {v.winding_grid}")
+    if not 0 <= cfg.train.query_dropout < 1:
+        raise ConfigError(f"train.query_dropout: must be in [0, 1), got {cfg.train.query_dropout}")
     bad = [p for p in cfg.grasps.placements if p not in ("high", "low")]
     if bad or not cfg.grasps.placements:
         raise ConfigError(f"grasps.placements: each one of 'high', 'low', got {cfg.grasps.placements}")

@@ -9,7 +9,7 @@ from typing import Any
 
 import torch
 
-from pipelines.config import PipelineConfig, config_hash, with_overrides
+from pipelines.config import PipelineConfig, config_hash, volume_of, with_overrides
 from pipelines.errors import BadInput
 from pipelines.lock import RunLock
 from pipelines.rundir import RunDir
@@ -97,7 +97,8 @@ def _reconstruction(
     if not views:
         raise BadInput("the views stage has no valid views of test-split objects to evaluate")
     nets = {name: load_trained(name, run.root / "models", device) for name in RECON_MODELS}
-    res = evaluate_reconstruction(views, nets, cfg.evaluate.resolution, device, cfg.run.seed, on_view)
+    volume = volume_of(cfg)
+    res = evaluate_reconstruction(views, nets, cfg.evaluate.resolution, device, cfg.run.seed, on_view, volume)
     write_rows(res.rows, out / "reconstruction.csv")
     info.update({"test_objects": len({v.mesh.mesh_id for v in views}), "test_views": len(views)})
     shown = list(dict.fromkeys(e.view.mesh.mesh_id for e in res.examples))[: cfg.evaluate.gallery_objects]
@@ -112,7 +113,9 @@ def _reconstruction(
         truths[e.view.mesh.mesh_id].export(meshes / f"{stem}_truth.ply")
     gallery_figure(examples, truths, out / "gallery.png")
     slices = {
-        e.view.mesh.mesh_id: sdf_slice(PointSDFField(nets["pointsdf"], e.view.points, device), e.truth)
+        e.view.mesh.mesh_id: sdf_slice(
+            PointSDFField(nets["pointsdf"], e.view.points, device), e.truth, volume=volume
+        )
         for e in examples
         if e.model == "pointsdf"
     }

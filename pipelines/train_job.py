@@ -9,7 +9,7 @@ from typing import Any
 
 import numpy as np
 
-from pipelines.config import PipelineConfig, changed_keys, load_pipeline, with_overrides
+from pipelines.config import PipelineConfig, changed_keys, load_pipeline, volume_of, with_overrides
 from pipelines.errors import BadInput
 from pipelines.lock import RunLock
 from pipelines.rundir import RunDir
@@ -21,7 +21,14 @@ from recontrain.distributed import is_main
 from recontrain.evaluation import views_of_split
 from recontrain.prior import fit_prior
 from recontrain.selection import SignIoU
-from recontrain.training import ENCODER_OF, NETWORKS, TrainSettings, train_network
+from recontrain.training import (
+    ENCODER_OF,
+    NETWORKS,
+    Architecture,
+    LayoutMismatch,
+    TrainSettings,
+    train_network,
+)
 
 MODELS = (*NETWORKS, "prior")
 ORDER = ("pointsdf", "voxelcnn", "grasp-pointsdf-scratch", "grasp-pointsdf-fixed", "grasp-voxelcnn-scratch",
@@ -73,8 +80,10 @@ def train_settings(cfg: PipelineConfig, model: str) -> TrainSettings:
     """The run config's training settings of one network."""
     m = getattr(cfg.train, model.replace("-", "_"))
     t = cfg.train
+    arch = Architecture(t.encoder_head, t.query_dropout)
     return TrainSettings(m.epochs, m.batch_size, m.lr, workers=t.loader_workers, device=t.device,
-                         seed=cfg.run.seed, amp=t.amp, bn_batches=t.bn_recalibration_batches)  # fmt: skip
+                         seed=cfg.run.seed, amp=t.amp, bn_batches=t.bn_recalibration_batches,
+                         architecture=arch, cosine=m.lr_schedule == "cosine")  # fmt: skip
 
 
 def _train_prior(run: RunDir, splits: dict[str, str], cfg: PipelineConfig) -> dict[str, Any]:
@@ -117,7 +126,7 @@ def val_scorer(run: RunDir, cfg: PipelineConfig) -> SignIoU | None:
         raise BadInput(
             "train.select_by = 'val_iou' needs valid views of validation objects; the run has none"
         )
-    return SignIoU(views)
+    return SignIoU(views, volume=volume_of(cfg))
 
 
 def train(
@@ -156,6 +165,9 @@ def train(
             epoch_cb = (lambda m, _n=name: on_epoch(_n, m)) if on_epoch else None
             step_cb = (lambda i, n, _n=name: on_step(_n, i, n)) if on_step else None
             score = val_scorer(run, cfg) if name == "pointsdf" and cfg.train.select_by == "val_iou" else None
-            results[name] = train_network(name, sets[0], sets[1], models / name, models,
-                                          train_settings(cfg, name), epoch_cb, step_cb, score)  # fmt: skip
+            s = train_settings(cfg, name)
+            try:
+                results[name] = train_network(name, *sets, models / name, models, s, epoch_cb, step_cb, score)
+            except LayoutMismatch as err:
+                raise BadInput(str(err)) from None
     return results

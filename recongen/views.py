@@ -22,6 +22,7 @@ from recongen.camera import CAMERAS, Camera
 from recongen.kinect_noise import KinectNoise, apply_noise
 from recongen.mesh_repair import UnusableMesh
 from recongen.mesh_scene import MeshScene
+from recongen.volume import Volume
 
 UNIT_BOX_MARGIN = 1.03  # clouds are scaled to fit a box of side 1/1.03 (the authors' margin)
 OCCUPANCY_RES = 32  # VoxelCNN's grid over the unit box of the object frame
@@ -42,16 +43,17 @@ class ViewSettings:
     min_cloud_points: int = 64
     sdf_near_fractions: tuple[float, float] = (1 / 3, 1 / 3)
     sdf_near_variances: tuple[float, float] = (0.0025, 0.00025)
-    sdf_uniform_half: float = 0.6
+    volume: Volume = field(default_factory=Volume)
     winding_grid: int = 64
 
     def attrs(self) -> dict[str, Any]:
         """Everything that made the shard, as HDF5 attributes."""
         out: dict[str, Any] = {**self.camera.attrs(), **self.kinect.attrs()}
         for key, value in asdict(self).items():
-            if key not in ("camera", "kinect"):
+            if key not in ("camera", "kinect", "volume"):
                 out[key] = list(value) if isinstance(value, tuple) else value
         out["noise"] = self.noise
+        out["volume_center"], out["volume_half"] = list(self.volume.center), self.volume.half
         out["rotation_frame"] = (
             "rotation maps the catalog mesh frame (canonical * catalog scale: metres, centred on its box) "
             "to the camera; mesh_to_object maps the source mesh file to the object frame"
@@ -255,7 +257,7 @@ def apply_transforms(transforms: np.ndarray, points: np.ndarray) -> np.ndarray:
 def sample_sdf_queries(
     tm: trimesh.Trimesh, to_object: np.ndarray, s: ViewSettings, rng: np.random.Generator
 ) -> np.ndarray:
-    """[V, Q, 3] object-frame queries: surface samples + N(0, var_k) noise, then uniform in the +-half box."""
+    """[V, Q, 3] object-frame queries: surface samples + N(0, var_k) noise, then uniform in the volume."""
     v = len(to_object)
     bounds = np.rint(np.cumsum(s.sdf_near_fractions) * s.sdf_points).astype(int)  # never more than Q
     counts = np.diff(bounds, prepend=0).tolist()
@@ -266,7 +268,7 @@ def sample_sdf_queries(
         [np.full(c, np.sqrt(var)) for c, var in zip(counts, s.sdf_near_variances, strict=True)]
     )
     near = surface + rng.normal(0.0, 1.0, surface.shape) * sigma[None, :, None]
-    uniform = rng.uniform(-s.sdf_uniform_half, s.sdf_uniform_half, (v, s.sdf_points - n_near, 3))
+    uniform = s.volume.uniform(rng, (v, s.sdf_points - n_near))
     return np.concatenate([near, uniform], axis=1)
 
 

@@ -10,31 +10,31 @@ import torch.nn.functional as F
 from scipy import ndimage
 from torch import nn
 
-from recontrain.mise import BOX
+from recongen.volume import DEFAULT_VOLUME, Volume
 from recontrain.synthesis import ObjectFrame, PointSdf
 from recontrain.voxelcnn import voxelize
 
 
-def _box_distance(p: torch.Tensor, half: float) -> torch.Tensor:
-    """Distance from object-frame points to the cube [-half, half]^3 (0 inside)."""
-    return torch.linalg.norm(torch.relu(p.abs() - half), dim=-1)
-
-
 def learned_sdf(
-    net: nn.Module, points: np.ndarray, frame: ObjectFrame, device: torch.device, lattice: int = 0
+    net: nn.Module,
+    points: np.ndarray,
+    frame: ObjectFrame,
+    device: torch.device,
+    lattice: int = 0,
+    volume: Volume = DEFAULT_VOLUME,
 ) -> tuple[PointSdf, PointSdf | None]:
     """PointSDF's SDF of one cloud, in metres, and (lattice > 0) a cheap stand-in for it: the network sampled
-    once on a lattice^3 grid over the +-0.6 box, which finds each link's nearest points where the network
-    itself is then asked. Outside the box the network never saw a label, so there the distance to the box
-    stands in (a lower bound wherever the object lies inside the box)."""
+    once on a lattice^3 grid over the reconstruction volume, which finds each link's nearest points where the
+    network itself is then asked. Outside the volume the network never saw a label, so there the distance to
+    the volume stands in (a lower bound wherever the object lies inside it)."""
     net.eval()
     with torch.no_grad():
         embedding = net.encoder(torch.as_tensor(points, dtype=torch.float32, device=device)[None])
 
     def sdf(world: torch.Tensor) -> torch.Tensor:
         p = frame.to_object(world)
-        value = _box_distance(p, BOX)
-        near = value == 0  # only points in the box go through the network: most of the arm is far away
+        value = volume.distance(p)
+        near = value == 0  # only points in the volume go through the network: most of the arm is far away
         if near.any():
             q = p[near].reshape(1, -1, 3).to(device=device, dtype=torch.float32)
             value = value.masked_scatter(near, net.decode(embedding, q)[0].to(world))
@@ -42,24 +42,25 @@ def learned_sdf(
 
     if not lattice:
         return sdf, None
-    axis = torch.linspace(-BOX, BOX, lattice)
-    nodes = torch.stack(torch.meshgrid(axis, axis, axis, indexing="ij"), -1).reshape(1, -1, 3)
+    axes = [torch.linspace(float(volume.lo[k]), float(volume.hi[k]), lattice) for k in range(3)]
+    nodes = torch.stack(torch.meshgrid(*axes, indexing="ij"), -1).reshape(1, -1, 3)
     with torch.no_grad():
         values = net.decode(embedding, nodes.to(device))[0].cpu().reshape(lattice, lattice, lattice)
-    return sdf, _sampled(values, BOX, frame, align_corners=True)
+    return sdf, _sampled(values, volume, frame, align_corners=True)
 
 
-def _sampled(grid: torch.Tensor, half: float, frame: ObjectFrame, align_corners: bool) -> PointSdf:
+def _sampled(grid: torch.Tensor, volume: Volume, frame: ObjectFrame, align_corners: bool) -> PointSdf:
     """A world-frame SDF in metres from object-frame values on a grid [R, R, R] ([x, y, z] storage) that
-    spans +-half: trilinear inside, plus the distance to the grid's box outside."""
+    spans the volume: trilinear inside, plus the distance to the volume outside."""
     grid = grid.to(torch.float64)[None, None]
+    center = torch.as_tensor(volume.center, dtype=torch.float64)
 
     def sdf(world: torch.Tensor) -> torch.Tensor:
         p = frame.to_object(world)
         # grid_sample's (x, y, z) index the last three axes from the back: [x, y, z] storage is (D, H, W)
-        g = (p / half).flip(-1).reshape(1, 1, 1, -1, 3).to(grid)
+        g = ((p - center.to(p)) / volume.half).flip(-1).reshape(1, 1, 1, -1, 3).to(grid)
         value = F.grid_sample(grid, g, mode="bilinear", padding_mode="border", align_corners=align_corners)
-        return (value.reshape(p.shape[:-1]).to(world) + _box_distance(p, half)) / frame.scale
+        return (value.reshape(p.shape[:-1]).to(world) + volume.distance(p)) / frame.scale
 
     return sdf
 
@@ -72,5 +73,5 @@ def partial_view_sdf(points: np.ndarray, frame: ObjectFrame) -> PointSdf:
     voxel = 1.0 / 26  # voxelize puts the unit box into the central 26^3
     outside = ndimage.distance_transform_edt(~occ)
     inside = ndimage.distance_transform_edt(occ)
-    half = grid * voxel / 2  # the grid spans +-half in the object frame
-    return _sampled(torch.as_tensor((outside - inside) * voxel), half, frame, align_corners=False)
+    spans = Volume((0.0, 0.0, 0.0), grid * voxel / 2)  # the voxel grid, centred on the cloud
+    return _sampled(torch.as_tensor((outside - inside) * voxel), spans, frame, align_corners=False)

@@ -19,6 +19,7 @@ from torch.utils.data import DataLoader
 
 from recongen.catalog import CatalogMesh
 from recongen.records import done_shard_paths
+from recongen.volume import DEFAULT_VOLUME, Volume
 from recontrain.datasets import GraspsDataset
 from recontrain.metrics import calibration_curve, classifier_scores, mesh_metrics
 from recontrain.reconstruct import load_trained, pointsdf_mesh, true_mesh, voxelcnn_mesh
@@ -100,16 +101,17 @@ def evaluate_reconstruction(
     device: torch.device,
     seed: int = 0,
     on_view: Callable[[int, int], None] | None = None,
+    volume: Volume = DEFAULT_VOLUME,
 ) -> ReconResults:
     """Both reconstruction models (RECON_MODELS, trained) on every test view, with all three metrics against
-    the true mesh."""
+    the true mesh; PointSDF meshed in the reconstruction volume."""
     results, seen = ReconResults(), set()
     for i, view in enumerate(views):
         gt = true_mesh(view.mesh, view.mesh_to_object)
         for name, net in nets.items():
             t0 = time.perf_counter()
             if name == "pointsdf":
-                ex = pointsdf_mesh(net, view.points, resolution, device)
+                ex = pointsdf_mesh(net, view.points, resolution, device, volume)
                 mesh, queries = ex.mesh, ex.queries
             else:
                 mesh, queries = voxelcnn_mesh(net, view.points, device), 32**3

@@ -1,7 +1,8 @@
 """Mesh extraction from a learned SDF by multiresolution iso-surface extraction (MISE, Occupancy Networks):
 evaluate a 32^3 grid, then, level by level, evaluate the finer grid only inside the cells whose corners
 straddle zero (and their neighbours); everywhere else the finer values are interpolated from the coarser
-ones. Marching cubes (scikit-image) on the final grid; vertices mapped back to the object frame.
+ones. Marching cubes (scikit-image) on the final grid; vertices mapped back to the object frame. The grid
+spans the reconstruction volume (`recongen.volume`), where the views stage put the uniform SDF labels.
 """
 
 from __future__ import annotations
@@ -16,11 +17,10 @@ import trimesh
 from scipy import ndimage
 from skimage import measure
 
+from recongen.volume import DEFAULT_VOLUME, Volume
+
 SdfFn = Callable[[np.ndarray], np.ndarray]
 """[M, 3] object-frame points -> [M] signed distances (negative inside)."""
-
-BOX = 0.6
-"""Half-side of the extraction box: the SDF labels of the views stage cover +-0.6."""
 
 
 @dataclass
@@ -46,20 +46,25 @@ def _corner_sign_change(values: np.ndarray, level: float) -> np.ndarray:
     return hi & ~lo
 
 
-def _grid_points(index: np.ndarray, resolution: int, box: float) -> np.ndarray:
-    return index * (2 * box / resolution) - box
+def _grid_points(index: np.ndarray, resolution: int, volume: Volume) -> np.ndarray:
+    return index * (2 * volume.half / resolution) + volume.lo
 
 
 def mise(
-    sdf: SdfFn, resolution: int = 128, start: int = 32, level: float = 0.0, box: float = BOX, dilate: int = 1
+    sdf: SdfFn,
+    resolution: int = 128,
+    start: int = 32,
+    level: float = 0.0,
+    volume: Volume = DEFAULT_VOLUME,
+    dilate: int = 1,
 ) -> Extraction:
-    """Extract the level set of `sdf` in [-box, box]^3 at `resolution` cells a side (start * 2^k)."""
+    """Extract the level set of `sdf` in the volume at `resolution` cells a side (start * 2^k)."""
     if resolution < start or resolution % start or (resolution // start) & (resolution // start - 1):
         raise ValueError(f"MISE resolution {resolution} must be {start} times a power of two")
     r = start
     axis = np.arange(r + 1)
     index = np.stack(np.meshgrid(axis, axis, axis, indexing="ij"), -1).reshape(-1, 3)
-    values = sdf(_grid_points(index, r, box)).reshape(r + 1, r + 1, r + 1).astype(np.float32)
+    values = sdf(_grid_points(index, r, volume)).reshape(r + 1, r + 1, r + 1).astype(np.float32)
     queries = len(index)
     while r < resolution:
         active = _corner_sign_change(values, level)
@@ -79,33 +84,34 @@ def mise(
         mark[::2, ::2, ::2] = False
         todo = np.argwhere(mark)
         if len(todo):
-            fine[tuple(todo.T)] = sdf(_grid_points(todo, 2 * r, box))
+            fine[tuple(todo.T)] = sdf(_grid_points(todo, 2 * r, volume))
         queries += len(todo)
         values, r = fine, 2 * r
-    return Extraction(marching_cubes(values, level, box), queries, resolution)
+    return Extraction(marching_cubes(values, level, volume), queries, resolution)
 
 
-def marching_cubes(values: np.ndarray, level: float, box: float) -> trimesh.Trimesh | None:
-    """Triangles of the level set of an [R+1]^3 grid spanning [-box, box]^3 (outward normals), or None."""
+def marching_cubes(values: np.ndarray, level: float, volume: Volume) -> trimesh.Trimesh | None:
+    """Triangles of the level set of an [R+1]^3 grid spanning the volume (outward normals), or None."""
     if not (values.min() < level < values.max()):
         return None
     padded = np.pad(values, 1, mode="constant", constant_values=max(values.max(), level + 1e-3))
     verts, faces, _, _ = measure.marching_cubes(padded, level)  # padding closes a surface cut by the box
     r = values.shape[0] - 1
-    verts = (verts - 1) * (2 * box / r) - box
+    verts = (verts - 1) * (2 * volume.half / r) + volume.lo
     return _clean(verts, faces)
 
 
-def dense_grid(sdf: SdfFn, resolution: int, box: float = BOX, chunk: int = 1 << 20) -> Extraction:
+def dense_grid(
+    sdf: SdfFn, resolution: int, volume: Volume = DEFAULT_VOLUME, chunk: int = 1 << 20
+) -> Extraction:
     """The baseline: every point of the (R+1)^3 grid evaluated."""
-    axis = np.linspace(-box, box, resolution + 1)
     values = np.empty((resolution + 1) ** 3, dtype=np.float32)
     for start in range(0, len(values), chunk):  # the grid's points made chunk by chunk, never all at once
         i = np.arange(start, min(start + chunk, len(values)))
         ijk = np.stack(np.unravel_index(i, (resolution + 1,) * 3), -1)
-        values[i] = sdf(axis[ijk])
+        values[i] = sdf(_grid_points(ijk, resolution, volume))
     grid = values.reshape((resolution + 1,) * 3)
-    return Extraction(marching_cubes(grid, 0.0, box), len(values), resolution)
+    return Extraction(marching_cubes(grid, 0.0, volume), len(values), resolution)
 
 
 def occupancy_mesh(occupancy: np.ndarray, box: float = 0.5) -> trimesh.Trimesh | None:

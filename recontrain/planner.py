@@ -60,7 +60,9 @@ class Planners:
             return F.logsigmoid(logit).to(config)
 
         if method == "reconstruction":
-            sdf, coarse = learned_sdf(self.pointsdf, obs.points, obs.frame, self.device, settings.sdf_grid)
+            sdf, coarse = learned_sdf(
+                self.pointsdf, obs.points, obs.frame, self.device, settings.sdf_grid, settings.volume
+            )
         else:
             sdf, coarse = partial_view_sdf(obs.points, obs.frame), None
         peak = self.prior.peak()

@@ -10,6 +10,7 @@ from __future__ import annotations
 import itertools
 import math
 from dataclasses import dataclass
+from typing import Literal
 
 import torch
 from torch import nn
@@ -123,20 +124,40 @@ class PointConvLayer(nn.Module):
         return centroids, out
 
 
+EncoderHead = Literal["flatten", "max"]
+
+
 class PointConvEncoder(nn.Module):
-    """Four PointConv layers, then the 36 x 512 features flattened to a 256-d embedding (Dense, BN, ReLU)."""
+    """Four PointConv layers, then the last layer's 36 x 512 features to a 256-d embedding (Dense, BN, ReLU).
+
+    head "flatten" is the authors': the 36 feature vectors concatenated in farthest-point order. That order
+    follows no geometry, so the Dense layer (4.7M weights) must learn which centroid is which from data. On
+    the quickstart's 591 training clouds it had not: after 144 steps PointSDF drew one blob for every cloud,
+    and after 200 its test IoU was 0.19. head "max" takes the maximum over the 36 (PointNet++'s set
+    abstraction), which no order changes: 0.23 after 200 steps, 0.27 after 300. It uses the cloud more,
+    though still weakly: the quickstart's model scored a test IoU of 0.215 with each view's own embedding
+    and 0.136 with the other views'.
+    """
 
     def __init__(
-        self, layers: tuple[LayerSpec, ...] = POINTSDF_LAYERS, embedding: int = 256, full_density=False
+        self,
+        layers: tuple[LayerSpec, ...] = POINTSDF_LAYERS,
+        embedding: int = 256,
+        full_density: bool = False,
+        head: EncoderHead = "flatten",
     ):
         super().__init__()
+        if head not in ("flatten", "max"):
+            raise ValueError(f"encoder head {head!r}: 'flatten' or 'max'")
         mods, c = [], 3  # layer 1 takes xyz as features too
         for spec in layers:
             mods.append(PointConvLayer(spec, c, full_density))
             c = spec.mlp[-1]
         self.layers = nn.ModuleList(mods)
+        self.pool = head
+        width = layers[-1].npoint * c if head == "flatten" else c
         self.head = nn.Sequential(
-            nn.Linear(layers[-1].npoint * c, embedding), nn.BatchNorm1d(embedding), nn.ReLU(inplace=True)
+            nn.Linear(width, embedding), nn.BatchNorm1d(embedding), nn.ReLU(inplace=True)
         )
         self.embedding_size = embedding
 
@@ -145,4 +166,4 @@ class PointConvEncoder(nn.Module):
         xyz, feats = points, points
         for layer in self.layers:
             xyz, feats = layer(xyz, feats)
-        return self.head(feats.flatten(1))
+        return self.head(feats.flatten(1) if self.pool == "flatten" else feats.amax(1))

@@ -12,8 +12,9 @@ from torch import nn
 
 from recongen.catalog import CatalogMesh
 from recongen.mesh_scene import MeshScene
-from recontrain.mise import BOX, Extraction, SdfFn, mise, occupancy_mesh
-from recontrain.training import build_network
+from recongen.volume import DEFAULT_VOLUME, Volume
+from recontrain.mise import Extraction, SdfFn, mise, occupancy_mesh
+from recontrain.training import architecture_of, build_network
 
 
 def load_trained(name: str, models_dir: Path, device: torch.device, checkpoint: str = "best.pt") -> nn.Module:
@@ -21,8 +22,9 @@ def load_trained(name: str, models_dir: Path, device: torch.device, checkpoint: 
     path = models_dir / name / checkpoint
     if not path.is_file():
         raise FileNotFoundError(f"no trained {name} in {models_dir}: train it first")
-    net = build_network(name, models_dir)
-    net.load_state_dict(torch.load(path, map_location="cpu", weights_only=False)["model"])
+    checkpoint = torch.load(path, map_location="cpu", weights_only=False)
+    net = build_network(name, models_dir, architecture_of(checkpoint))
+    net.load_state_dict(checkpoint["model"])
     return net.to(device).eval()
 
 
@@ -43,9 +45,11 @@ class PointSDFField:
         return out
 
 
-def pointsdf_mesh(net: nn.Module, points: np.ndarray, resolution: int, device: torch.device) -> Extraction:
+def pointsdf_mesh(
+    net: nn.Module, points: np.ndarray, resolution: int, device: torch.device, volume: Volume = DEFAULT_VOLUME
+) -> Extraction:
     field: SdfFn = PointSDFField(net, points, device)
-    return mise(field, resolution)
+    return mise(field, resolution, volume=volume)
 
 
 @torch.no_grad()
@@ -62,12 +66,15 @@ def true_mesh(mesh: CatalogMesh, mesh_to_object: np.ndarray) -> trimesh.Trimesh:
     return trimesh.Trimesh(v, mesh.faces, process=False)
 
 
-def sdf_slice(field: SdfFn, gt: trimesh.Trimesh, n: int = 128, box: float = BOX) -> dict[str, np.ndarray]:
+def sdf_slice(
+    field: SdfFn, gt: trimesh.Trimesh, n: int = 128, volume: Volume = DEFAULT_VOLUME
+) -> dict[str, np.ndarray]:
     """The learned and the true SDF on the y = 0 plane of the object frame (the plane holding the camera's
-    viewing axis, so the unseen back is in it): [n, n] grids over x (columns) and z (rows)."""
-    axis = np.linspace(-box, box, n)
-    z, x = np.meshgrid(axis, axis, indexing="ij")
+    viewing axis, so the unseen back is in it) across the volume: [n, n] grids over x (columns) and z (rows),
+    with their axes `x` and `z`."""
+    xs, zs = (np.linspace(volume.lo[k], volume.hi[k], n) for k in (0, 2))
+    z, x = np.meshgrid(zs, xs, indexing="ij")
     pts = np.stack([x, np.zeros_like(x), z], -1).reshape(-1, 3)
     scene = MeshScene(gt.vertices, gt.faces)
     truth = scene.distance(pts) * np.where(scene.inside(pts), -1.0, 1.0)  # positive outside
-    return {"axis": axis, "learned": field(pts).reshape(n, n), "true": truth.reshape(n, n)}
+    return {"x": xs, "z": zs, "learned": field(pts).reshape(n, n), "true": truth.reshape(n, n)}

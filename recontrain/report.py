@@ -19,7 +19,6 @@ import trimesh
 
 from recongen.mesh_scene import MeshScene
 from recontrain.evaluation import GRASP_MODELS, METRICS, Reconstruction
-from recontrain.mise import BOX
 from recontrain.trial_report import objects_table, trials_table
 
 
@@ -114,7 +113,11 @@ def calibration_figure(grasps: dict[str, dict[str, Any]], path: Path) -> None:
     plt.close(fig)
 
 
-def shade(mesh: trimesh.Trimesh | None, size: int = 160, box: float = BOX) -> np.ndarray:
+PICTURE_HALF = 0.75
+"""Half-side of the gallery's pictures (object frame): the cloud fills +-0.49, a completed back a bit more."""
+
+
+def shade(mesh: trimesh.Trimesh | None, size: int = 160, box: float = PICTURE_HALF) -> np.ndarray:
     """A ray-cast, Lambert-shaded picture of a mesh (orthographic, from the camera side turned 40 degrees
     about y, so the completed back shows), white where the rays miss."""
     img = np.ones((size, size))
@@ -141,8 +144,8 @@ def gallery_figure(examples: list[Reconstruction], truths: dict[str, trimesh.Tri
         mine = {e.model: e for e in examples if e.view.mesh.mesh_id == mesh_id}
         cloud = next(iter(mine.values())).view.points
         axes[row, 0].scatter(cloud[:, 0], -cloud[:, 1], s=0.5, c=cloud[:, 2], cmap="viridis")
-        axes[row, 0].set_xlim(-BOX, BOX)
-        axes[row, 0].set_ylim(-BOX, BOX)
+        axes[row, 0].set_xlim(-PICTURE_HALF, PICTURE_HALF)
+        axes[row, 0].set_ylim(-PICTURE_HALF, PICTURE_HALF)
         axes[row, 0].set_ylabel(mesh_id.rsplit("/", 1)[-1], fontsize=8)
         for col, (model, mesh) in enumerate(
             [("pointsdf", mine.get("pointsdf")), ("voxelcnn", mine.get("voxelcnn")), ("truth", None)], start=1
@@ -166,11 +169,11 @@ def slice_figure(slices: dict[str, dict[str, np.ndarray]], path: Path) -> None:
     """The learned SDF on y = 0 with its zero level (black) and the true surface (white, dashed)."""
     fig, axes = plt.subplots(1, len(slices), figsize=(3 * len(slices), 3.2), squeeze=False)
     for ax, (mesh_id, s) in zip(axes[0], slices.items(), strict=True):
-        ext = [s["axis"][0], s["axis"][-1], s["axis"][0], s["axis"][-1]]
+        ext = [s["x"][0], s["x"][-1], s["z"][0], s["z"][-1]]
         lim = float(np.abs(s["learned"]).max()) or 1.0
         ax.imshow(s["learned"], origin="lower", extent=ext, cmap="RdBu", vmin=-lim, vmax=lim)
-        ax.contour(s["axis"], s["axis"], s["learned"], [0.0], colors="k", linewidths=1)
-        ax.contour(s["axis"], s["axis"], s["true"], [0.0], colors="w", linewidths=1, linestyles="--")
+        ax.contour(s["x"], s["z"], s["learned"], [0.0], colors="k", linewidths=1)
+        ax.contour(s["x"], s["z"], s["true"], [0.0], colors="w", linewidths=1, linestyles="--")
         ax.set_title(mesh_id.rsplit("/", 1)[-1], fontsize=9)
         ax.set_xlabel("x")
         ax.set_ylabel("z (away from the camera)")

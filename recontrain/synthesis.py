@@ -19,6 +19,7 @@ import torch
 from scipy.optimize import minimize
 
 from recongen.robots import ALLEGRO_JOINTS, PROXIMAL
+from recongen.volume import DEFAULT_VOLUME, Volume
 from recontrain.robot_model import ArmHand
 
 PointSdf = Callable[[torch.Tensor], torch.Tensor]
@@ -89,6 +90,8 @@ class PlanSettings:
     0: no stand-in, the network at every link point."""
     exact_within: float = 0.03
     """Metres: links whose coarse distance is above this keep the stand-in's value (far from any contact)."""
+    volume: Volume = DEFAULT_VOLUME
+    """Where the learned SDF holds (the views stage's reconstruction volume); the distance to it outside."""
 
 
 @dataclass

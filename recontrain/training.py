@@ -7,6 +7,7 @@ from __future__ import annotations
 import contextlib
 import itertools
 import json
+import math
 import os
 import time
 from collections.abc import Callable
@@ -21,7 +22,7 @@ from torch.utils.data import DataLoader, Dataset, DistributedSampler, Subset
 
 from recontrain import distributed
 from recontrain.grasp_net import GraspNet
-from recontrain.pointconv import PointConvEncoder
+from recontrain.pointconv import EncoderHead, PointConvEncoder
 from recontrain.pointsdf import PointSDF
 from recontrain.voxelcnn import VoxelCNN, VoxelEncoder
 
@@ -38,6 +39,35 @@ ENCODER_OF = {"grasp-pointsdf-fixed": "pointsdf", "grasp-voxelcnn-fixed": "voxel
 
 
 @dataclass(frozen=True)
+class Architecture:
+    """Choices in the networks' layout that a checkpoint records, so that it can be rebuilt to load."""
+
+    encoder_head: EncoderHead = "flatten"
+    """How the PointConv encoder pools its last 36 centroids ('flatten': the authors'; `PointConvEncoder`)."""
+    query_dropout: float = 0.2
+    """Dropout in PointSDF's query branch (the authors: 0.2)."""
+
+
+AUTHORS_ARCHITECTURE = Architecture()
+
+
+class LayoutMismatch(ValueError):
+    """A checkpoint to resume from was trained in another layout than the one asked for."""
+
+
+def _layout(name: str, arch: Architecture) -> tuple[Any, ...]:
+    """The parts of `arch` that shape network `name` (a fixed net's encoder comes from its checkpoint)."""
+    if name == "pointsdf":
+        return arch.encoder_head, arch.query_dropout
+    return (arch.encoder_head,) if name == "grasp-pointsdf-scratch" else ()
+
+
+def architecture_of(checkpoint: dict[str, Any]) -> Architecture:
+    """The layout a checkpoint was trained with (the authors' for one saved before layouts were recorded)."""
+    return Architecture(**checkpoint.get("architecture", {}))
+
+
+@dataclass(frozen=True)
 class TrainSettings:
     epochs: int
     batch_size: int
@@ -50,6 +80,9 @@ class TrainSettings:
     """bfloat16 autocast where the device computes bfloat16 natively (`native_bfloat16`), else ignored."""
     bn_batches: int = 16
     """Training batches over which batch-norm statistics are re-estimated after each epoch; 0: off."""
+    architecture: Architecture = AUTHORS_ARCHITECTURE
+    cosine: bool = False
+    """Anneal the learning rate along a half cosine to 0 over `epochs` instead of the papers' schedule."""
 
 
 def native_bfloat16(device: torch.device) -> bool:
@@ -69,18 +102,23 @@ def autocast_for(device: torch.device, enabled: bool) -> torch.autocast:
     return torch.autocast(device.type, torch.bfloat16, enabled=enabled and native_bfloat16(device))
 
 
-def build_network(name: str, models_dir: Path) -> nn.Module:
-    """A fresh network; `fixed` grasp nets get the trained encoder of their reconstruction model."""
+def build_network(name: str, models_dir: Path, arch: Architecture = AUTHORS_ARCHITECTURE) -> nn.Module:
+    """A fresh network; `fixed` grasp nets get the trained encoder of their reconstruction model (in that
+    model's layout, whatever `arch` says)."""
     if name == "pointsdf":
-        return PointSDF()
+        return PointSDF(PointConvEncoder(head=arch.encoder_head), dropout=arch.query_dropout)
     if name == "voxelcnn":
         return VoxelCNN()
-    encoder: nn.Module = PointConvEncoder() if "pointsdf" in name else VoxelEncoder()
+    checkpoint: dict[str, Any] = {}
     if name in ENCODER_OF:
         best = models_dir / ENCODER_OF[name] / "best.pt"
         if not best.is_file():
             raise FileNotFoundError(f"{name} needs a trained {ENCODER_OF[name]}: train it first")
-        state = torch.load(best, map_location="cpu", weights_only=True)["model"]
+        checkpoint = torch.load(best, map_location="cpu", weights_only=True)
+        arch = architecture_of(checkpoint)
+    encoder: nn.Module = PointConvEncoder(head=arch.encoder_head) if "pointsdf" in name else VoxelEncoder()
+    if checkpoint:
+        state = checkpoint["model"]
         encoder.load_state_dict(
             {k[len("encoder.") :]: v for k, v in state.items() if k.startswith("encoder.")}
         )
@@ -137,7 +175,13 @@ def recalibrate_batch_norm(
     return used
 
 
-def _schedule(name: str, opt: torch.optim.Optimizer) -> torch.optim.lr_scheduler.LRScheduler:
+def _schedule(
+    name: str, opt: torch.optim.Optimizer, s: TrainSettings
+) -> torch.optim.lr_scheduler.LRScheduler:
+    """The learning rate by epoch: the papers' (constant for the reconstruction nets, Lu et al.'s steps for
+    the grasp nets), or with `cosine` a half cosine from lr down to 0 over the run's epochs."""
+    if s.cosine:
+        return torch.optim.lr_scheduler.LambdaLR(opt, lambda e: 0.5 * (1 + math.cos(math.pi * e / s.epochs)))
     if name.startswith("grasp"):  # Lu et al.: lr / 10 at epoch 30, / 100 at 60
         return torch.optim.lr_scheduler.MultiStepLR(opt, milestones=[30, 60], gamma=0.1)
     return torch.optim.lr_scheduler.LambdaLR(opt, lambda _: 1.0)
@@ -190,12 +234,16 @@ def train_network(
     if main:
         model_dir.mkdir(parents=True, exist_ok=True)
     torch.manual_seed(s.seed)
-    net = build_network(name, models_dir).to(device)
+    net = build_network(name, models_dir, s.architecture).to(device)
     opt = torch.optim.Adam([p for p in net.parameters() if p.requires_grad], lr=s.lr)
-    sched = _schedule(name, opt)
+    sched = _schedule(name, opt, s)
     last, start, step, best, best_score = model_dir / "last.pt", 0, 0, float("inf"), float("-inf")
     if last.is_file():  # running the same command again resumes
         ckpt = torch.load(last, map_location=device, weights_only=False)
+        if _layout(name, was := architecture_of(ckpt)) != _layout(name, s.architecture):
+            raise LayoutMismatch(
+                f"{model_dir} was trained as {was}, not {s.architecture}: remove it to retrain"
+            )
         net.load_state_dict(ckpt["model"])
         opt.load_state_dict(ckpt["optimizer"])
         sched.load_state_dict(ckpt["scheduler"])
@@ -244,7 +292,8 @@ def train_network(
         if score is not None and main:
             metrics["val_score"] = value = score(net, device)
             better, best_score = value > best_score, max(best_score, value)
-        ckpt = {"model": net.state_dict(), "optimizer": opt.state_dict(), "scheduler": sched.state_dict(),
+        ckpt = {"model": net.state_dict(), "architecture": asdict(s.architecture),
+                "optimizer": opt.state_dict(), "scheduler": sched.state_dict(),
                 "epoch": epoch, "step": step, "best_val": min(best, val),
                 "best_score": best_score}  # fmt: skip
         if main:

@@ -11,7 +11,7 @@ from typing import Any
 
 import numpy as np
 
-from pipelines.config import PipelineConfig, TrialConfig, build, config_hash
+from pipelines.config import PipelineConfig, TrialConfig, build, config_hash, volume_of
 from pipelines.rundir import RunDir
 from pipelines.stage import ShardOutput, ShardSkipped, ShardTask, Stage
 from pipelines.stages.grasps import graspable_mesh
@@ -77,7 +77,7 @@ class TrialsStage(Stage):
             tuple(trial.placements),
             tuple(trial.methods),
             trial.path_steps,
-            PlanSettings(max_seeds=trial.max_seeds),
+            PlanSettings(max_seeds=trial.max_seeds, volume=volume_of(cfg)),
         )
         planners = planners_of(run)
         with McapLog(run.log_path(self.name, task.index)) as log:

@@ -7,7 +7,7 @@ from typing import Any
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from pipelines.config import PipelineConfig, config_hash
+from pipelines.config import PipelineConfig, config_hash, volume_of
 from pipelines.rundir import RunDir
 from pipelines.stage import ShardOutput, ShardSkipped, ShardTask, Stage
 from recongen.camera import CAMERAS
@@ -33,7 +33,7 @@ def view_settings(cfg: PipelineConfig) -> ViewSettings:
         min_cloud_points=v.min_cloud_points,
         sdf_near_fractions=tuple(v.sdf_near_fractions),  # type: ignore[arg-type]
         sdf_near_variances=tuple(v.sdf_near_variances),  # type: ignore[arg-type]
-        sdf_uniform_half=v.sdf_uniform_half,
+        volume=volume_of(cfg),
         winding_grid=v.winding_grid,
     )
 

@@ -114,7 +114,19 @@ def test_sdf_labels_match_the_analytic_sphere_in_the_object_frame(sphere_views) 
     # the near-surface thirds have the configured variances (0.0025, 0.00025: sigma 0.05, 0.0158)
     assert np.std(truth[:, :third]) == pytest.approx(0.05, rel=0.1)
     assert np.std(truth[:, third : 2 * third]) == pytest.approx(np.sqrt(0.00025), rel=0.1)
-    assert np.abs(cols["sdf_points"][:, 2 * third :]).max() <= 0.6
+    uniform = cols["sdf_points"][:, 2 * third :]
+    assert SMALL.volume.contains(uniform).all()
+    np.testing.assert_allclose(uniform.reshape(-1, 3).min(0), SMALL.volume.lo, atol=0.05)  # fills it
+    np.testing.assert_allclose(uniform.reshape(-1, 3).max(0), SMALL.volume.hi, atol=0.05)
+
+
+def test_the_volume_holds_the_unseen_back_of_the_sphere(sphere_views) -> None:
+    to_object = sphere_views[2]
+    centre = to_object[:, :3, 3]
+    radius = 0.5 * np.cbrt(np.linalg.det(to_object[:, :3, :3]))
+    back = centre + radius[:, None] * np.array([0.0, 0.0, 1.0])  # the far pole, away from the camera
+    assert (back[:, 2] > 0.6).all()  # a cube of +-0.6 around the cloud would cut it off
+    assert SMALL.volume.contains(back).all() and SMALL.volume.contains(centre - radius[:, None]).all()
 
 
 def test_occupancy_matches_the_inside_of_the_sphere(sphere_views) -> None:

@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 import torch
 
+from recongen.volume import DEFAULT_VOLUME
 from recontrain.collision import learned_sdf, partial_view_sdf
 from recontrain.pointsdf import PointSDF
 from recontrain.synthesis import ObjectFrame
@@ -26,7 +27,7 @@ def test_partial_view_sdf_of_a_sphere_shell() -> None:
     assert grad[0, 0] > 0  # moving away from the shell increases the distance
 
 
-def test_learned_sdf_is_the_network_inside_and_the_box_outside() -> None:
+def test_learned_sdf_is_the_network_inside_and_the_volume_outside() -> None:
     torch.manual_seed(0)
     net = PointSDF().eval()
     cloud = np.random.default_rng(1).uniform(-0.5, 0.5, (1000, 3)).astype(np.float32)
@@ -37,7 +38,8 @@ def test_learned_sdf_is_the_network_inside_and_the_box_outside() -> None:
         direct = net(torch.from_numpy(cloud)[None], torch.tensor(inside, dtype=torch.float32)[None])[0, 0]
     world = torch.tensor(inside / FRAME.scale + FRAME.center)
     assert torch.isclose(sdf(world)[0], direct.double() / FRAME.scale, atol=1e-6)
-    outside = torch.tensor([[0.1 + 1.6 / FRAME.scale, 0.0, 0.2]], dtype=torch.float64)  # 1.0 past the box
+    past = np.array([[DEFAULT_VOLUME.hi[0] + 1.0, 0.0, DEFAULT_VOLUME.center[2]]])  # 1.0 past the volume
+    outside = torch.tensor(past / FRAME.scale + FRAME.center)
     assert torch.isclose(sdf(outside)[0], torch.tensor(1.0 / FRAME.scale, dtype=torch.float64))
 
 
@@ -48,9 +50,9 @@ def test_the_lattice_stand_in_is_the_network_at_its_nodes_and_trilinear_between(
     sdf, stand_in = learned_sdf(net, cloud, FRAME, torch.device("cpu"), lattice=9)
     assert stand_in is not None
     world = lambda p: torch.tensor(np.asarray(p) / FRAME.scale + FRAME.center)  # noqa: E731
-    axis = np.linspace(-0.6, 0.6, 9)
-    nodes = np.array([[axis[1], axis[4], axis[7]], [axis[8], axis[0], axis[2]], [axis[3], axis[3], axis[5]]])
+    x, y, z = (np.linspace(DEFAULT_VOLUME.lo[k], DEFAULT_VOLUME.hi[k], 9) for k in range(3))
+    nodes = np.array([[x[1], y[4], z[7]], [x[8], y[0], z[2]], [x[3], y[3], z[5]]])
     assert torch.allclose(stand_in(world(nodes)), sdf(world(nodes)), atol=1e-6)  # the axes are not mixed up
-    step = np.array([axis[1] - axis[0], 0.0, 0.0])
+    step = np.array([x[1] - x[0], 0.0, 0.0])
     ends = sdf(world([nodes[0], nodes[0] + step]))
     assert torch.isclose(stand_in(world([nodes[0] + step / 2]))[0], ends.mean(), atol=1e-6)

@@ -5,6 +5,7 @@ only where the device has it natively."""
 from __future__ import annotations
 
 import json
+import math
 import os
 import signal
 import subprocess
@@ -16,7 +17,10 @@ import pytest
 import torch
 
 from recontrain.datasets import GraspsDataset, ViewsDataset, split_of_meshes
+from recontrain.reconstruct import load_trained
 from recontrain.training import (
+    Architecture,
+    LayoutMismatch,
     TrainSettings,
     autocast_for,
     build_network,
@@ -66,6 +70,35 @@ def test_train_resume_and_fixed_encoder(tiny_run: Path, tmp_path: Path) -> None:
     net = build_network("grasp-pointsdf-fixed", models)
     net.load_state_dict(fixed)
     assert torch.equal(net.config_mean, fixed["config_mean"])
+
+
+def test_a_checkpoint_records_its_layout(tiny_run: Path, tmp_path: Path) -> None:
+    splits = split_of_meshes(tiny_run / "meshes")
+    views = [ViewsDataset(tiny_run / "views", splits, s, 32) for s in ("train", "val")]
+    models = tmp_path / "models"
+    arch = Architecture(encoder_head="max", query_dropout=0.0)
+    train_network(
+        "pointsdf", *views, models / "pointsdf", models, TrainSettings(1, 2, 1e-4, architecture=arch)
+    )
+    net = load_trained("pointsdf", models, torch.device("cpu"))  # rebuilt from the checkpoint alone
+    assert net.encoder.pool == "max" and net.encoder.head[0].in_features == 512
+    assert not any(isinstance(m, torch.nn.Dropout) and m.p > 0 for m in net.modules())
+    # the fixed grasp net takes the trained encoder in its layout, whatever its own settings say
+    fixed = build_network("grasp-pointsdf-fixed", models)
+    assert fixed.encoder.pool == "max"
+    assert torch.equal(fixed.encoder.head[0].weight, net.encoder.head[0].weight)
+    assert build_network("grasp-pointsdf-scratch", models).encoder.pool == "flatten"
+    with pytest.raises(LayoutMismatch, match="remove it to retrain"):  # resuming in another layout
+        train_network("pointsdf", *views, models / "pointsdf", models, TrainSettings(2, 2, 1e-4))
+
+
+def test_cosine_schedule_anneals_to_zero_over_the_epochs(tiny_run: Path, tmp_path: Path) -> None:
+    splits = split_of_meshes(tiny_run / "meshes")
+    views = [ViewsDataset(tiny_run / "views", splits, s, 32) for s in ("train", "val")]
+    model_dir = tmp_path / "models" / "voxelcnn"
+    train_network("voxelcnn", *views, model_dir, model_dir.parent, TrainSettings(3, 2, 1e-3, cosine=True))
+    lrs = [m["lr"] for m in _metrics(model_dir)]  # the rate the next epoch trains at
+    assert lrs == pytest.approx([1e-3 * 0.5 * (1 + math.cos(math.pi * e / 3)) for e in (1, 2, 3)], abs=1e-12)
 
 
 def _cli(*args: str) -> list[str]:
