@@ -148,7 +148,7 @@ class ModelTrainConfig:
     """Adam learning rate."""
     lr_schedule: Literal["paper", "cosine"] = "paper"
     """'paper': constant for PointSDF and VoxelCNN, / 10 at epochs 30 and 60 for the grasp nets; 'cosine': a
-    half cosine from lr to 0 over `epochs`, which settles a short run's last epochs."""
+    half cosine from lr to 0 over `epochs`."""
 
 
 @dataclass
