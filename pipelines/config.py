@@ -169,8 +169,8 @@ class TrainConfig:
     """SDF labels drawn at random from each view every epoch (the authors: 64-256)."""
     encoder_head: Literal["flatten", "max"] = "flatten"
     """How the PointConv encoder (PointSDF's and the PointSDF grasp nets') pools its last 36 centroids:
-    'flatten' concatenates them (the authors'), 'max' takes their maximum, which learns from far fewer clouds
-    (`recontrain/pointconv.py`)."""
+    'flatten' concatenates them (the authors'), 'max' takes their maximum, which learnt faster from the
+    quickstart's few hundred clouds (`recontrain/pointconv.py`)."""
     query_dropout: float = 0.2
     """Dropout in PointSDF's query branch (the authors: 0.2)."""
     select_by: Literal["val_loss", "val_iou"] = "val_loss"

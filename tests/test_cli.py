@@ -188,7 +188,8 @@ def _trials_and_a_cloud_plan(run: Path, recon: dict) -> None:  # type: ignore[ty
     again = arrays_of(shard)
     for key in first:
         if key != "planning_seconds":  # the same plans and outcomes, the time aside
-            assert np.array_equal(first[key], again[key]), key
+            floats = first[key].dtype.kind == "f"  # NaN where a trial has no such event (say, no collision)
+            assert np.array_equal(first[key], again[key], equal_nan=floats), key
     changed = recon_grasp("trial", "--run", str(run), *_sets(["trial.orientations=2"]))
     assert_one_line_error(changed, "trial.orientations")
     cloud = run / "cloud.ply"
