@@ -58,9 +58,15 @@ def main() -> None:
         def report(metrics: dict) -> None:  # type: ignore[type-arg]
             cpu = torch.device("cpu")
             epoch_net = load_trained("pointsdf", models, cpu, checkpoint="last.pt")
-            own_test = test(epoch_net, cpu)
+            own = test.per_group(epoch_net, cpu)
+            own_test = own.get("all", 0.0)
             own_val = metrics["val_score"] if "val_score" in metrics else val(epoch_net, cpu)  # scored once
-            scores = test.per_group(load_trained("pointsdf", models, cpu), cpu)
+            best_epoch = torch.load(models / "pointsdf" / "best.pt", weights_only=False)["epoch"]
+            scores = (
+                own
+                if best_epoch == metrics["epoch"]
+                else test.per_group(load_trained("pointsdf", models, cpu), cpu)
+            )
             minutes = (time.perf_counter() - start) / 60
             groups = "  ".join(f"{k.rsplit('/', 1)[-1]} {v:.3f}" for k, v in scores.items())
             print(f"epoch {metrics['epoch'] + 1:3d}  step {metrics['step']:5d}  {minutes:5.1f} min  "

@@ -10,7 +10,7 @@ from __future__ import annotations
 import itertools
 import math
 from dataclasses import dataclass
-from typing import Literal
+from typing import Literal, get_args
 
 import torch
 from torch import nn
@@ -147,8 +147,8 @@ class PointConvEncoder(nn.Module):
         head: EncoderHead = "flatten",
     ):
         super().__init__()
-        if head not in ("flatten", "max"):
-            raise ValueError(f"encoder head {head!r}: 'flatten' or 'max'")
+        if head not in get_args(EncoderHead):
+            raise ValueError(f"encoder head {head!r}: one of {get_args(EncoderHead)}")
         mods, c = [], 3  # layer 1 takes xyz as features too
         for spec in layers:
             mods.append(PointConvLayer(spec, c, full_density))

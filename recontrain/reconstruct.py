@@ -22,9 +22,9 @@ def load_trained(name: str, models_dir: Path, device: torch.device, checkpoint: 
     path = models_dir / name / checkpoint
     if not path.is_file():
         raise FileNotFoundError(f"no trained {name} in {models_dir}: train it first")
-    checkpoint = torch.load(path, map_location="cpu", weights_only=False)
-    net = build_network(name, models_dir, architecture_of(checkpoint))
-    net.load_state_dict(checkpoint["model"])
+    saved = torch.load(path, map_location="cpu", weights_only=False)
+    net = build_network(name, models_dir, architecture_of(saved))
+    net.load_state_dict(saved["model"])
     return net.to(device).eval()
 
 

@@ -69,16 +69,21 @@ def grasp_table(grasps: dict[str, dict[str, Any]]) -> str:
                      f"{s['accuracy']:.3f} | {auc} | {s['samples']} ({s['positives']}) |")  # fmt: skip
     if grasps:
         s = next(iter(grasps.values()))
-        rate = s["positives"] / max(s["samples"], 1)
+        rate = success_rate(s)
         lines.append(f"| reference: every attempt called a success | {all_positive_f1(s):.3f} | {rate:.3f} | "
                      f"1.000 | {rate:.3f} | 0.500 | {s['samples']} ({s['positives']}) |")  # fmt: skip
     return "\n".join(lines)
 
 
+def success_rate(scores: dict[str, Any]) -> float:
+    """The share of the test attempts that succeeded."""
+    return scores["positives"] / max(scores["samples"], 1)
+
+
 def all_positive_f1(scores: dict[str, Any]) -> float:
     """F1 of calling every test attempt a success, 2p / (1 + p) at success rate p: the F1 that takes no
     classifier at all, to read the classifiers' F1 at threshold 0.5 against."""
-    p = scores["positives"] / max(scores["samples"], 1)
+    p = success_rate(scores)
     return 2 * p / (1 + p)
 
 

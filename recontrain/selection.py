@@ -2,10 +2,10 @@
 
 The IoU metric's uniform points in the true mesh's padded box (`metrics.iou`), mapped into each view's object
 frame once; a network is then scored by `sdf <= 0` there (and inside the reconstruction volume, as a MISE mesh
-would be), without MISE or marching cubes. On thin objects the
-validation MSE and the IoU part ways: in one run the lowest-MSE epoch scored a test IoU of 0.08 where an
-earlier one scored 0.21, so a run may keep its best epoch by this score instead
-(`train.select_by = "val_iou"`; Occupancy Networks select by validation IoU).
+would be), without MISE or marching cubes. On thin objects the validation MSE and the IoU part ways: in one
+run the lowest-MSE epoch scored a test IoU of 0.08 where an earlier one scored 0.21, so a run may keep its
+best epoch by this score instead (`train.select_by = "val_iou"`; Occupancy Networks select by validation
+IoU).
 """
 
 from __future__ import annotations

@@ -81,6 +81,7 @@ class TrainSettings:
     bn_batches: int = 16
     """Training batches over which batch-norm statistics are re-estimated after each epoch; 0: off."""
     architecture: Architecture = AUTHORS_ARCHITECTURE
+    """The layout of the network to build, recorded in its checkpoints."""
     cosine: bool = False
     """Anneal the learning rate along a half cosine to 0 over `epochs` instead of the papers' schedule."""
 
