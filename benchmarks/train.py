@@ -1,7 +1,9 @@
 """Training throughput on this CPU: PointSDF samples per second (batch 16, 1000 points, 256 SDF points per
 view) with PointConv's density over each neighbourhood against the same encoder with density over all N points
 (the public PyTorch port's way), in one run; the same step under bfloat16 autocast where the CPU has it
-natively; and the grasp net and VoxelCNN.
+natively; the quickstart's PointSDF step (max head, 16 local neighbours, 512 SDF points) with the encoder's
+geometry cached (`recontrain/geometry_cache.py`) against recomputed every step; and the grasp net and
+VoxelCNN.
 
 Target (issue 5): the neighbourhood version at least 3x faster.
 
@@ -86,6 +88,34 @@ def bf16_rates(points: torch.Tensor, queries: torch.Tensor, sdf: torch.Tensor, s
     )
 
 
+def cached_geometry_rates(points: torch.Tensor, steps: int) -> None:
+    """The quickstart's PointSDF step with the geometry computed in the step (as before the cache) and
+    given, precomputed, as `WithGeometry` hands it out."""
+    cpu = torch.device("cpu")
+    b = len(points)
+    queries, sdf = torch.rand(b, 512, 3) - 0.5, torch.rand(b, 512) - 0.5
+    torch.manual_seed(0)
+    net = PointSDF(PointConvEncoder(head="max"), dropout=0.0, local_neighbours=16)
+    opt = torch.optim.Adam(net.parameters(), lr=3e-4)
+    geometry = net.encoder.geometry(points)
+    rates = {}
+    for label, given in (("recomputed", None), ("cached", geometry)):
+
+        def step(given=given) -> None:  # type: ignore[no-untyped-def]
+            opt.zero_grad()
+            with autocast_for(cpu, True):
+                loss = F.mse_loss(net(points, queries, given).float(), sdf)
+            loss.backward()
+            opt.step()
+
+        rates[label] = samples_per_second(step, b, steps)
+    start = time.perf_counter()
+    net.encoder.geometry(points)
+    print(f"quickstart PointSDF step: geometry cached {rates['cached']:.1f} samples/s against recomputed "
+          f"{rates['recomputed']:.1f} ({rates['cached'] / rates['recomputed']:.2f}x); the geometry alone "
+          f"{(time.perf_counter() - start) * 1e3:.0f} ms per batch")  # fmt: skip
+
+
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--steps", type=int, default=3)
@@ -108,6 +138,7 @@ def main() -> None:
     speedup = rates["neighbourhood density"] / rates["density over all N"]
     print(f"  speed-up {speedup:.2f}x (target >= 3x): {'PASS' if speedup >= 3 else 'FAIL'}")
     bf16_rates(points, queries, sdf, args.steps)
+    cached_geometry_rates(points, args.steps)
     density_kernels(points)
     nb, big_n = 4, 4096  # a denser cloud, where the N^2 kernel starts to dominate the step
     big = torch.rand(nb, big_n, 3) - 0.5

@@ -149,6 +149,9 @@ class ModelTrainConfig:
     lr_schedule: Literal["paper", "cosine"] = "paper"
     """'paper': constant for PointSDF and VoxelCNN, / 10 at epochs 30 and 60 for the grasp nets; 'cosine': a
     half cosine from lr to 0 over `epochs`."""
+    ema: float = 0.0
+    """Decay per step of an exponential moving average of the weights; > 0: that average is what each epoch
+    validates and checkpoints (0: the last weights, as the authors)."""
 
 
 @dataclass
@@ -173,6 +176,9 @@ class TrainConfig:
     quickstart's few hundred clouds (`recontrain/pointconv.py`)."""
     query_dropout: float = 0.2
     """Dropout in PointSDF's query branch (the authors: 0.2)."""
+    local_neighbours: int = 0
+    """PointSDF's query branch also sees this many cloud points nearest each query (0: the authors', only
+    the embedding; `recontrain/pointsdf.py` LocalFeatures)."""
     select_by: Literal["val_loss", "val_iou"] = "val_loss"
     """PointSDF's best.pt: the epoch of the lowest validation loss (the authors), or of the highest IoU of
     the SDF's sign on 2 views of each validation object (`recontrain/selection.py`), which on thin objects
@@ -374,6 +380,9 @@ def _check_values(cfg: PipelineConfig) -> None:
         raise ConfigError(f"views.winding_grid: needs at least 9 lattice points a side, got {v.winding_grid}")
     if not 0 <= cfg.train.query_dropout < 1:
         raise ConfigError(f"train.query_dropout: must be in [0, 1), got {cfg.train.query_dropout}")
+    if not 0 <= cfg.train.local_neighbours <= cfg.views.points_per_cloud:
+        raise ConfigError(f"train.local_neighbours: from 0 to views.points_per_cloud "
+                          f"({cfg.views.points_per_cloud}), got {cfg.train.local_neighbours}")  # fmt: skip
     bad = [p for p in cfg.grasps.placements if p not in ("high", "low")]
     if bad or not cfg.grasps.placements:
         raise ConfigError(f"grasps.placements: each one of 'high', 'low', got {cfg.grasps.placements}")
@@ -414,6 +423,8 @@ def _check_values(cfg: PipelineConfig) -> None:
             continue
         positive.update({f"train.{name}.epochs": model.epochs, f"train.{name}.batch_size": model.batch_size})
         positive[f"train.{name}.lr"] = model.lr
+        if not 0 <= model.ema < 1:
+            raise ConfigError(f"train.{name}.ema: must be in [0, 1), got {model.ema}")
     for key, value in positive.items():
         if value <= 0:
             raise ConfigError(f"{key}: must be positive, got {value}")

@@ -35,6 +35,11 @@ class KinectNoise:
     """Pixels whose window holds fewer same-surface pixels than this fraction are dropped."""
     projector_shadows: bool = True
     """Drop points the projector (offset by the baseline) cannot see."""
+    max_incidence_deg: float = 80.0
+    """Pixels whose surface is seen at a steeper angle return no depth, as on a real sensor, whose projected
+    pattern smears out there. Nguyen's angle term diverges as theta -> 90 deg (sigma_z 0.65 m at 89 deg and
+    1.5 m, 5 mm at 80 deg): with it left in, 4% of the quickstart's views held a point 15-65 cm off the
+    object, which stretched the cloud's object frame up to 6 times the object."""
 
     def attrs(self) -> dict[str, float | int | bool]:
         return {f"noise_{k}": v for k, v in asdict(self).items()}
@@ -114,6 +119,7 @@ def _kinect_v1(
     if params.lateral:
         depth, theta = shift_laterally(depth, theta, rng)
     dropped = discontinuity_mask(depth, params.edge_window, params.edge_threshold, params.edge_min_inliers)
+    dropped |= np.nan_to_num(theta, nan=0.0) > np.deg2rad(params.max_incidence_deg)
     noisy = depth.copy()
     if params.axial:
         noisy = noisy + rng.normal(0.0, 1.0, depth.shape) * axial_sigma(noisy, np.nan_to_num(theta, nan=0.0))

@@ -28,8 +28,9 @@ def learned_sdf(
     network itself is then asked. Outside the volume the network never saw a label, so there the distance to
     the volume stands in (a lower bound wherever the object lies inside it)."""
     net.eval()
+    cloud = torch.as_tensor(points, dtype=torch.float32, device=device)[None]
     with torch.no_grad():
-        embedding = net.encoder(torch.as_tensor(points, dtype=torch.float32, device=device)[None])
+        embedding = net.encoder(cloud)
 
     def sdf(world: torch.Tensor) -> torch.Tensor:
         p = frame.to_object(world)
@@ -37,7 +38,7 @@ def learned_sdf(
         near = value == 0  # only points in the volume go through the network: most of the arm is far away
         if near.any():
             q = p[near].reshape(1, -1, 3).to(device=device, dtype=torch.float32)
-            value = value.masked_scatter(near, net.decode(embedding, q)[0].to(world))
+            value = value.masked_scatter(near, net.decode(embedding, cloud, q)[0].to(world))
         return value / frame.scale
 
     if not lattice:
@@ -45,7 +46,7 @@ def learned_sdf(
     axes = [torch.linspace(float(volume.lo[k]), float(volume.hi[k]), lattice) for k in range(3)]
     nodes = torch.stack(torch.meshgrid(*axes, indexing="ij"), -1).reshape(1, -1, 3)
     with torch.no_grad():
-        values = net.decode(embedding, nodes.to(device))[0].cpu().reshape(lattice, lattice, lattice)
+        values = net.decode(embedding, cloud, nodes.to(device))[0].cpu().reshape(lattice, lattice, lattice)
     return sdf, _sampled(values, volume, frame, align_corners=True)
 
 

@@ -49,6 +49,11 @@ class _ShardRows(Dataset):
             self._files[path] = h5py.File(path, "r")
         return self._files[path]
 
+    def cloud(self, i: int) -> torch.Tensor:
+        """Row i's cloud [P, 3] alone."""
+        path, row = self.rows[i]
+        return torch.from_numpy(self._file(path)["points"][row])
+
 
 class ViewsDataset(_ShardRows):
     """(points [P, 3], queries [S, 3], sdf [S], occupancy [32, 32, 32]) per view; S SDF points drawn at random

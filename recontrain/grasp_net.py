@@ -6,6 +6,8 @@ a trained encoder; `scratch` trains it with the grasp loss.
 
 from __future__ import annotations
 
+import contextlib
+
 import torch
 from torch import nn
 
@@ -46,13 +48,14 @@ class GraspNet(nn.Module):
             self.encoder.eval()  # a frozen encoder keeps its batch-norm statistics too
         return self
 
-    def forward(self, points: torch.Tensor, extent: torch.Tensor, config: torch.Tensor) -> torch.Tensor:
-        """points [B, N, 3], extent [B, 3] (the cloud's size), config [B, 14] -> success logits [B]."""
-        if self.fixed:
-            with torch.no_grad():
-                emb = self.encoder(points)
-        else:
-            emb = self.encoder(points)
+    def forward(
+        self, points: torch.Tensor, extent: torch.Tensor, config: torch.Tensor, geometry: list | None = None
+    ) -> torch.Tensor:
+        """points [B, N, 3], extent [B, 3] (the cloud's size), config [B, 14] -> success logits [B];
+        `geometry`: a PointConv encoder's precomputed `LayerGeometry` of the clouds, or None."""
+        args = (points,) if geometry is None else (points, geometry)
+        with torch.no_grad() if self.fixed else contextlib.nullcontext():
+            emb = self.encoder(*args)
         return self.from_embedding(emb, extent, config)
 
     def from_embedding(self, emb: torch.Tensor, extent: torch.Tensor, config: torch.Tensor) -> torch.Tensor:

@@ -10,7 +10,7 @@ from __future__ import annotations
 import itertools
 import math
 from dataclasses import dataclass
-from typing import Literal, get_args
+from typing import Literal, NamedTuple, get_args
 
 import torch
 from torch import nn
@@ -85,6 +85,15 @@ POINTSDF_LAYERS = (
 )
 
 
+class LayerGeometry(NamedTuple):
+    """What a layer derives from its input points alone, whatever its weights: computed once per cloud, it
+    can be reused every epoch (`recontrain/geometry_cache.py`)."""
+
+    centroids: torch.Tensor  # [B, S] farthest-point indices into the layer's input points
+    neighbours: torch.Tensor  # [B, S, K] each centroid's K nearest input points
+    density: torch.Tensor  # [B, S, K] the kernel density of each neighbour
+
+
 class PointConvLayer(nn.Module):
     WEIGHT_CHANNELS = 16
 
@@ -100,19 +109,29 @@ class PointConvLayer(nn.Module):
         self.linear = nn.Linear(c * self.WEIGHT_CHANNELS, spec.mlp[-1])
         self.norm = nn.BatchNorm1d(spec.mlp[-1])
 
-    def forward(self, xyz: torch.Tensor, features: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        """xyz [B, N, 3], features [B, N, C] -> centroids [B, S, 3], features [B, S, C_out]."""
+    @torch.no_grad()
+    def geometry(self, xyz: torch.Tensor) -> LayerGeometry:
         s = self.spec
-        centroids = gather(xyz, farthest_point_sample(xyz, s.npoint))
+        centre_idx = farthest_point_sample(xyz, s.npoint)
+        centroids = gather(xyz, centre_idx)
         idx = knn(centroids, xyz, s.k)
-        rel = gather(xyz, idx) - centroids[:, :, None]  # [B, S, K, 3]
-        grouped = torch.cat([rel, gather(features, idx)], dim=-1).permute(0, 3, 1, 2)  # [B, C+3, S, K]
-        grouped = self.mlp(grouped)
         if self.full_density:
             density = gather(full_density(xyz, s.bandwidth)[..., None], idx)[..., 0]
         else:
-            density = group_density(rel, s.bandwidth)
-        inverse = 1.0 / density  # [B, S, K]
+            density = group_density(gather(xyz, idx) - centroids[:, :, None], s.bandwidth)
+        return LayerGeometry(centre_idx, idx, density)
+
+    def forward(
+        self, xyz: torch.Tensor, features: torch.Tensor, geometry: LayerGeometry | None = None
+    ) -> tuple[torch.Tensor, torch.Tensor]:
+        """xyz [B, N, 3], features [B, N, C] -> centroids [B, S, 3], features [B, S, C_out]."""
+        g = self.geometry(xyz) if geometry is None else geometry
+        centroids = gather(xyz, g.centroids.long())
+        idx = g.neighbours.long()
+        rel = gather(xyz, idx) - centroids[:, :, None]  # [B, S, K, 3]
+        grouped = torch.cat([rel, gather(features, idx)], dim=-1).permute(0, 3, 1, 2)  # [B, C+3, S, K]
+        grouped = self.mlp(grouped)
+        inverse = 1.0 / g.density  # [B, S, K]
         inverse = inverse / inverse.amax(-1, keepdim=True)  # normalised by the neighbourhood's max
         scale = self.density_net(inverse[:, None])  # [B, 1, S, K]
         weights = self.weight_net(rel.permute(0, 3, 1, 2))  # [B, W, S, K]
@@ -161,9 +180,18 @@ class PointConvEncoder(nn.Module):
         )
         self.embedding_size = embedding
 
-    def forward(self, points: torch.Tensor) -> torch.Tensor:
-        """points [B, N, 3] (object frame) -> [B, embedding]."""
-        xyz, feats = points, points
+    @torch.no_grad()
+    def geometry(self, points: torch.Tensor) -> list[LayerGeometry]:
+        """Each layer's geometry of clouds [B, N, 3]: all that `forward` computes without weights."""
+        out, xyz = [], points
         for layer in self.layers:
-            xyz, feats = layer(xyz, feats)
+            out.append(g := layer.geometry(xyz))
+            xyz = gather(xyz, g.centroids)
+        return out
+
+    def forward(self, points: torch.Tensor, geometry: list[LayerGeometry] | None = None) -> torch.Tensor:
+        """points [B, N, 3] (object frame) -> [B, embedding]; `geometry` from `geometry(points)`, or None."""
+        xyz, feats = points, points
+        for i, layer in enumerate(self.layers):
+            xyz, feats = layer(xyz, feats, None if geometry is None else geometry[i])
         return self.head(feats.flatten(1) if self.pool == "flatten" else feats.amax(1))

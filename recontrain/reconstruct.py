@@ -33,15 +33,17 @@ class PointSDFField:
 
     def __init__(self, net: nn.Module, points: np.ndarray, device: torch.device, batch: int = 65_536):
         self.net, self.device, self.batch = net, device, batch
+        self.points = torch.as_tensor(points, dtype=torch.float32, device=device)[None]
         with torch.no_grad():
-            self.embedding = net.encoder(torch.as_tensor(points, dtype=torch.float32, device=device)[None])
+            self.embedding = net.encoder(self.points)
 
     @torch.no_grad()
     def __call__(self, queries: np.ndarray) -> np.ndarray:
         out = np.empty(len(queries), dtype=np.float32)
         for a in range(0, len(queries), self.batch):
             q = torch.as_tensor(queries[a : a + self.batch], dtype=torch.float32, device=self.device)
-            out[a : a + len(q)] = self.net.decode(self.embedding, q[None])[0].float().cpu().numpy()
+            sdf = self.net.decode(self.embedding, self.points, q[None])[0]
+            out[a : a + len(q)] = sdf.float().cpu().numpy()
         return out
 
 

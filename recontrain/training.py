@@ -5,6 +5,7 @@ the best-on-validation kept, resume from the latest checkpoint, and one metrics.
 from __future__ import annotations
 
 import contextlib
+import copy
 import itertools
 import json
 import math
@@ -21,6 +22,7 @@ from torch import nn
 from torch.utils.data import DataLoader, Dataset, DistributedSampler, Subset
 
 from recontrain import distributed
+from recontrain.geometry_cache import with_geometry
 from recontrain.grasp_net import GraspNet
 from recontrain.pointconv import EncoderHead, PointConvEncoder
 from recontrain.pointsdf import PointSDF
@@ -46,6 +48,8 @@ class Architecture:
     """How the PointConv encoder pools its last 36 centroids ('flatten': the authors'; `PointConvEncoder`)."""
     query_dropout: float = 0.2
     """Dropout in PointSDF's query branch (the authors: 0.2)."""
+    local_neighbours: int = 0
+    """Cloud points nearest each query that PointSDF's query branch sees (0: the authors', none)."""
 
 
 AUTHORS_ARCHITECTURE = Architecture()
@@ -58,7 +62,7 @@ class LayoutMismatch(ValueError):
 def _layout(name: str, arch: Architecture) -> tuple[Any, ...]:
     """The parts of `arch` that shape network `name` (a fixed net's encoder comes from its checkpoint)."""
     if name == "pointsdf":
-        return arch.encoder_head, arch.query_dropout
+        return arch.encoder_head, arch.query_dropout, arch.local_neighbours
     return (arch.encoder_head,) if name == "grasp-pointsdf-scratch" else ()
 
 
@@ -84,6 +88,30 @@ class TrainSettings:
     """The layout of the network to build, recorded in its checkpoints."""
     cosine: bool = False
     """Anneal the learning rate along a half cosine to 0 over `epochs` instead of the papers' schedule."""
+    ema: float = 0.0
+    """> 0: the decay per step of an exponential moving average of the weights, which each epoch validates
+    and checkpoints as the model (`WeightAverage`); 0: the last weights."""
+
+
+class WeightAverage:
+    """An exponential moving average of a network's weights (Polyak averaging), the decay ramped up as
+    (1 + t) / (10 + t) over the first steps so the average does not hold on to the initial weights.
+
+    Why: over a few hundred steps the last weights of PointSDF swing from step to step, and so does the
+    sign of its SDF at thin parts: between checkpoints 100 steps apart the quickstart's test IoU went 0.30,
+    0.24, 0.40, 0.26. Batch-norm statistics are not averaged; they are re-estimated for the average.
+    """
+
+    def __init__(self, net: nn.Module, decay: float):
+        self.decay, self.steps = decay, 0
+        self.net = copy.deepcopy(net)  # requires_grad as the net's: batch-norm re-estimation goes by it
+
+    @torch.no_grad()
+    def update(self, net: nn.Module) -> None:
+        self.steps += 1
+        d = min(self.decay, (1 + self.steps) / (10 + self.steps))
+        for avg, p in zip(self.net.parameters(), net.parameters(), strict=True):
+            avg.lerp_(p.detach(), 1 - d)
 
 
 def native_bfloat16(device: torch.device) -> bool:
@@ -107,7 +135,7 @@ def build_network(name: str, models_dir: Path, arch: Architecture = AUTHORS_ARCH
     """A fresh network; `fixed` grasp nets get the trained encoder of their reconstruction model (in that
     model's layout, whatever `arch` says)."""
     if name == "pointsdf":
-        return PointSDF(PointConvEncoder(head=arch.encoder_head), dropout=arch.query_dropout)
+        return PointSDF(PointConvEncoder(head=arch.encoder_head), arch.query_dropout, arch.local_neighbours)
     if name == "voxelcnn":
         return VoxelCNN()
     checkpoint: dict[str, Any] = {}
@@ -128,11 +156,25 @@ def build_network(name: str, models_dir: Path, arch: Architecture = AUTHORS_ARCH
 
 def forward_of(name: str, net: nn.Module, batch: dict[str, torch.Tensor]) -> torch.Tensor:
     """The network's output on a batch: SDFs, occupancy logits or grasp logits."""
+    geometry = batch.get("geometry")  # `geometry_cache.WithGeometry`'s, where the data has it
     if name == "pointsdf":
-        return net(batch["points"], batch["queries"])
+        return net(batch["points"], batch["queries"], geometry)
     if name == "voxelcnn":
         return net(batch["points"])
-    return net(batch["points"], batch["extent"], batch["config"])
+    return net(batch["points"], batch["extent"], batch["config"], geometry)
+
+
+def to_device(batch: dict[str, Any], device: torch.device) -> dict[str, Any]:
+    """A collated batch on `device`: its tensors, and those in its lists and named tuples (the geometry)."""
+
+    def move(x: Any) -> Any:
+        if isinstance(x, torch.Tensor):
+            return x.to(device, non_blocking=True)
+        if isinstance(x, tuple) and hasattr(x, "_fields"):
+            return type(x)(*(move(v) for v in x))
+        return type(x)(move(v) for v in x) if isinstance(x, list | tuple) else x
+
+    return {k: move(v) for k, v in batch.items()}
 
 
 def loss_of(name: str, net: nn.Module, batch: dict[str, torch.Tensor]) -> torch.Tensor:
@@ -168,7 +210,7 @@ def recalibrate_batch_norm(
     used = 0
     for batch in itertools.islice(loader, batches):
         with amp or contextlib.nullcontext():
-            forward_of(name, net, {k: v.to(device) for k, v in batch.items()})
+            forward_of(name, net, to_device(batch, device))
         used += 1
     for m, momentum in zip(norms, momenta, strict=True):
         m.momentum = momentum
@@ -239,19 +281,26 @@ def train_network(
     opt = torch.optim.Adam([p for p in net.parameters() if p.requires_grad], lr=s.lr)
     sched = _schedule(name, opt, s)
     last, start, step, best, best_score = model_dir / "last.pt", 0, 0, float("inf"), float("-inf")
+    average = WeightAverage(net, s.ema) if s.ema > 0 else None
     if last.is_file():  # running the same command again resumes
         ckpt = torch.load(last, map_location=device, weights_only=False)
         if _layout(name, was := architecture_of(ckpt)) != _layout(name, s.architecture):
             raise LayoutMismatch(
                 f"{model_dir} was trained as {was}, not {s.architecture}: remove it to retrain"
             )
-        net.load_state_dict(ckpt["model"])
+        net.load_state_dict(ckpt.get("train_model", ckpt["model"]))
+        if average:
+            average.net.load_state_dict(ckpt["model"])
+            average.steps = ckpt.get("average_steps", 0)
         opt.load_state_dict(ckpt["optimizer"])
         sched.load_state_dict(ckpt["scheduler"])
         start, step, best = ckpt["epoch"] + 1, ckpt["step"], ckpt["best_val"]
         best_score = ckpt.get("best_score", float("-inf"))
     else:
         _normalise_from(net, train_set)
+        if average:
+            average.net.load_state_dict(net.state_dict())
+    train_set, val_set = (with_geometry(d, net, device) for d in (train_set, val_set))
     if main:
         (model_dir / "settings.json").write_text(json.dumps({"network": name, **asdict(s)}, indent=1))
         _keep_metrics_before(model_dir / "metrics.jsonl", start)
@@ -272,31 +321,37 @@ def train_network(
         total, count = 0.0, 0
         loader = _train_loader(train_set, s, epoch)
         for i, batch in enumerate(loader):
-            batch = {k: v.to(device, non_blocking=True) for k, v in batch.items()}
+            batch = to_device(batch, device)
             opt.zero_grad(set_to_none=True)
             with amp:
                 loss = loss_of(name, model, batch)
             loss.backward()
             nn.utils.clip_grad_norm_(net.parameters(), s.grad_clip)
             opt.step()
+            if average:
+                average.update(net)
             n = len(batch["points"])
             total, count, step = total + loss.item() * n, count + n, step + 1
             if on_step and main:
                 on_step(i + 1, len(loader))
         sched.step()
-        recalibrate_batch_norm(name, net, _train_loader(train_set, s, epoch), device, s.bn_batches, amp)
+        kept = average.net if average else net  # the weights this epoch validates and checkpoints
+        # only the kept weights are evaluated: training itself normalises by batch statistics
+        recalibrate_batch_norm(name, kept, _train_loader(train_set, s, epoch), device, s.bn_batches, amp)
         total, count = distributed.sum_across([total, count], device)
-        val = evaluate_loss(name, net, val_set, s.batch_size, device, amp)
+        val = evaluate_loss(name, kept, val_set, s.batch_size, device, amp)
         metrics = {"epoch": epoch, "step": step, "train_loss": total / max(count, 1), "val_loss": val,
                    "lr": opt.param_groups[0]["lr"], "seconds": time.perf_counter() - t0}  # fmt: skip
         better = val < best
         if score is not None and main:
-            metrics["val_score"] = value = score(net, device)
+            metrics["val_score"] = value = score(kept, device)
             better, best_score = value > best_score, max(best_score, value)
-        ckpt = {"model": net.state_dict(), "architecture": asdict(s.architecture),
+        ckpt = {"model": kept.state_dict(), "architecture": asdict(s.architecture),
                 "optimizer": opt.state_dict(), "scheduler": sched.state_dict(),
                 "epoch": epoch, "step": step, "best_val": min(best, val),
                 "best_score": best_score}  # fmt: skip
+        if average:
+            ckpt |= {"train_model": net.state_dict(), "average_steps": average.steps}
         if main:
             if better:
                 _save_atomic(ckpt, model_dir / "best.pt")
@@ -336,7 +391,7 @@ def evaluate_loss(
     part = Subset(data, range(distributed.rank(), len(data), distributed.world_size()))  # type: ignore[arg-type]
     total, count = 0.0, 0
     for batch in DataLoader(part, batch_size=batch_size):
-        batch = {k: v.to(device) for k, v in batch.items()}
+        batch = to_device(batch, device)
         with amp or contextlib.nullcontext():
             total += loss_of(name, net, batch).float().item() * len(batch["points"])
         count += len(batch["points"])

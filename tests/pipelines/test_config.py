@@ -66,6 +66,8 @@ def test_wrong_type_names_key_expected_type_and_value() -> None:
         load_pipeline("quickstart", ["meshes.split={train=nan, val=0.5, test=0.5}"])
     with pytest.raises(ConfigError, match=r"train.pointsdf.epochs: must be positive"):
         load_pipeline("quickstart", ["train.pointsdf.epochs=-1"])
+    with pytest.raises(ConfigError, match=r"train.local_neighbours: from 0 to views.points_per_cloud"):
+        load_pipeline("quickstart", ["train.local_neighbours=1001"])
 
 
 def test_malformed_or_missing_file(tmp_path: Path) -> None:

@@ -40,6 +40,20 @@ def test_axial_sigma_grows_with_distance_and_grazing_angle() -> None:
     )
 
 
+def test_surfaces_seen_at_grazing_incidence_return_no_depth() -> None:
+    depth = np.full((1, 60, 60), 1.5)
+    theta = np.zeros((1, 60, 60))
+    theta[0, :, 30:] = np.deg2rad(86.0)  # the right half: a surface nearly along the line of sight
+    params = KinectNoise(lateral=False, projector_shadows=False)
+    noisy = apply_noise(depth, theta, KINECT, "kinect_v1", params, np.random.default_rng(0))
+    assert np.isnan(noisy[0, :, 30:]).all()
+    kept = noisy[0, 10:-10, 10:25]
+    assert np.isfinite(kept).all() and np.abs(kept - 1.5).max() < 0.05  # no stray points off the surface
+    wide = KinectNoise(lateral=False, projector_shadows=False, max_incidence_deg=89.0)
+    steep = apply_noise(depth, theta, KINECT, "kinect_v1", wide, np.random.default_rng(0))[0, 10:-10, 35:-10]
+    assert np.nanmax(np.abs(steep - 1.5)) > 0.1  # what the model alone gives there
+
+
 def test_quantisation_steps_are_f_b_over_disparity() -> None:
     fb = KINECT.fx * KINECT.baseline
     z = np.linspace(1.4, 1.6, 5000)

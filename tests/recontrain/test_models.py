@@ -5,6 +5,7 @@ from __future__ import annotations
 from pathlib import Path
 
 import numpy as np
+import pytest
 import torch
 import torch.nn.functional as F
 
@@ -41,9 +42,10 @@ def fit(model: torch.nn.Module, loss_fn, steps: int, lr: float = 1e-3) -> tuple[
     return first, last
 
 
-def test_pointsdf_overfits_and_its_gradient_points_outward() -> None:
+@pytest.mark.parametrize("local", [0, 8], ids=["authors", "local"])
+def test_pointsdf_overfits_and_its_gradient_points_outward(local: int) -> None:
     torch.manual_seed(0)
-    model = PointSDF(PointConvEncoder(SMALL, embedding=32), dropout=0.0)
+    model = PointSDF(PointConvEncoder(SMALL, embedding=32), dropout=0.0, local_neighbours=local)
     points, queries, sdf = sphere_batch()
     first, last = fit(model, lambda: F.mse_loss(model(points, queries), sdf), 150)
     assert last < first / 10
@@ -55,6 +57,24 @@ def test_pointsdf_overfits_and_its_gradient_points_outward() -> None:
     cosine = F.cosine_similarity(grad, radial, dim=-1)
     close = (sdf.abs() < 0.1) & (near.detach().norm(dim=-1) > 0.05)
     assert (cosine[close] > 0.9).float().mean() > 0.7
+
+
+def test_local_features_see_the_cloud_near_the_query_only() -> None:
+    torch.manual_seed(0)
+    model = PointSDF(PointConvEncoder(SMALL, embedding=32), dropout=0.0, local_neighbours=8).eval()
+    points, queries, _ = sphere_batch(b=1)
+    moved = points.clone()
+    far = points[0, :, 0].argsort()[:16]  # the 16 points farthest along -x
+    moved[0, far] *= 0.5
+    probe = torch.tensor([[[0.5, 0.0, 0.0]]])  # on the +x side, far from the moved points
+    with torch.no_grad():
+        f, g = model.local(points, probe), model.local(moved, probe)
+        near = model.local(points, points[:, far[:1]])
+        near_moved = model.local(moved, points[:, far[:1]])
+    assert torch.equal(f, g)  # only the query's own neighbourhood shapes its local features
+    assert not torch.allclose(near, near_moved)
+    shuffled = points[:, torch.randperm(points.shape[1])]
+    assert torch.allclose(model.local(shuffled, queries), model.local(points, queries), atol=1e-6)
 
 
 def test_voxelcnn_overfits() -> None:

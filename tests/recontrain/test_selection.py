@@ -28,7 +28,7 @@ class Oracle(nn.Module):
         i = next(i for i, v in enumerate(self.views) if np.allclose(v.points, points[0].numpy()))
         return torch.tensor([[float(i)]])
 
-    def decode(self, embedding: torch.Tensor, queries: torch.Tensor) -> torch.Tensor:
+    def decode(self, embedding: torch.Tensor, points: torch.Tensor, queries: torch.Tensor) -> torch.Tensor:
         v = self.views[int(embedding[0, 0])]
         gt = true_mesh(v.mesh, v.mesh_to_object)
         x = queries[0].numpy()

@@ -22,6 +22,7 @@ from recontrain.training import (
     Architecture,
     LayoutMismatch,
     TrainSettings,
+    WeightAverage,
     autocast_for,
     build_network,
     loss_of,
@@ -76,13 +77,14 @@ def test_a_checkpoint_records_its_layout(tiny_run: Path, tmp_path: Path) -> None
     splits = split_of_meshes(tiny_run / "meshes")
     views = [ViewsDataset(tiny_run / "views", splits, s, 32) for s in ("train", "val")]
     models = tmp_path / "models"
-    arch = Architecture(encoder_head="max", query_dropout=0.0)
+    arch = Architecture(encoder_head="max", query_dropout=0.0, local_neighbours=8)
     train_network(
         "pointsdf", *views, models / "pointsdf", models, TrainSettings(1, 2, 1e-4, architecture=arch)
     )
     net = load_trained("pointsdf", models, torch.device("cpu"))  # rebuilt from the checkpoint alone
     assert net.encoder.pool == "max" and net.encoder.head[0].in_features == 512
     assert not any(isinstance(m, torch.nn.Dropout) and m.p > 0 for m in net.modules())
+    assert net.local is not None and net.local.k == 8
     # the fixed grasp net takes the trained encoder in its layout, whatever its own settings say
     fixed = build_network("grasp-pointsdf-fixed", models)
     assert fixed.encoder.pool == "max"
@@ -90,6 +92,35 @@ def test_a_checkpoint_records_its_layout(tiny_run: Path, tmp_path: Path) -> None
     assert build_network("grasp-pointsdf-scratch", models).encoder.pool == "flatten"
     with pytest.raises(LayoutMismatch, match="remove it to retrain"):  # resuming in another layout
         train_network("pointsdf", *views, models / "pointsdf", models, TrainSettings(2, 2, 1e-4))
+
+
+def test_weight_average_ramps_its_decay_then_follows_the_weights() -> None:
+    net = torch.nn.Linear(2, 1)
+    start = net.weight.detach().clone()
+    avg = WeightAverage(net, decay=0.9)
+    with torch.no_grad():
+        net.weight.add_(1.0)
+    avg.update(net)  # decay (1 + 1) / (10 + 1): mostly the new weights already
+    assert torch.allclose(avg.net.weight, start * 2 / 11 + (start + 1) * 9 / 11)
+    for _ in range(200):
+        avg.update(net)
+    assert torch.allclose(avg.net.weight, net.weight, atol=1e-6)
+
+
+def test_an_averaged_model_is_what_is_kept_and_resumed(tiny_run: Path, tmp_path: Path) -> None:
+    splits = split_of_meshes(tiny_run / "meshes")
+    views = [ViewsDataset(tiny_run / "views", splits, s, 32) for s in ("train", "val")]
+    model_dir = tmp_path / "models" / "voxelcnn"
+    train_network("voxelcnn", *views, model_dir, model_dir.parent, TrainSettings(1, 2, 1e-3, ema=0.9))
+    ckpt = torch.load(model_dir / "last.pt", weights_only=False)
+    assert ckpt["average_steps"] == ckpt["step"] > 0
+    w = "encoder.convs.0.0.weight"
+    assert not torch.equal(ckpt["model"][w], ckpt["train_model"][w])  # the average, not the last weights
+    net = load_trained("voxelcnn", model_dir.parent, torch.device("cpu"))
+    assert torch.equal(net.state_dict()[w], ckpt["model"][w])
+    train_network("voxelcnn", *views, model_dir, model_dir.parent, TrainSettings(2, 2, 1e-3, ema=0.9))
+    again = torch.load(model_dir / "last.pt", weights_only=False)
+    assert again["epoch"] == 1 and again["average_steps"] == again["step"] == 2 * ckpt["step"]
 
 
 def test_cosine_schedule_anneals_to_zero_over_the_epochs(tiny_run: Path, tmp_path: Path) -> None:
