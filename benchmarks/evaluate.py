@@ -41,14 +41,17 @@ def main() -> None:
     v /= (mesh.bounds[1] - mesh.bounds[0]).max()
     print(f"mesh {source.mesh_id}: {len(mesh.faces)} faces, scaled into the unit box")
     torch.manual_seed(0)
-    net = PointSDF().eval()
-    field = PointSDFField(net, np.random.default_rng(0).uniform(-0.5, 0.5, (1000, 3)), torch.device("cpu"))
+    cloud = np.random.default_rng(0).uniform(-0.5, 0.5, (1000, 3))
     q = np.random.default_rng(1).uniform(-0.6, 0.6, (65_536, 3))
-    field(q)  # warm-up
-    start = time.perf_counter()
-    field(q)
-    rate = len(q) / (time.perf_counter() - start)
-    print(f"PointSDF decoder on this CPU: {rate:,.0f} queries/s")
+    rates = {}
+    for local in (0, 16):  # the authors' decoder, and the quickstart's with 16 local neighbours
+        field = PointSDFField(PointSDF(local_neighbours=local).eval(), cloud, torch.device("cpu"))
+        field(q)  # warm-up
+        start = time.perf_counter()
+        field(q)
+        rates[local] = len(q) / (time.perf_counter() - start)
+    rate = rates[0]
+    print(f"PointSDF decoder on this CPU: {rate:,.0f} queries/s; with 16 local neighbours {rates[16]:,.0f}")
     print(f"{'grid':>6} {'dense queries':>14} {'MISE queries':>13} {'share':>7} {'MISE s (mesh)':>14} "
           f"{'dense s (mesh)':>15} {'PointSDF MISE s':>16} {'PointSDF dense s':>17}")  # fmt: skip
     for res in (128, 256, 512):

@@ -10,10 +10,12 @@ then Dense 1 and tanh; batch norm and ReLU after every hidden Dense of the decod
 
 from __future__ import annotations
 
+import math
+
 import torch
 from torch import nn
 
-from recontrain.pointconv import LayerGeometry, PointConvEncoder, gather, knn
+from recontrain.pointconv import LayerGeometry, PointConvEncoder, gather
 
 LOCAL_WIDTH = 64
 QUERY_CHUNK = 16_384  # queries per k-nearest search: bounds the [Q, N] distance matrix of a large batch
@@ -21,6 +23,17 @@ QUERY_CHUNK = 16_384  # queries per k-nearest search: bounds the [Q, N] distance
 
 def _dense(c_in: int, c_out: int) -> nn.Sequential:
     return nn.Sequential(nn.Linear(c_in, c_out), nn.BatchNorm1d(c_out), nn.ReLU(inplace=True))
+
+
+def repeats(points: torch.Tensor) -> torch.Tensor:
+    """[B, N] True at each copy of a point after its first: a view with fewer pixels than the cloud has
+    points draws them with replacement (the authors' exactly 1000), most quickstart views 2-3 times each."""
+    key = points.double() @ torch.tensor([1.0, math.pi, math.e], dtype=torch.float64, device=points.device)
+    order = key.argsort(dim=1)  # equal points are neighbours in this order
+    ranked = gather(points, order)
+    same = torch.zeros(points.shape[:2], dtype=torch.bool, device=points.device)
+    same[:, 1:] = (ranked[:, 1:] == ranked[:, :-1]).all(-1)
+    return torch.zeros_like(same).scatter(1, order, same)
 
 
 class _Neighbourhood(nn.Module):
@@ -33,16 +46,23 @@ class _Neighbourhood(nn.Module):
             nn.Linear(4, width), nn.ReLU(inplace=True), nn.Linear(width, width), nn.ReLU(inplace=True)
         )
 
-    def forward(self, points: torch.Tensor, queries: torch.Tensor) -> torch.Tensor:
+    def forward(self, points: torch.Tensor, queries: torch.Tensor, repeated: torch.Tensor) -> torch.Tensor:
+        """points [B, N, 3], queries [B, Q, 3], repeated [B, N] (`repeats`) -> [B, Q, width]."""
         k, d = min(self.k, points.shape[1]), self.dims
-        idx = torch.cat([knn(q[..., d], points[..., d], k) for q in queries.split(QUERY_CHUNK, 1)], dim=1)
+        # copies rank after every distinct point (a distance over 1e3, in a box of side 1.6), so the k are
+        # k distinct points wherever the cloud has them, whatever a view's pixel count
+        penalty = repeated[:, None].float() * 1e3
+        idx = torch.cat([
+            (torch.cdist(q[..., d], points[..., d]) + penalty).topk(k, dim=-1, largest=False).indices
+            for q in queries.split(QUERY_CHUNK, 1)
+        ], dim=1)  # fmt: skip
         rel = gather(points, idx) - queries[:, :, None]  # [B, Q, k, 3]: differentiable in the queries
         return self.mlp(torch.cat([rel, rel[..., d].norm(dim=-1, keepdim=True)], dim=-1)).amax(2)
 
 
 class LocalFeatures(nn.Module):
-    """What the cloud shows around each query, independent of the cloud's order: its k nearest cloud points,
-    and the k nearest its line of sight.
+    """What the cloud shows around each query, independent of the cloud's order and of repeated points: its
+    k nearest distinct cloud points, and the k nearest its line of sight.
 
     The object frame keeps the camera's axes and the camera is 1.5 m away, so a line of sight is close to
     the z axis (within about 6 degrees across an object of 30 cm): the points nearest the query in x, y are
@@ -62,7 +82,8 @@ class LocalFeatures(nn.Module):
 
     def forward(self, points: torch.Tensor, queries: torch.Tensor) -> torch.Tensor:
         """points [B, N, 3], queries [B, Q, 3] -> [B, Q, width]."""
-        return torch.cat([self.near(points, queries), self.sight(points, queries)], dim=-1)
+        rep = repeats(points)
+        return torch.cat([self.near(points, queries, rep), self.sight(points, queries, rep)], dim=-1)
 
 
 class PointSDF(nn.Module):

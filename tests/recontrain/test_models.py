@@ -75,6 +75,8 @@ def test_local_features_see_the_cloud_near_the_query_only() -> None:
     assert not torch.allclose(near, near_moved)
     shuffled = points[:, torch.randperm(points.shape[1])]
     assert torch.allclose(model.local(shuffled, queries), model.local(points, queries), atol=1e-6)
+    doubled = torch.cat([points, points], dim=1)  # drawn with replacement: every point twice
+    assert torch.allclose(model.local(doubled, queries), model.local(points, queries), atol=1e-6)
 
 
 def test_voxelcnn_overfits() -> None:
