@@ -1,8 +1,8 @@
 """The PointConv encoder's geometry of every cloud of a dataset, computed once and handed out with its items.
 
 Farthest points, neighbourhoods and kernel densities depend on a cloud alone, not on the weights, and a
-dataset's clouds stay the same from epoch to epoch: recomputing them every step was 40% of the encoder's
-forward pass on CPU (`benchmarks/train.py`).
+dataset's clouds stay the same from epoch to epoch: recomputing them every step took 40% of the encoder's
+forward pass on this CPU (`benchmarks/train.py` times the step both ways).
 """
 
 from __future__ import annotations

@@ -68,6 +68,8 @@ def test_wrong_type_names_key_expected_type_and_value() -> None:
         load_pipeline("quickstart", ["train.pointsdf.epochs=-1"])
     with pytest.raises(ConfigError, match=r"train.local_neighbours: from 0 to views.points_per_cloud"):
         load_pipeline("quickstart", ["train.local_neighbours=1001"])
+    with pytest.raises(ConfigError, match=r"train.voxelcnn.ema: must be in \[0, 1\), got 1.0"):
+        load_pipeline("quickstart", ["train.voxelcnn.ema=1.0"])
 
 
 def test_malformed_or_missing_file(tmp_path: Path) -> None:
