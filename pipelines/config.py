@@ -177,8 +177,8 @@ class TrainConfig:
     query_dropout: float = 0.2
     """Dropout in PointSDF's query branch (the authors: 0.2)."""
     local_neighbours: int = 0
-    """PointSDF's query branch also sees this many cloud points nearest each query (0: the authors', only
-    the embedding; `recontrain/pointsdf.py` LocalFeatures)."""
+    """PointSDF's query branch also sees this many distinct cloud points nearest each query, and as many
+    nearest its line of sight (0: the authors', only the embedding; `recontrain/pointsdf.py`)."""
     select_by: Literal["val_loss", "val_iou"] = "val_loss"
     """PointSDF's best.pt: the epoch of the lowest validation loss (the authors), or of the highest IoU of
     the SDF's sign on 2 views of each validation object (`recontrain/selection.py`), which on thin objects
