@@ -22,7 +22,7 @@ import torch
 
 from pipelines.config import volume_of
 from pipelines.rundir import RunDir
-from pipelines.train_job import VAL_VIEWS_PER_OBJECT, train_and_val, train_settings
+from pipelines.train_job import train_and_val, train_settings
 from recongen.catalog import read_catalog
 from recontrain.datasets import split_of_meshes
 from recontrain.evaluation import views_of_split
@@ -48,7 +48,8 @@ def main() -> None:
     views = run.stage_dir("views")
     volume = volume_of(cfg)
     test = SignIoU(views_of_split(views, catalog, a.per_object), a.points, volume=volume)
-    val = SignIoU(views_of_split(views, catalog, VAL_VIEWS_PER_OBJECT, split="val"), a.points, volume=volume)
+    val_views = views_of_split(views, catalog, cfg.train.val_iou_views, split="val")
+    val = SignIoU(val_views, a.points, volume=volume)
     print(f"{len(sets[0])} training views, {len(test.views)} test views, {len(val.views)} val views scored; "
           f"batch {s.batch_size}, lr {s.lr}, best epoch by {a.select}")  # fmt: skip
     with tempfile.TemporaryDirectory() as scratch:

@@ -97,6 +97,10 @@ class ViewsConfig:
     """Camera preset for intrinsics and resolution."""
     distance: float = 1.5
     """Camera to object distance in metres (the authors: 1.5 m)."""
+    train_distance: list[float] = field(default_factory=list)
+    """[near, far]: each view of a training-split mesh is taken from a distance drawn uniformly in this range,
+    so training also sees the sparse, noisy clouds of small or far objects; validation and test views stay
+    at `distance`. [] (the authors): every view at `distance`."""
     cloud_sampling: Literal["random", "farthest"] = "random"
     """How a view's pixels are drawn down to points_per_cloud (with replacement only when there are fewer)."""
     min_cloud_points: int = 64
@@ -183,6 +187,12 @@ class TrainConfig:
     """PointSDF's best.pt: the epoch of the lowest validation loss (the authors), or of the highest IoU of
     the SDF's sign on 2 views of each validation object (`recontrain/selection.py`), which on thin objects
     can part ways with the loss."""
+    sdf_clamp: float = 0.0
+    """> 0: PointSDF trains on DeepSDF's clamped L1 loss with this clamp (object-frame units; DeepSDF: 0.1)
+    rather than the authors' MSE (`recontrain.training.loss_of`)."""
+    val_iou_views: int = 2
+    """Views of each validation object that `select_by = "val_iou"` scores after every epoch (the first
+    valid ones): 10,000 network queries each."""
     bn_recalibration_batches: int = 16
     """After each epoch, batch-norm statistics are re-estimated over this many training batches with the
     epoch's final weights (0: keep the running averages, as the authors do)."""
@@ -376,10 +386,20 @@ def _check_values(cfg: PipelineConfig) -> None:
     if len(v.volume_center) != 3 or v.volume_half <= 0:
         raise ConfigError(f"views.volume_center: three numbers and volume_half > 0, got {v.volume_center}, "
                           f"{v.volume_half}")  # fmt: skip
+    if v.train_distance and (
+        len(v.train_distance) != 2 or not 0 < v.train_distance[0] <= v.train_distance[1]
+    ):
+        raise ConfigError(
+            f"views.train_distance: [] or [near, far] metres, 0 < near <= far, got {v.train_distance}"
+        )
     if v.winding_grid < 9:
         raise ConfigError(f"views.winding_grid: needs at least 9 lattice points a side, got {v.winding_grid}")
     if not 0 <= cfg.train.query_dropout < 1:
         raise ConfigError(f"train.query_dropout: must be in [0, 1), got {cfg.train.query_dropout}")
+    if cfg.train.sdf_clamp < 0:
+        raise ConfigError(f"train.sdf_clamp: >= 0 (0: the authors' MSE), got {cfg.train.sdf_clamp}")
+    if cfg.train.val_iou_views < 1:
+        raise ConfigError(f"train.val_iou_views: at least 1, got {cfg.train.val_iou_views}")
     if not 0 <= cfg.train.local_neighbours <= cfg.views.points_per_cloud:
         raise ConfigError(f"train.local_neighbours: from 0 to views.points_per_cloud "
                           f"({cfg.views.points_per_cloud}), got {cfg.train.local_neighbours}")  # fmt: skip

@@ -34,8 +34,6 @@ MODELS = (*NETWORKS, "prior")
 ORDER = ("pointsdf", "voxelcnn", "grasp-pointsdf-scratch", "grasp-pointsdf-fixed", "grasp-voxelcnn-scratch",
          "grasp-voxelcnn-fixed", "prior")  # fmt: skip
 """`all` trains in this order: a fixed grasp net needs its reconstruction model first."""
-VAL_VIEWS_PER_OBJECT = 2
-"""Views of each validation object that `train.select_by = "val_iou"` scores PointSDF on."""
 
 
 def _stage_of(model: str) -> str:
@@ -83,7 +81,8 @@ def train_settings(cfg: PipelineConfig, model: str) -> TrainSettings:
     arch = Architecture(t.encoder_head, t.query_dropout, t.local_neighbours)
     return TrainSettings(m.epochs, m.batch_size, m.lr, workers=t.loader_workers, device=t.device,
                          seed=cfg.run.seed, amp=t.amp, bn_batches=t.bn_recalibration_batches,
-                         architecture=arch, cosine=m.lr_schedule == "cosine", ema=m.ema)  # fmt: skip
+                         architecture=arch, cosine=m.lr_schedule == "cosine", ema=m.ema,
+                         sdf_clamp=t.sdf_clamp)  # fmt: skip
 
 
 def _train_prior(run: RunDir, splits: dict[str, str], cfg: PipelineConfig) -> dict[str, Any]:
@@ -91,7 +90,11 @@ def _train_prior(run: RunDir, splits: dict[str, str], cfg: PipelineConfig) -> di
     configs = grasps.configs()
     if len(configs) < 10:
         raise BadInput(f"the prior needs training grasps; the run has {len(configs)}")
-    gmm = fit_prior(configs, seed=cfg.run.seed)
+    try:
+        gmm = fit_prior(configs, seed=cfg.run.seed)
+    except ValueError as err:  # scikit-learn's "ill-defined empirical covariance": say it in one line
+        why = str(err).split(" (")[0]
+        raise BadInput(f"the grasp prior could not be fitted to {len(configs)} grasps: {why}") from None
     top = grasps.column("top_grasp").astype(bool)
     member = gmm.predict(configs)
     top_share = [top[member == k].mean() if (member == k).any() else 1.0 for k in range(len(gmm.weights_))]
@@ -121,7 +124,7 @@ def val_scorer(run: RunDir, cfg: PipelineConfig) -> SignIoU | None:
     if not is_main():
         return None
     catalog = {m.mesh_id: m for m in read_catalog(run.stage_dir("meshes"))}
-    views = views_of_split(run.stage_dir("views"), catalog, VAL_VIEWS_PER_OBJECT, split="val")
+    views = views_of_split(run.stage_dir("views"), catalog, cfg.train.val_iou_views, split="val")
     if not views:
         raise BadInput(
             "train.select_by = 'val_iou' needs valid views of validation objects; the run has none"

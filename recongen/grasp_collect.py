@@ -123,8 +123,13 @@ def _attempts(
             obj_pos, obj_quat = sim.load_object(physical, mesh.volume, rng.uniform(0, 2 * np.pi))
         seen = observe_on_table(scene, mesh, placement, obj_pos, obj_quat, s, rng)
         frames, to_object, rot, r_wc, eye = seen.frames, seen.to_object, seen.rotation, seen.r_wc, seen.eye
-        if frames.cloud_pixels[0] == 0:  # nothing seen, nothing to plan from: said in the log, not invented
-            log.log(f"{mesh.mesh_id}: the {placement} camera sees nothing at this pose", "warning", t_ns=k)
+        if not frames.valid[0]:  # too little to plan from or to frame (the views rule): logged, not invented
+            log.log(
+                f"{mesh.mesh_id}: the {placement} camera sees {frames.cloud_pixels[0]} pixels at this pose, "
+                f"fewer than {s.min_cloud_points}",
+                "warning",
+                t_ns=k,
+            )
             continue
         cloud_cam = frames.points[0] / frames.scale[0] + frames.center[0]
         cloud_world = to_world(cloud_cam, r_wc, eye)

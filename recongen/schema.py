@@ -65,6 +65,7 @@ STAGE_COLUMNS: dict[str, dict[str, Column]] = {
     "views": {
         **CLOUD_COLUMNS,
         "view_index": Column("int32"),
+        "distance": Column("float32"),
         "sdf_points": Column("float32", (None, 3)),
         "sdf": Column("float32", (None,)),
         "occupancy": Column("uint8", (4096,)),

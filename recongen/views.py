@@ -36,6 +36,8 @@ class ViewSettings:
     points: int = 1000
     sdf_points: int = 3072
     distance: float = 1.5
+    distance_range: tuple[float, float] | None = None
+    """Each view's distance drawn uniformly in [near, far] instead of `distance` (see label_views)."""
     camera: Camera = field(default_factory=lambda: CAMERAS["kinect_v1"])
     noise: str = "kinect_v1"
     kinect: KinectNoise = field(default_factory=KinectNoise)
@@ -52,6 +54,7 @@ class ViewSettings:
         for key, value in asdict(self).items():
             if key not in ("camera", "kinect", "volume"):
                 out[key] = list(value) if isinstance(value, tuple) else value
+        out["distance_range"] = list(self.distance_range or [])  # HDF5 holds no None: [] is no range
         out["noise"] = self.noise
         out["volume_center"], out["volume_half"] = list(self.volume.center), self.volume.half
         out["rotation_frame"] = (
@@ -372,18 +375,19 @@ def label_views(
     """
     timer = timer or StepTimer()
     radius = float(np.linalg.norm(vertices, axis=1).max()) * mesh_scale
-    if radius >= s.distance - s.camera.min_depth:
+    nearest = s.distance_range[0] if s.distance_range else s.distance
+    if radius >= nearest - s.camera.min_depth:
         raise UnusableMesh(
-            f"object too large for the camera: bounding radius {radius:.3f} m at views.distance "
-            f"{s.distance} m"
+            f"object too large for the camera: bounding radius {radius:.3f} m at views.distance {nearest} m"
         )
     scene = MeshScene(vertices, faces)
     tm = trimesh.Trimesh(vertices, faces, process=False)
     rotations = random_rotations(s.views, rng)
+    # drawn only when asked, so that runs without a range keep their random stream (and their shards)
+    distances = rng.uniform(*s.distance_range, s.views) if s.distance_range else np.full(s.views, s.distance)
+    translations = distances[:, None] * np.array([0.0, 0.0, 1.0])
     timer.lap("setup")
-    crop, frames, to_object = observe(
-        scene, mesh_scale, rotations, object_translations(s.distance, s.views), s, rng, timer
-    )
+    crop, frames, to_object = observe(scene, mesh_scale, rotations, translations, s, rng, timer)
     queries = sample_sdf_queries(tm, to_object, s, rng)
     sdf = label_sdf(scene, queries, to_object)
     timer.lap("sdf")
@@ -395,6 +399,7 @@ def label_views(
         "center": frames.center,
         "scale": frames.scale,
         "rotation": rotations,
+        "distance": distances,
         "sdf_points": queries,
         "sdf": sdf,
         "occupancy": occupancy,

@@ -91,6 +91,9 @@ class TrainSettings:
     ema: float = 0.0
     """> 0: the decay per step of an exponential moving average of the weights, which each epoch validates
     and checkpoints as the model (`WeightAverage`); 0: the last weights."""
+    sdf_clamp: float = 0.0
+    """> 0: PointSDF's loss is DeepSDF's clamped L1, |clamp(f, -d, d) - clamp(s, -d, d)| with d this; 0: the
+    authors' MSE (`loss_of`)."""
 
 
 class WeightAverage:
@@ -177,8 +180,19 @@ def to_device(batch: dict[str, Any], device: torch.device) -> dict[str, Any]:
     return {k: move(v) for k, v in batch.items()}
 
 
-def loss_of(name: str, net: nn.Module, batch: dict[str, torch.Tensor]) -> torch.Tensor:
+def loss_of(
+    name: str, net: nn.Module, batch: dict[str, torch.Tensor], sdf_clamp: float = 0.0
+) -> torch.Tensor:
+    """The training loss of a batch; PointSDF's is the authors' MSE, or with `sdf_clamp` > 0 DeepSDF's clamped
+    L1, |clamp(f) - clamp(s)|: the SDF's sign is what the meshes take, and under MSE the far uniform points,
+    whose labels are 10-30 times the near-surface ones, outweigh the points that decide it."""
     out = forward_of(name, net, batch).float()  # the loss in float32 under bfloat16 autocast
+    if name == "pointsdf" and sdf_clamp > 0:
+        label = batch["sdf"].clamp(-sdf_clamp, sdf_clamp)
+        # no loss where both lie beyond the clamp on one side; elsewhere the prediction itself is not clamped,
+        # so one beyond the clamp on the wrong side still has a gradient (clamping it too stalled training)
+        beyond = (label.abs() >= sdf_clamp) & (out * label.sign() >= sdf_clamp)
+        return torch.where(beyond, 0.0, (out - label).abs()).mean()
     if name == "pointsdf":
         return F.mse_loss(out, batch["sdf"])
     return F.binary_cross_entropy_with_logits(out, batch["occupancy" if name == "voxelcnn" else "label"])
@@ -324,7 +338,7 @@ def train_network(
             batch = to_device(batch, device)
             opt.zero_grad(set_to_none=True)
             with amp:
-                loss = loss_of(name, model, batch)
+                loss = loss_of(name, model, batch, s.sdf_clamp)
             loss.backward()
             nn.utils.clip_grad_norm_(net.parameters(), s.grad_clip)
             opt.step()
@@ -339,7 +353,7 @@ def train_network(
         # only the kept weights are evaluated: training itself normalises by batch statistics
         recalibrate_batch_norm(name, kept, _train_loader(train_set, s, epoch), device, s.bn_batches, amp)
         total, count = distributed.sum_across([total, count], device)
-        val = evaluate_loss(name, kept, val_set, s.batch_size, device, amp)
+        val = evaluate_loss(name, kept, val_set, s.batch_size, device, amp, s.sdf_clamp)
         metrics = {"epoch": epoch, "step": step, "train_loss": total / max(count, 1), "val_loss": val,
                    "lr": opt.param_groups[0]["lr"], "seconds": time.perf_counter() - t0}  # fmt: skip
         better = val < best
@@ -385,15 +399,17 @@ def evaluate_loss(
     batch_size: int,
     device: torch.device,
     amp: torch.autocast | None = None,
+    sdf_clamp: float = 0.0,
 ) -> float:
-    """Mean loss over `data`; under DDP each rank takes every world-th item and the sums are combined."""
+    """Mean loss over `data` (`loss_of`); under DDP each rank takes every world-th item and the sums are
+    combined."""
     net.eval()
     part = Subset(data, range(distributed.rank(), len(data), distributed.world_size()))  # type: ignore[arg-type]
     total, count = 0.0, 0
     for batch in DataLoader(part, batch_size=batch_size):
         batch = to_device(batch, device)
         with amp or contextlib.nullcontext():
-            total += loss_of(name, net, batch).float().item() * len(batch["points"])
+            total += loss_of(name, net, batch, sdf_clamp).float().item() * len(batch["points"])
         count += len(batch["points"])
     total, count = distributed.sum_across([total, count], device)
     return total / max(count, 1)

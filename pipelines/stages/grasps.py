@@ -53,7 +53,10 @@ class GraspsStage(Stage):
             except ObjectLoadError as err:
                 raise ShardSkipped(str(err), {"mesh_id": mesh.mesh_id}) from None
             if not rows:
-                raise ShardSkipped("the camera saw nothing of the object", {"mesh_id": mesh.mesh_id})
+                why = (
+                    f"the camera saw fewer than {sensor.min_cloud_points} pixels of the object at every pose"
+                )
+                raise ShardSkipped(why, {"mesh_id": mesh.mesh_id})
             labels = np.array(rows["label"])
             log.log(f"{mesh.mesh_id}: {labels.sum()} of {len(labels)} grasps lifted the object", t_ns=0)
         attrs = {

@@ -19,13 +19,16 @@ from recongen.shards import write_shard
 from recongen.views import DepthCrop, StepTimer, ViewSettings, label_views
 
 
-def view_settings(cfg: PipelineConfig) -> ViewSettings:
+def view_settings(cfg: PipelineConfig, split: str = "") -> ViewSettings:
+    """The sensor and labelling settings; a training-split mesh's views take `views.train_distance`."""
     v = cfg.views
+    ranged = split == "train" and bool(v.train_distance)
     return ViewSettings(
         views=v.views_per_mesh,
         points=v.points_per_cloud,
         sdf_points=v.sdf_points,
         distance=v.distance,
+        distance_range=tuple(v.train_distance) if ranged else None,  # type: ignore[arg-type]
         camera=CAMERAS[v.camera],
         noise=v.noise,
         kinect=v.kinect,
@@ -50,7 +53,7 @@ def _log_views(
             log.point_cloud("/object/cloud", cloud, "camera", t_ns)
             quat = Rotation.from_matrix(columns["rotation"][i]).as_quat()
             log.frame_transform(
-                "/camera/pose", "camera", "mesh", np.array([0.0, 0.0, s.distance]), quat, t_ns
+                "/camera/pose", "camera", "mesh", np.array([0.0, 0.0, columns["distance"][i]]), quat, t_ns
             )
         invalid = int((~columns["valid"]).sum())
         log.log(f"{mesh_id}: {s.views} views, {invalid} with fewer than {s.min_cloud_points} points", t_ns=0)
@@ -77,7 +80,7 @@ class ViewsStage(Stage):
 
     def run_shard(self, cfg: PipelineConfig, run: RunDir, task: ShardTask) -> ShardOutput:
         (mesh,) = read_catalog_shard(run.shard_path("meshes", task.spec["mesh_shard"]))
-        s = view_settings(cfg)
+        s = view_settings(cfg, mesh.split)
         timer = StepTimer()
         try:
             columns, crop, to_object = label_views(

@@ -68,6 +68,12 @@ def test_wrong_type_names_key_expected_type_and_value() -> None:
         load_pipeline("quickstart", ["train.pointsdf.epochs=-1"])
     with pytest.raises(ConfigError, match=r"train.local_neighbours: from 0 to views.points_per_cloud"):
         load_pipeline("quickstart", ["train.local_neighbours=1001"])
+    with pytest.raises(ConfigError, match=r"train.sdf_clamp: >= 0"):
+        load_pipeline("quickstart", ["train.sdf_clamp=-0.1"])
+    with pytest.raises(ConfigError, match=r"views.train_distance: \[\] or \[near, far\]"):
+        load_pipeline("quickstart", ["views.train_distance=[3.0, 2.0]"])
+    with pytest.raises(ConfigError, match=r"train.val_iou_views: at least 1, got 0"):
+        load_pipeline("quickstart", ["train.val_iou_views=0"])
     with pytest.raises(ConfigError, match=r"train.voxelcnn.ema: must be in \[0, 1\), got 1.0"):
         load_pipeline("quickstart", ["train.voxelcnn.ema=1.0"])
 

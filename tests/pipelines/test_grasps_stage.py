@@ -60,6 +60,7 @@ def test_records_hold_the_cloud_grasp_and_outcome(grasp_run: RunDir) -> None:
             ok = shard["lift_height"][i] > 0.05 and shard["finger_contacts"][i] >= 2
             assert bool(shard["label"][i]) == ok and (shard["failure"][i] == "") == ok
             assert np.abs(shard["points"][i]).max() <= 0.5 / 1.03 + 1e-6
+            assert shard["cloud_pixels"][i] >= 64  # views.min_cloud_points
 
 
 def test_grasp_frame_is_the_views_frame(grasp_run: RunDir) -> None:
@@ -97,6 +98,22 @@ def test_grasps_shards_do_not_depend_on_the_worker(tmp_path: Path) -> None:
     for i in range(2):
         a, b = (read_record(RunDir(tmp_path / n).stage_dir("grasps"), i) for n in ("a", "b"))
         assert a.sha256 == b.sha256 and a.samples == 6
+
+
+def test_a_scene_seen_by_too_few_pixels_is_not_attempted(tmp_path: Path) -> None:
+    """A pose whose cloud has fewer than views.min_cloud_points pixels gives no record (its object frame,
+    scaled by the cloud's extent, would blow up: a one-pixel cloud put a palm 4e7 away); a mesh with no
+    other pose is skipped with the reason."""
+    folder = tmp_path / "objs"
+    write_mesh(folder / "box.obj", trimesh.creation.box((0.05, 0.05, 0.08)))  # a few hundred pixels
+    sets = [f'meshes.sources=[{{kind="dir", path="{folder}"}}]', *SMALL, "views.min_cloud_points=5000"]
+    assert generate("quickstart", tmp_path / "run", sets, "grasps", ExecOptions(workers=1)).exit_code == 0
+    run = RunDir(tmp_path / "run")
+    assert stage_status(run, "grasps").samples == 0
+    ((_, what, reason),) = problem_shards(run, "grasps", ("skipped",))
+    assert (
+        what == "objs/box" and reason == "the camera saw fewer than 5000 pixels of the object at every pose"
+    )
 
 
 def test_grasp_cloud_frame_is_what_the_views_stage_computes(grasp_run: RunDir) -> None:

@@ -124,3 +124,27 @@ def test_views_stage_makes_its_meshes_first_and_waits_for_other_slices(tmp_path:
     generate("quickstart", tmp_path / "run", sets, "views", ExecOptions(workers=1, shard_slice="1/2"))
     whole = generate("quickstart", tmp_path / "run", sets, "views", ExecOptions(workers=2))
     assert whole.exit_code == 0 and stage_status(run, "views").done == 3
+
+
+def test_train_distance_puts_training_views_farther_and_keeps_test_views_at_distance(tmp_path: Path) -> None:
+    box = trimesh.creation.box((0.05, 0.05, 0.08))
+    write_mesh(tmp_path / "seen" / "box.obj", box)
+    write_mesh(tmp_path / "held_out" / "box.obj", box)
+    sources = (
+        f'meshes.sources=[{{kind="dir", path="{tmp_path / "seen"}", split="train"}}, '
+        f'{{kind="dir", path="{tmp_path / "held_out"}", split="test"}}]'
+    )
+    sets = [sources, *SMALL, "views.train_distance=[2.5, 3.5]"]
+    assert generate("quickstart", tmp_path / "run", sets, None, ExecOptions(workers=2)).exit_code == 0
+    by_split = {}
+    for shard in StageReader(RunDir(tmp_path / "run").stage_dir("views")):
+        split = "train" if "seen" in str(shard["mesh_id"][0]) else "test"
+        by_split[split] = {k: shard[k] for k in ("distance", "points", "scale", "center", "cloud_pixels")}
+    train, test = by_split["train"], by_split["test"]
+    assert ((train["distance"] >= 2.5) & (train["distance"] <= 3.5)).all() and np.ptp(train["distance"]) > 0
+    np.testing.assert_array_equal(test["distance"], 1.5)
+    for cols in (train, test):  # the cloud lies where its view's camera put the box (noise: cm at 3.5 m)
+        depth = (cols["points"] / cols["scale"][:, None, None] + cols["center"][:, None])[..., 2]
+        assert (np.abs(np.median(depth, axis=1) - cols["distance"]) < 0.06).all()
+    # twice as far or more: a quarter of the pixels or fewer
+    assert train["cloud_pixels"].mean() < 0.35 * test["cloud_pixels"].mean()
