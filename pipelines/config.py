@@ -185,8 +185,8 @@ class TrainConfig:
     nearest its line of sight (0: the authors', only the embedding; `recontrain/pointsdf.py`)."""
     select_by: Literal["val_loss", "val_iou"] = "val_loss"
     """PointSDF's best.pt: the epoch of the lowest validation loss (the authors), or of the highest IoU of
-    the SDF's sign on 2 views of each validation object (`recontrain/selection.py`), which on thin objects
-    can part ways with the loss."""
+    the SDF's sign on `val_iou_views` views of each validation object (`recontrain/selection.py`), which on
+    thin objects can part ways with the loss."""
     sdf_clamp: float = 0.0
     """> 0: PointSDF trains on DeepSDF's clamped L1 loss with this clamp (object-frame units; DeepSDF: 0.1)
     rather than the authors' MSE (`recontrain.training.loss_of`)."""

@@ -11,6 +11,8 @@ import contextlib
 import torch
 from torch import nn
 
+from recontrain.pointconv import LayerGeometry
+
 CONFIG_SIZE = 14
 
 
@@ -49,7 +51,11 @@ class GraspNet(nn.Module):
         return self
 
     def forward(
-        self, points: torch.Tensor, extent: torch.Tensor, config: torch.Tensor, geometry: list | None = None
+        self,
+        points: torch.Tensor,
+        extent: torch.Tensor,
+        config: torch.Tensor,
+        geometry: list[LayerGeometry] | None = None,
     ) -> torch.Tensor:
         """points [B, N, 3], extent [B, 3] (the cloud's size), config [B, 14] -> success logits [B];
         `geometry`: a PointConv encoder's precomputed `LayerGeometry` of the clouds, or None."""
