@@ -52,7 +52,7 @@ class ViewSettings:
         """Everything that made the shard, as HDF5 attributes."""
         out: dict[str, Any] = {**self.camera.attrs(), **self.kinect.attrs()}
         for key, value in asdict(self).items():
-            if key not in ("camera", "kinect", "volume"):
+            if key not in ("camera", "kinect", "volume", "distance_range"):
                 out[key] = list(value) if isinstance(value, tuple) else value
         out["distance_range"] = list(self.distance_range or [])  # HDF5 holds no None: [] is no range
         out["noise"] = self.noise
@@ -105,9 +105,12 @@ class DepthCrop:
 
 
 def object_translations(distance: float | np.ndarray, views: int) -> np.ndarray:
-    """[V, 3] object positions in the camera frame: a distance puts the object on the optical axis."""
+    """[V, 3] object positions in the camera frame: a distance, or one per view [V], puts the object on the
+    optical axis; [V, 3] are taken as they are."""
     t = np.asarray(distance, dtype=np.float64)
-    return np.tile([0.0, 0.0, float(t)], (views, 1)) if t.ndim == 0 else t.reshape(views, 3)
+    if t.ndim == 0 or t.shape == (views,):
+        return np.broadcast_to(t, (views,))[:, None] * np.array([0.0, 0.0, 1.0])
+    return t.reshape(views, 3)
 
 
 def _crop_origins(
@@ -385,8 +388,8 @@ def label_views(
     rotations = random_rotations(s.views, rng)
     # drawn only when asked, so that runs without a range keep their random stream (and their shards)
     distances = rng.uniform(*s.distance_range, s.views) if s.distance_range else np.full(s.views, s.distance)
-    translations = distances[:, None] * np.array([0.0, 0.0, 1.0])
     timer.lap("setup")
+    translations = object_translations(distances, s.views)
     crop, frames, to_object = observe(scene, mesh_scale, rotations, translations, s, rng, timer)
     queries = sample_sdf_queries(tm, to_object, s, rng)
     sdf = label_sdf(scene, queries, to_object)

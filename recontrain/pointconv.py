@@ -32,9 +32,13 @@ def farthest_point_sample(xyz: torch.Tensor, npoint: int) -> torch.Tensor:
     return idx
 
 
-def knn(query: torch.Tensor, xyz: torch.Tensor, k: int) -> torch.Tensor:
-    """[B, S, k] indices of the k points of xyz [B, N, 3] nearest each query [B, S, 3]."""
-    return torch.cdist(query, xyz).topk(k, dim=-1, largest=False).indices
+def knn(query: torch.Tensor, xyz: torch.Tensor, k: int, last: torch.Tensor | None = None) -> torch.Tensor:
+    """[B, S, k] indices of the k points of xyz [B, N, D] nearest each query [B, S, D]; points where `last`
+    [B, N] is True rank after every other (a distance over 1e3: the clouds lie in boxes of side about 1)."""
+    d = torch.cdist(query, xyz)
+    if last is not None:
+        d = d + last[:, None].to(d.dtype) * 1e3
+    return d.topk(k, dim=-1, largest=False).indices
 
 
 def gather(points: torch.Tensor, idx: torch.Tensor) -> torch.Tensor:

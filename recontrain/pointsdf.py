@@ -15,7 +15,7 @@ import math
 import torch
 from torch import nn
 
-from recontrain.pointconv import LayerGeometry, PointConvEncoder, gather
+from recontrain.pointconv import LayerGeometry, PointConvEncoder, gather, knn
 
 LOCAL_WIDTH = 64
 QUERY_CHUNK = 16_384  # queries per k-nearest search: bounds the [Q, N] distance matrix of a large batch
@@ -49,13 +49,10 @@ class _Neighbourhood(nn.Module):
     def forward(self, points: torch.Tensor, queries: torch.Tensor, repeated: torch.Tensor) -> torch.Tensor:
         """points [B, N, 3], queries [B, Q, 3], repeated [B, N] (`repeats`) -> [B, Q, width]."""
         k, d = min(self.k, points.shape[1]), self.dims
-        # copies rank after every distinct point (a distance over 1e3, in a box of side 1.6), so the k are
-        # k distinct points wherever the cloud has them, whatever a view's pixel count
-        penalty = repeated[:, None].float() * 1e3
-        idx = torch.cat([
-            (torch.cdist(q[..., d], points[..., d]) + penalty).topk(k, dim=-1, largest=False).indices
-            for q in queries.split(QUERY_CHUNK, 1)
-        ], dim=1)  # fmt: skip
+        # copies rank after every distinct point, so the k are k distinct points wherever the cloud has them,
+        # whatever a view's pixel count
+        chunks = queries.split(QUERY_CHUNK, 1)
+        idx = torch.cat([knn(q[..., d], points[..., d], k, last=repeated) for q in chunks], dim=1)
         rel = gather(points, idx) - queries[:, :, None]  # [B, Q, k, 3]: differentiable in the queries
         return self.mlp(torch.cat([rel, rel[..., d].norm(dim=-1, keepdim=True)], dim=-1)).amax(2)
 
