@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 
 import numpy as np
@@ -13,6 +14,7 @@ from recontrain.grasp_net import GraspNet
 from recontrain.pointconv import LayerSpec, PointConvEncoder
 from recontrain.pointsdf import PointSDF
 from recontrain.prior import TorchPrior, fit_prior
+from recontrain.training import recalibrate_batch_norm
 from recontrain.voxelcnn import VoxelCNN
 
 SMALL = (LayerSpec(64, 0.05, (16, 16, 32), k=8), LayerSpec(16, 0.1, (32, 32, 64), k=8))
@@ -42,21 +44,53 @@ def fit(model: torch.nn.Module, loss_fn, steps: int, lr: float = 1e-3) -> tuple[
     return first, last
 
 
-@pytest.mark.parametrize("local", [0, 8], ids=["authors", "local"])
-def test_pointsdf_overfits_and_its_gradient_points_outward(local: int) -> None:
-    torch.manual_seed(0)
+def sphere_queries(radius: torch.Tensor, q: int, g: torch.Generator) -> tuple[torch.Tensor, torch.Tensor]:
+    """q queries per sphere within about 0.05 of its surface, q uniform in the unit box, and their SDF."""
+    d = torch.randn(radius.shape[0], q, 3, generator=g)
+    near = d / d.norm(dim=-1, keepdim=True) * (radius + 0.05 * torch.randn(radius.shape[0], q, 1, generator=g))
+    x = torch.cat([near, torch.rand(radius.shape[0], q, 3, generator=g) - 0.5], dim=1)
+    return x, x.norm(dim=-1) - radius[:, :, 0]
+
+
+def fit_spheres(local: int, seed: int = 0, steps: int = 150) -> tuple[float, float, float]:
+    """PointSDF fitted to four spheres' SDFs on fresh queries every step (so it must learn the field between
+    samples, not memorise them), the rate annealed along a cosine; returns the training loss's fall (first /
+    last), and at unseen queries within 0.1 of the surfaces the median cosine of the SDF's gradient to the
+    radial direction and the fraction of gradients pointing outward."""
+    torch.manual_seed(seed)
+    g = torch.Generator().manual_seed(seed)
     model = PointSDF(PointConvEncoder(SMALL, embedding=32), dropout=0.0, local_neighbours=local)
-    points, queries, sdf = sphere_batch()
-    first, last = fit(model, lambda: F.mse_loss(model(points, queries), sdf), 150)
-    assert last < first / 10
-    model.eval()
-    near = queries.clone().requires_grad_(True)
-    out = model(points, near)
-    (grad,) = torch.autograd.grad(out.sum(), near)
+    points, _, _ = sphere_batch(seed=seed)
+    radius = points.norm(dim=-1)[:, :1, None]
+    opt = torch.optim.Adam(model.parameters(), lr=1e-3)
+    sched = torch.optim.lr_scheduler.LambdaLR(opt, lambda s: 0.5 * (1 + math.cos(math.pi * s / steps)))
+    losses = []
+    model.train()
+    for _ in range(steps):
+        x, y = sphere_queries(radius, 64, g)
+        opt.zero_grad()
+        loss = F.mse_loss(model(points, x), y)
+        loss.backward()
+        opt.step()
+        sched.step()
+        losses.append(loss.item())
+    batches = [{"points": points, "queries": sphere_queries(radius, 64, g)[0]} for _ in range(4)]
+    recalibrate_batch_norm("pointsdf", model, batches, torch.device("cpu"), len(batches))  # type: ignore[arg-type]
+    x, y = sphere_queries(radius, 256, g)
+    near = x[:, :256].clone().requires_grad_(True)
+    (grad,) = torch.autograd.grad(model(points, near).sum(), near)
     radial = near.detach() / near.detach().norm(dim=-1, keepdim=True)
-    cosine = F.cosine_similarity(grad, radial, dim=-1)
-    close = (sdf.abs() < 0.1) & (near.detach().norm(dim=-1) > 0.05)
-    assert (cosine[close] > 0.9).float().mean() > 0.7
+    cosine = F.cosine_similarity(grad, radial, dim=-1)[y[:, :256].abs() < 0.1]
+    return losses[0] / losses[-1], cosine.median().item(), (cosine > 0).float().mean().item()
+
+
+@pytest.mark.parametrize("local", [0, 8], ids=["authors", "local"])
+def test_pointsdf_fits_spheres_and_its_gradient_points_outward(local: int) -> None:
+    """The margins were measured over seeds and CPU settings (docs/experiments.md, "Test margins")."""
+    fall, median_cosine, outward = fit_spheres(local)
+    assert fall > 20
+    assert median_cosine > 0.8
+    assert outward > 0.9  # the SDF grows outward almost everywhere
 
 
 def test_local_features_see_the_cloud_near_the_query_only() -> None:
