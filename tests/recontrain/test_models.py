@@ -46,9 +46,10 @@ def fit(model: torch.nn.Module, loss_fn, steps: int, lr: float = 1e-3) -> tuple[
 
 def sphere_queries(radius: torch.Tensor, q: int, g: torch.Generator) -> tuple[torch.Tensor, torch.Tensor]:
     """q queries per sphere within about 0.05 of its surface, q uniform in the unit box, and their SDF."""
-    d = torch.randn(radius.shape[0], q, 3, generator=g)
-    near = d / d.norm(dim=-1, keepdim=True) * (radius + 0.05 * torch.randn(radius.shape[0], q, 1, generator=g))
-    x = torch.cat([near, torch.rand(radius.shape[0], q, 3, generator=g) - 0.5], dim=1)
+    b = radius.shape[0]
+    d = torch.randn(b, q, 3, generator=g)
+    near = d / d.norm(dim=-1, keepdim=True) * (radius + 0.05 * torch.randn(b, q, 1, generator=g))
+    x = torch.cat([near, torch.rand(b, q, 3, generator=g) - 0.5], dim=1)
     return x, x.norm(dim=-1) - radius[:, :, 0]
 
 
