@@ -15,10 +15,11 @@ from rich.table import Table
 
 from pipelines.config import iter_keys
 from pipelines.console import RichProgress, TrainProgress, console, out
-from pipelines.errors import BadInput
+from pipelines.errors import BadInput, StorageError
 from pipelines.inspect_file import describe_file
 from pipelines.jobs import (
     EXIT_BAD_INPUT,
+    EXIT_FAILED_SHARDS,
     EXIT_INTERRUPTED,
     EXIT_TERMINATED,
     ExecOptions,
@@ -37,7 +38,9 @@ app = typer.Typer(
     pretty_exceptions_enable=False,
 )
 
-Workers = Annotated[int | None, typer.Option(help="Local worker processes (default: all cores).")]
+Workers = Annotated[
+    int | None, typer.Option(help="Local worker processes (default: all cores; 0: in this process).")
+]
 Executor = Annotated[str, typer.Option(help="Where shards run: 'local' (process pool) or 'ray'.")]
 RayAddress = Annotated[str | None, typer.Option(help="Ray cluster address (default: start a local Ray).")]
 Slice = Annotated[
@@ -80,6 +83,8 @@ def _job(fn, *args, **kwargs) -> NoReturn:  # type: ignore[no-untyped-def]
         result = fn(*args, **kwargs, progress=RichProgress())
     except BadInput as err:
         _fail(str(err))
+    except StorageError as err:  # finished shards are kept; the job resumes once the storage is fixed
+        _fail(str(err), EXIT_FAILED_SHARDS)
     except KeyboardInterrupt as stop:
         console.print("[yellow]interrupted: finished shards are kept; run the same command to resume")
         raise typer.Exit(EXIT_TERMINATED if isinstance(stop, Terminated) else EXIT_INTERRUPTED) from None
@@ -94,6 +99,8 @@ def _guarded(call, interrupted: str, bar: TrainProgress | None = None):  # type:
         return call()
     except BadInput as err:
         _fail(str(err))
+    except StorageError as err:
+        _fail(str(err), EXIT_FAILED_SHARDS)
     except KeyboardInterrupt as stop:
         console.print(f"[yellow]interrupted: {interrupted}")
         raise typer.Exit(EXIT_TERMINATED if isinstance(stop, Terminated) else EXIT_INTERRUPTED) from None
@@ -306,15 +313,20 @@ def plan_cmd(
 def status_cmd(
     run: Annotated[Path, typer.Argument(help="Run directory.")],
     as_json: Annotated[bool, typer.Option("--json", help="Print machine-readable counts on stdout.")] = False,
+    verify: Annotated[
+        bool, typer.Option("--verify", help="Also check every done shard's checksum (reads them all).")
+    ] = False,
 ) -> None:
-    """Shards done, failed, skipped and pending per stage, with samples and rate."""
+    """Shards done, failed, skipped and pending per stage, with samples and rate; --verify also finds damaged
+    shards (exit 1 when there are any)."""
     rd = RunDir(run)
     if not rd.exists():
         _fail(f"{run} is not a recon-grasp run (no pipeline.toml)")
-    stages = run_status(rd, [*GENERATION_STAGES, "trials"])  # trials once `trial` has planned them
+    stages = run_status(rd, [*GENERATION_STAGES, "trials"], verify)  # trials once `trial` planned them
+    damaged = sum(len(st.damaged) for st in stages.values())
     if as_json:
         print(json.dumps({"stages": {k: v.counts() for k, v in stages.items()}}, indent=1))
-        return
+        raise typer.Exit(1 if verify and damaged else 0)
     table = Table(
         title=f"run {run}",
         box=box.SIMPLE_HEAD,
@@ -322,18 +334,22 @@ def status_cmd(
         collapse_padding=True,
         caption="rate: samples per second",
     )
-    for col in ("stage", "shards", "done", "failed", "skipped", "pending", "samples", "time", "rate"):
+    columns = [
+        "stage", "shards", "done", "failed", "damaged", "skipped", "pending", "samples", "time", "rate"
+    ]  # fmt: skip
+    for col in columns:
         table.add_column(col, justify="left" if col == "stage" else "right")
     for name in [*GENERATION_STAGES, *(["trials"] if "trials" in stages else [])]:
         st = stages.get(name)
         if st is None:
-            table.add_row(name, "[dim]not planned", *[""] * 7)
+            table.add_row(name, "[dim]not planned", *[""] * (len(columns) - 2))
             continue
         table.add_row(
             name,
             str(st.shards),
             f"[green]{st.done}",
             f"[red]{st.failed}" if st.failed else "0",
+            f"[red]{len(st.damaged)}" if st.damaged else "0",
             str(st.skipped),
             str(st.pending),
             str(st.samples),
@@ -346,6 +362,13 @@ def status_cmd(
             out.print(
                 f"  {name} shard {index} {escape(what)}: {escape(reason)}", highlight=False, soft_wrap=True
             )
+    for name, st in stages.items():
+        for index, why in st.damaged:
+            out.print(f"  [red]damaged[/] {name} shard {index}: {escape(why)}; `recon-grasp resume` makes it "
+                      "again", highlight=False, soft_wrap=True)  # fmt: skip
+    if verify:
+        out.print(f"verified: {damaged} damaged shard{'s' * (damaged != 1)}", highlight=False)
+        raise typer.Exit(1 if damaged else 0)
 
 
 @app.command("inspect")

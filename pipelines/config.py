@@ -362,8 +362,47 @@ def volume_of(cfg: PipelineConfig) -> Volume:
     return Volume(tuple(cfg.views.volume_center), cfg.views.volume_half)  # type: ignore[arg-type]
 
 
+def _check_positive(cfg: PipelineConfig) -> None:
+    """Counts and sizes that must be positive, checked first: other checks are stated in terms of them."""
+    if (bn := cfg.train.bn_recalibration_batches) < 0:
+        raise ConfigError(f"train.bn_recalibration_batches: must be >= 0 (0: off), got {bn}")
+    t = cfg.trial
+    positive = {
+        "trial.orientations": t.orientations,
+        "trial.max_seeds": t.max_seeds,
+        "trial.path_steps": t.path_steps,
+        "train.sdf_points_per_view": cfg.train.sdf_points_per_view,
+        "grasps.orientations_per_mesh": cfg.grasps.orientations_per_mesh,
+        "grasps.max_size": cfg.grasps.max_size,
+        "views.distance": cfg.views.distance,
+        "views.log_every": cfg.views.log_every,
+        "meshes.max_faces": cfg.meshes.max_faces,
+        "views.views_per_mesh": cfg.views.views_per_mesh,
+        "views.points_per_cloud": cfg.views.points_per_cloud,
+        "views.sdf_points": cfg.views.sdf_points,
+        "grasps.grasps_per_mesh": cfg.grasps.grasps_per_mesh,
+        "evaluate.views_per_object": cfg.evaluate.views_per_object,
+        "evaluate.gallery_objects": cfg.evaluate.gallery_objects,
+    }
+    r = cfg.evaluate.resolution
+    if r < 32 or r % 32 or (r // 32) & (r // 32 - 1):
+        raise ConfigError(f"evaluate.resolution: MISE starts at 32^3 and doubles: 32, 64, 128, ..., got {r}")
+    for name in (f.name for f in dataclasses.fields(TrainConfig)):
+        model = getattr(cfg.train, name)
+        if not isinstance(model, ModelTrainConfig):
+            continue
+        positive.update({f"train.{name}.epochs": model.epochs, f"train.{name}.batch_size": model.batch_size})
+        positive[f"train.{name}.lr"] = model.lr
+        if not 0 <= model.ema < 1:
+            raise ConfigError(f"train.{name}.ema: must be in [0, 1), got {model.ema}")
+    for key, value in positive.items():
+        if value <= 0:
+            raise ConfigError(f"{key}: must be positive, got {value}")
+
+
 def _check_values(cfg: PipelineConfig) -> None:
     """Range checks that types alone cannot express."""
+    _check_positive(cfg)
     s = cfg.meshes.split
     fractions = {"train": s.train, "val": s.val, "test": s.test}
     if any(v < 0 for v in fractions.values()) or abs(sum(fractions.values()) - 1.0) > 1e-6:
@@ -416,39 +455,6 @@ def _check_values(cfg: PipelineConfig) -> None:
         raise ConfigError(f"trial.methods: distinct ones of {', '.join(map(repr, methods))}, got {t.methods}")
     if t.objects < 0:
         raise ConfigError(f"trial.objects: must be >= 0 (0: every test object), got {t.objects}")
-    if (bn := cfg.train.bn_recalibration_batches) < 0:
-        raise ConfigError(f"train.bn_recalibration_batches: must be >= 0 (0: off), got {bn}")
-    positive = {
-        "trial.orientations": t.orientations,
-        "trial.max_seeds": t.max_seeds,
-        "trial.path_steps": t.path_steps,
-        "train.sdf_points_per_view": cfg.train.sdf_points_per_view,
-        "grasps.orientations_per_mesh": cfg.grasps.orientations_per_mesh,
-        "grasps.max_size": cfg.grasps.max_size,
-        "views.distance": cfg.views.distance,
-        "views.log_every": cfg.views.log_every,
-        "meshes.max_faces": cfg.meshes.max_faces,
-        "views.views_per_mesh": cfg.views.views_per_mesh,
-        "views.points_per_cloud": cfg.views.points_per_cloud,
-        "views.sdf_points": cfg.views.sdf_points,
-        "grasps.grasps_per_mesh": cfg.grasps.grasps_per_mesh,
-        "evaluate.views_per_object": cfg.evaluate.views_per_object,
-        "evaluate.gallery_objects": cfg.evaluate.gallery_objects,
-    }
-    r = cfg.evaluate.resolution
-    if r < 32 or r % 32 or (r // 32) & (r // 32 - 1):
-        raise ConfigError(f"evaluate.resolution: MISE starts at 32^3 and doubles: 32, 64, 128, ..., got {r}")
-    for name in (f.name for f in dataclasses.fields(TrainConfig)):
-        model = getattr(cfg.train, name)
-        if not isinstance(model, ModelTrainConfig):
-            continue
-        positive.update({f"train.{name}.epochs": model.epochs, f"train.{name}.batch_size": model.batch_size})
-        positive[f"train.{name}.lr"] = model.lr
-        if not 0 <= model.ema < 1:
-            raise ConfigError(f"train.{name}.ema: must be in [0, 1), got {model.ema}")
-    for key, value in positive.items():
-        if value <= 0:
-            raise ConfigError(f"{key}: must be positive, got {value}")
 
 
 # ---------------------------------------------------------------- files and overrides

@@ -54,7 +54,7 @@ class RichProgress:
         self._bar.update(self._task, completed=completed, samples=samples, rate=rate)
 
     def note(self, text: str) -> None:
-        (self._bar.console if self._bar else console).print(f"[yellow]{escape(text)}")
+        (self._bar.console if self._bar else console).print(f"[yellow]{escape(text)}", soft_wrap=True)
 
     def end(self) -> None:
         if self._bar is not None:

@@ -11,7 +11,7 @@ from pathlib import Path
 from typing import Any, Protocol
 
 from pipelines.config import PipelineConfig
-from pipelines.errors import BadInput
+from pipelines.errors import BadInput, StorageError, storage_errno, storage_faults
 from pipelines.executors import Executor
 from pipelines.rundir import RunDir
 from pipelines.seeds import shard_seed
@@ -144,7 +144,20 @@ def _record(run: RunDir, stage: str, result: ShardResult, attempts: int) -> None
         worker=result.worker,
         details=result.details,
     )
-    write_record(run.stage_dir(stage), rec)
+    try:
+        write_record(run.stage_dir(stage), rec)
+    except OSError:
+        # unrecorded, the shard is pending; its file must not stay behind to be taken for a done one
+        with contextlib.suppress(OSError):
+            run.shard_path(stage, result.index).unlink(missing_ok=True)
+        raise
+
+
+def _halt_summary(fault: StorageError, report: StageRun, pending: int) -> StorageError:
+    """The one-line end of a stage stopped by a storage fault: the cause, the folder and what is left."""
+    left = f"{report.failed} shard{'s' * (report.failed != 1)} failed"
+    left += f", {pending} not made" if pending else ""
+    return StorageError(fault.errno, fault.where, f"{left}; fix it and run the same command to resume")
 
 
 def drive_stage(
@@ -156,29 +169,47 @@ def drive_stage(
     retries: int = 1,
     progress: Progress | None = None,
 ) -> StageRun:
-    """Make every pending shard of the stage's slice; failed shards are retried up to `retries` times."""
+    """Make every pending shard of the stage's slice; failed shards are retried up to `retries` times. A
+    storage fault (a full disk, a read-only folder) stops the stage: nothing more is submitted, the shards in
+    flight are recorded where a record can still be written, and StorageError says what happened, once."""
     progress = progress or NoProgress()
-    plan = ensure_plan(run, stage, cfg)
+    sd = run.stage_dir(stage.name)
+    with storage_faults(sd, "the stage could not be planned"):
+        plan = ensure_plan(run, stage, cfg)
     indices = range(shard_slice[0], len(plan), shard_slice[1])
     report = StageRun(stage.name, len(indices))
-    _remove_stale_partials(run.stage_dir(stage.name))
+    _remove_stale_partials(sd)
     _remove_stale_partials(run.root / "logs")
     attempts = _scan(run, stage.name, indices, report, progress)
     queue = deque(sorted(attempts))
     tries_here = dict.fromkeys(attempts, 0)
     window = max(1, executor.workers * IN_FLIGHT_PER_WORKER)
+    fault: StorageError | None = None
     progress.begin(stage.name, len(indices), report.done + report.skipped, report.samples)
     try:
-        while queue or executor.pending:
-            while queue and executor.pending < window:
+        while (queue and fault is None) or executor.pending:
+            while queue and fault is None and executor.pending < window:
                 i = queue.popleft()
                 attempts[i] += 1
                 tries_here[i] += 1
                 seed = shard_seed(cfg.run.seed, stage.name, i)
                 executor.submit(ShardTask(stage.ref, str(run.root), i, seed, plan[i], attempts[i]))
             for result in executor.wait():
-                _record(run, stage.name, result, attempts[result.index])
-                if result.state == "done":
+                try:
+                    _record(run, stage.name, result, attempts[result.index])
+                except OSError as err:
+                    if storage_errno(err) is None:
+                        raise
+                    unrecorded = StorageError.of(err, sd)
+                    fault = fault or unrecorded
+                    report.failed += 1
+                    progress.note(f"{stage.name} shard {result.index} not recorded: {unrecorded}")
+                    continue
+                if result.errno is not None:  # the worker hit a storage fault: no retry can help
+                    fault = fault or StorageError(result.errno, Path(result.fault_dir or sd))
+                    report.failed += 1
+                    progress.note(f"{stage.name} shard {result.index} failed: {result.error}")
+                elif result.state == "done":
                     report.done += 1
                     report.samples += result.samples
                 elif result.state == "skipped":
@@ -193,4 +224,6 @@ def drive_stage(
                 progress.advance(result, report.done + report.skipped + report.failed, report.samples)
     finally:
         progress.end()
+    if fault is not None:
+        raise _halt_summary(fault, report, len(queue))
     return report

@@ -10,11 +10,12 @@ from typing import Any
 import torch
 
 from pipelines.config import PipelineConfig, config_hash, volume_of, with_overrides
-from pipelines.errors import BadInput
+from pipelines.errors import BadInput, storage_faults
 from pipelines.lock import RunLock
 from pipelines.rundir import RunDir
 from pipelines.train_job import check_pipeline, require_models, require_stage
 from recongen.catalog import CatalogMesh, read_catalog
+from recongen.records import write_bytes_atomic
 from recontrain.datasets import GraspsDataset
 from recontrain.distributed import pick_device
 from recontrain.evaluation import (
@@ -58,7 +59,7 @@ def evaluate(
         require_stage(run, "grasps", "the grasp evaluation")
         require_models(run, GRASP_MODELS, "the grasp evaluation")
     out = run.root / "report"
-    with RunLock(run.root):
+    with storage_faults(run.root / "report"), RunLock(run.root):
         previous = previous_report(out)
         device = pick_device(cfg.train.device)
         catalog = {m.mesh_id: m for m in read_catalog(run.stage_dir("meshes"))}
@@ -109,8 +110,8 @@ def _reconstruction(
     for e in examples:  # exported for a viewer: <object>_<model>.ply beside the truth
         stem = e.view.mesh.mesh_id.replace("/", "_")
         if e.mesh is not None:
-            e.mesh.export(meshes / f"{stem}_{e.model}.ply")
-        truths[e.view.mesh.mesh_id].export(meshes / f"{stem}_truth.ply")
+            write_bytes_atomic(meshes / f"{stem}_{e.model}.ply", e.mesh.export(file_type="ply"))
+        write_bytes_atomic(meshes / f"{stem}_truth.ply", truths[e.view.mesh.mesh_id].export(file_type="ply"))
     gallery_figure(examples, truths, out / "gallery.png")
     slices = {
         e.view.mesh.mesh_id: sdf_slice(

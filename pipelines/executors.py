@@ -7,6 +7,7 @@ import multiprocessing
 import os
 import time
 from abc import ABC, abstractmethod
+from collections import deque
 from typing import Any
 
 from pipelines.errors import BadInput
@@ -35,6 +36,27 @@ class Executor(ABC):
 
     @abstractmethod
     def shutdown(self) -> None: ...
+
+
+class InlineExecutor(Executor):
+    """Shards made one at a time in the driver's own process (`--workers 0`): for a debugger or a profiler,
+    and for stages too small to be worth starting worker processes."""
+
+    def __init__(self) -> None:
+        self._tasks: deque[ShardTask] = deque()
+
+    def submit(self, task: ShardTask) -> None:
+        self._tasks.append(task)
+
+    def wait(self) -> list[ShardResult]:
+        return [execute_shard(self._tasks.popleft())]
+
+    @property
+    def pending(self) -> int:
+        return len(self._tasks)
+
+    def shutdown(self) -> None:
+        self._tasks.clear()
 
 
 class LocalExecutor(Executor):
@@ -123,7 +145,7 @@ class RayExecutor(Executor):
 
 def make_executor(kind: str, workers: int | None, ray_address: str | None) -> Executor:
     if kind == "local":
-        return LocalExecutor(workers)
+        return InlineExecutor() if workers == 0 else LocalExecutor(workers)
     if kind == "ray":
         return RayExecutor(ray_address, workers)
     raise BadInput(f"unknown executor {kind!r}; use 'local' or 'ray'")

@@ -7,7 +7,7 @@ from pathlib import Path
 
 from pipelines.config import PipelineConfig, load_pipeline
 from pipelines.driver import Progress, StageRun, drive_stage, parse_slice
-from pipelines.errors import BadInput
+from pipelines.errors import BadInput, storage_faults
 from pipelines.executors import make_executor
 from pipelines.lock import RunLock
 from pipelines.rundir import RunDir
@@ -21,7 +21,7 @@ EXIT_OK, EXIT_FAILED_SHARDS, EXIT_BAD_INPUT, EXIT_INTERRUPTED, EXIT_TERMINATED =
 @dataclass
 class ExecOptions:
     workers: int | None = None
-    """Local worker processes (default: all cores)."""
+    """Local worker processes (default: all cores; 0: shards are made in the driver's process)."""
     executor: str = "local"
     ray_address: str | None = None
     shard_slice: str | None = None
@@ -50,8 +50,8 @@ def _unfinished_requirements(run: RunDir, stage: Stage) -> str:
         st = stage_status(run, name)
         if st is None:
             missing.append(f"{name} (not generated: run --stage {name})")
-        elif st.pending or st.failed:
-            missing.append(f"{name} ({st.pending} shards pending, {st.failed} failed)")
+        elif not st.complete:
+            missing.append(f"{name} ({st.pending + len(st.damaged)} shards pending, {st.failed} failed)")
     return ", ".join(missing)
 
 
@@ -63,8 +63,8 @@ def _drive(
     shard_slice = parse_slice(opts.shard_slice)
     if opts.retries < 0:
         raise BadInput("--retries must be >= 0")
-    if opts.workers is not None and opts.workers < 1:
-        raise BadInput("--workers must be >= 1")
+    if opts.workers is not None and opts.workers < 0:
+        raise BadInput("--workers must be >= 0 (0: in this process)")
     for s in stages:
         if run.read_plan(s.name) is None:  # a planned stage needs nothing but the run directory
             s.check(cfg)
@@ -73,7 +73,7 @@ def _drive(
     result = JobResult(run)
     executor = make_executor(opts.executor, opts.workers, opts.ray_address)
     try:
-        with RunLock(run.root, shard_slice):
+        with storage_faults(run.root), RunLock(run.root, shard_slice):
             if run.exists():  # again under the lock: another driver may have created the run meanwhile
                 run.check_same_config(cfg)
             else:

@@ -44,15 +44,31 @@ def overlaps(a: tuple[int, int] | None, b: tuple[int, int] | None) -> bool:
     return (a[0] - b[0]) % math.gcd(a[1], b[1]) == 0
 
 
-def _try_flock(path: Path) -> int | None:
-    """An fd holding an exclusive flock on `path`, or None when another holder has it."""
-    fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o644)
-    try:
-        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
-    except OSError:
+def _try_flock(path: Path, create: bool = True) -> int | None:
+    """An fd holding an exclusive flock on `path`, or None when another holder has it (or, unless `create`,
+    when there is no such file). A refused driver removes its lock file (`RunLock.acquire`), maybe while we
+    open it: a lock on a file no longer at `path` excludes nobody, so we take the one that is there now."""
+    while True:
+        try:
+            fd = os.open(path, os.O_RDWR | (os.O_CREAT if create else 0), 0o644)
+        except FileNotFoundError:
+            if create:
+                raise
+            return None
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            os.close(fd)
+            return None
+        except BaseException:
+            os.close(fd)
+            raise
+        try:
+            if os.stat(path).st_ino == os.fstat(fd).st_ino:
+                return fd
+        except FileNotFoundError:
+            pass
         os.close(fd)
-        return None
-    return fd
 
 
 class RunLock:
@@ -78,14 +94,19 @@ class RunLock:
 
     def acquire(self) -> RunLock:
         self.root.mkdir(parents=True, exist_ok=True)
+        created = not self.path.exists()
         fd = _try_flock(self.path)
         if fd is None:
             raise self._refuse(self.path)
         self._fd = fd
-        info = {**self.info, "started": time.strftime("%Y-%m-%d %H:%M:%S")}
-        os.ftruncate(fd, 0)
-        os.pwrite(fd, json.dumps(info).encode(), 0)
-        self._check_conflicts()
+        try:
+            info = {**self.info, "started": time.strftime("%Y-%m-%d %H:%M:%S")}
+            os.ftruncate(fd, 0)
+            os.pwrite(fd, json.dumps(info).encode(), 0)
+            self._check_conflicts()
+        except BaseException:
+            self.release(remove=created)  # a refused slice driver leaves no lock file of its own behind
+            raise
         return self
 
     def _check_conflicts(self) -> None:
@@ -96,15 +117,20 @@ class RunLock:
                 continue
             if not overlaps(mine, _slice_of(other.name)):
                 continue
-            probe = _try_flock(other)
+            probe = _try_flock(other, create=False)
             if probe is None:
-                self.release()
-                raise self._refuse(other)
+                if other.exists():
+                    raise self._refuse(other)
+                continue  # removed since the glob: its driver let go
             fcntl.flock(probe, fcntl.LOCK_UN)
             os.close(probe)
 
-    def release(self) -> None:
+    def release(self, remove: bool = False) -> None:
+        """Let go of the lock; `remove` also deletes the file, while it is still held (see `_try_flock`)."""
         if self._fd is not None:
+            if remove:
+                with contextlib.suppress(OSError):
+                    self.path.unlink()
             with contextlib.suppress(OSError):
                 fcntl.flock(self._fd, fcntl.LOCK_UN)
             os.close(self._fd)

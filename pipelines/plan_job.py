@@ -8,7 +8,7 @@ from typing import Any
 
 import numpy as np
 
-from pipelines.errors import BadInput
+from pipelines.errors import BadInput, storage_faults
 from pipelines.rundir import RunDir
 from pipelines.train_job import require_models, require_stage
 from recongen.catalog import read_catalog
@@ -41,9 +41,10 @@ def _methods(method: str) -> list[str]:
 
 def _save(run: RunDir, stem: str, record: dict[str, Any]) -> dict[str, Any]:
     out_dir = run.root / "plans"
-    out_dir.mkdir(exist_ok=True)
     path = out_dir / f"{stem}-{record['method']}.json"
-    write_json_atomic(path, record)
+    with storage_faults(out_dir):
+        out_dir.mkdir(exist_ok=True)
+        write_json_atomic(path, record)
     return {**record, "file": str(path)}
 
 

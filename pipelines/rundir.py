@@ -9,7 +9,7 @@ from typing import Any
 
 from pipelines.config import ConfigError, PipelineConfig, changed_keys, config_hash, from_dict, to_toml
 from pipelines.errors import ConfigChanged
-from recongen.records import partial_path, record_path, shard_path, write_json_atomic
+from recongen.records import record_path, shard_path, write_bytes_atomic, write_json_atomic
 
 CONFIG_FILE = "pipeline.toml"
 
@@ -65,9 +65,7 @@ class RunDir:
         header = (
             f"# recon-grasp resolved pipeline, frozen at run creation. pipeline_hash = {config_hash(cfg)}\n"
         )
-        tmp = partial_path(self.config_file)
-        tmp.write_text(header + to_toml(cfg))
-        tmp.replace(self.config_file)
+        write_bytes_atomic(self.config_file, (header + to_toml(cfg)).encode())
 
     def read_plan(self, stage: str) -> list[dict[str, Any]] | None:
         try:

@@ -10,7 +10,7 @@ from typing import Any
 import numpy as np
 
 from pipelines.config import PipelineConfig, changed_keys, load_pipeline, volume_of, with_overrides
-from pipelines.errors import BadInput
+from pipelines.errors import BadInput, storage_faults
 from pipelines.lock import RunLock
 from pipelines.rundir import RunDir
 from pipelines.status import stage_status
@@ -43,7 +43,7 @@ def _stage_of(model: str) -> str:
 def require_stage(run: RunDir, stage: str, purpose: str) -> None:
     """Refuse, naming the command to run, when a stage is not finished."""
     st = stage_status(run, stage)
-    if st is None or st.done == 0 or st.pending or st.failed:
+    if st is None or st.done == 0 or not st.complete:
         raise BadInput(
             f"{purpose} needs the {stage} stage: "
             f"run `recon-grasp generate PIPELINE --run {run.root} --stage {stage}`"
@@ -154,7 +154,7 @@ def train(
             raise BadInput(f"{name} freezes a trained {needs}: run `recon-grasp train --run {run.root} "
                            f"--model {needs}` first")  # fmt: skip
     results: dict[str, dict[str, Any]] = {}
-    with RunLock(run.root) if is_main() else contextlib.nullcontext():
+    with storage_faults(run.root / "models"), RunLock(run.root) if is_main() else contextlib.nullcontext():
         splits = split_of_meshes(run.stage_dir("meshes"))
         for name in names:
             if name == "prior":

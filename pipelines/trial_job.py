@@ -11,7 +11,7 @@ from typing import Any
 
 from pipelines.config import PipelineConfig, with_overrides
 from pipelines.driver import Progress, StageRun, drive_stage
-from pipelines.errors import BadInput
+from pipelines.errors import BadInput, storage_faults
 from pipelines.evaluate_job import existing_figures, previous_report, run_info
 from pipelines.executors import make_executor
 from pipelines.jobs import ExecOptions
@@ -73,7 +73,7 @@ def trial(
     _check_planned(run, dataclasses.asdict(cfg.trial), models)
     executor = make_executor(opts.executor, opts.workers, opts.ray_address)
     try:
-        with RunLock(run.root):
+        with storage_faults(run.root), RunLock(run.root):
             if run.read_plan(TRIALS.name) is None:
                 specs = [{**s, "models": models} for s in TRIALS.plan(cfg, run)]
                 if not specs:

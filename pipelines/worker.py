@@ -14,6 +14,7 @@ from functools import cache
 from typing import Any
 
 from pipelines.config import PipelineConfig
+from pipelines.errors import StorageError, storage_errno
 from pipelines.rundir import RunDir
 from pipelines.stage import ShardSkipped, ShardTask, Stage
 from recongen.records import sha256_file
@@ -34,6 +35,10 @@ class ShardResult:
     finished: float = 0.0
     worker: str = ""
     details: dict[str, Any] = field(default_factory=dict)
+    errno: int | None = None
+    """Set when the shard failed for a storage fault (`errors.STORAGE_ERRNOS`): no retry will help."""
+    fault_dir: str = ""
+    """The folder of that fault."""
 
 
 def die_with_parent() -> None:
@@ -63,9 +68,11 @@ def execute_shard(task: ShardTask) -> ShardResult:
     started = time.time()
     worker = f"{socket.gethostname()}:{os.getpid()}"
     result = ShardResult(index=task.index, state="failed", started=started, worker=worker)
+    run = RunDir(task.run_root)
+    where = run.root
     try:
         stage = load_stage(task.stage_ref)
-        run = RunDir(task.run_root)
+        where = run.stage_dir(stage.name)
         out = stage.run_shard(load_run_config(task.run_root), run, task)
         path = run.shard_path(stage.name, task.index)
         result.state, result.samples, result.details = "done", out.samples, out.details
@@ -73,7 +80,12 @@ def execute_shard(task: ShardTask) -> ShardResult:
     except ShardSkipped as skip:
         result.state, result.error, result.details = "skipped", str(skip), skip.details
     except Exception as err:
-        result.error = f"{type(err).__name__}: {err}".splitlines()[0]
+        result.errno = storage_errno(err)
+        if result.errno is not None:  # one line, whatever the library said (HDF5's message spans lines)
+            fault = StorageError.of(err, where)  # type: ignore[arg-type]
+            result.error, result.fault_dir = str(fault), str(fault.where)
+        else:
+            result.error = f"{type(err).__name__}: {err}".splitlines()[0]
         result.traceback = traceback.format_exc()
     result.finished = time.time()
     return result

@@ -6,10 +6,10 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-import pybullet as p
 import trimesh
 from scipy.spatial.transform import Rotation
 
+from recongen.bullet import pybullet as p
 from recongen.grasp_settings import ObjectLoadError, PhysicsSettings
 from recongen.robots import (
     ALLEGRO_JOINTS,

@@ -91,7 +91,11 @@ class McapLog:
         self._tmp = partial_path(self.path)
         self._file = open(self._tmp, "wb")  # noqa: SIM115 - closed by close() or abort()
         self._writer = Writer(self._file)
-        self._writer.start(profile="", library=f"recon-grasp {__version__}")
+        try:
+            self._writer.start(profile="", library=f"recon-grasp {__version__}")
+        except BaseException:
+            self.abort()
+            raise
         self._schemas: dict[str, int] = {}
         self._channels: dict[str, int] = {}
 
@@ -169,12 +173,18 @@ class McapLog:
         self.write("/job/events", "foxglove.Log", {**msg, "file": "", "line": 0}, t)
 
     def close(self) -> None:
-        self._writer.finish()
-        self._file.close()
-        commit_file(self._tmp, self.path)
+        """Finish the file and rename it into place; on a write error (a full disk) nothing is left behind."""
+        try:
+            self._writer.finish()
+            self._file.close()
+            commit_file(self._tmp, self.path)
+        except BaseException:
+            self.abort()
+            raise
 
     def abort(self) -> None:
-        self._file.close()
+        with contextlib.suppress(OSError):  # closing flushes, which fails again on a full disk
+            self._file.close()
         with contextlib.suppress(OSError):
             self._tmp.unlink()
 

@@ -12,6 +12,7 @@ import dataclasses
 import hashlib
 import json
 import os
+from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Literal
@@ -63,10 +64,29 @@ def commit_file(partial: Path, final: Path) -> None:
     os.replace(partial, final)
 
 
-def write_json_atomic(path: Path, obj: Any) -> None:
+@contextlib.contextmanager
+def atomic_output(path: Path, durable: bool = True) -> Iterator[Path]:
+    """A private temporary name to write `path` under; renamed into place (fsynced first when `durable`) if
+    the block succeeds, removed if it raises (a full disk leaves no partial file behind)."""
     tmp = partial_path(path)
-    tmp.write_text(json.dumps(obj, indent=1, sort_keys=True))
-    os.replace(tmp, path)
+    try:
+        yield tmp
+        if durable:
+            commit_file(tmp, path)
+        else:
+            os.replace(tmp, path)
+    finally:
+        with contextlib.suppress(OSError):
+            tmp.unlink(missing_ok=True)
+
+
+def write_bytes_atomic(path: Path, data: bytes, durable: bool = False) -> None:
+    with atomic_output(path, durable) as tmp:
+        tmp.write_bytes(data)
+
+
+def write_json_atomic(path: Path, obj: Any) -> None:
+    write_bytes_atomic(path, json.dumps(obj, indent=1, sort_keys=True).encode())
 
 
 def write_record(stage_dir: Path, record: ShardRecord) -> None:

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import io
 from collections.abc import Iterator, Mapping
 from pathlib import Path
 from typing import Any
@@ -10,7 +11,7 @@ import h5py
 import numpy as np
 
 from recongen import __version__
-from recongen.records import commit_file, done_shard_paths, partial_path
+from recongen.records import atomic_output, done_shard_paths
 from recongen.schema import KNOWN_VERSIONS, REQUIRED_ATTRS, SCHEMA_VERSION, STAGE_COLUMNS, check_columns
 
 # Chosen by benchmarks/storage.py: gzip 1 + byte shuffle is within 4% of gzip 9's size on both a mesh (2.8x)
@@ -49,17 +50,17 @@ def write_shard(path: Path, stage: str, attrs: Mapping[str, Any], columns: Mappi
     missing = [a for a in REQUIRED_ATTRS if a not in all_attrs]
     if missing:
         raise ValueError(f"shard attributes missing: {missing}")
-    tmp = partial_path(path)
-    try:
-        with h5py.File(tmp, "w") as f:
-            for key, value in all_attrs.items():
-                f.attrs[key] = value
-            for name, arr in arrays.items():
-                # track_times=False keeps the file's bytes a function of its content, so checksums repeat.
-                f.create_dataset(name, data=arr, track_times=False, **_dataset_kwargs(arr))
-        commit_file(tmp, path)
-    finally:
-        tmp.unlink(missing_ok=True)
+    # The file is built in memory and written by Python: HDF5 writing to disk itself fails on a full disk in
+    # its deallocators, where it can only print tracebacks; Python raises one OSError that names the file.
+    image = io.BytesIO()
+    with h5py.File(image, "w") as f:
+        for key, value in all_attrs.items():
+            f.attrs[key] = value
+        for name, arr in arrays.items():
+            # track_times=False keeps the file's bytes a function of its content, so checksums repeat.
+            f.create_dataset(name, data=arr, track_times=False, **_dataset_kwargs(arr))
+    with atomic_output(path) as tmp:
+        tmp.write_bytes(image.getbuffer())
     return rows
 
 

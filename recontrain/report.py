@@ -5,6 +5,7 @@ VoxelCNN / truth, and SDF slices). Every number in it comes from the evaluation 
 from __future__ import annotations
 
 import csv
+import io
 import json
 import math
 from pathlib import Path
@@ -18,8 +19,9 @@ import numpy as np
 import trimesh
 
 from recongen.mesh_scene import MeshScene
+from recongen.records import write_bytes_atomic
 from recontrain.evaluation import GRASP_MODELS, METRICS, Reconstruction
-from recontrain.trial_report import objects_table, trials_table
+from recontrain.trial_report import objects_table, save_figure, trials_table
 
 
 def _paper(iou: tuple[float, float], chamfer: tuple[float, float], normals: tuple[float, float]) -> dict:  # type: ignore[type-arg]
@@ -99,9 +101,7 @@ def f1_figure(grasps: dict[str, dict[str, Any]], path: Path) -> None:
     ax.set_ylabel("F1 at 0.5")
     ax.set_ylim(0, 1)
     ax.set_title("Grasp success classifiers on the test grasps (cf. Fig. 4)")
-    fig.tight_layout()
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
+    save_figure(fig, path, 120)
 
 
 def calibration_figure(grasps: dict[str, dict[str, Any]], path: Path) -> None:
@@ -113,9 +113,7 @@ def calibration_figure(grasps: dict[str, dict[str, Any]], path: Path) -> None:
     ax.set_xlabel("predicted success probability")
     ax.set_ylabel("observed success rate")
     ax.legend(fontsize=8)
-    fig.tight_layout()
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
+    save_figure(fig, path, 120)
 
 
 PICTURE_HALF = 0.75
@@ -165,9 +163,7 @@ def gallery_figure(examples: list[Reconstruction], truths: dict[str, trimesh.Tri
         ax.set_xticks([])
         ax.set_yticks([])
         ax.set_aspect("equal")
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    save_figure(fig, path, 110)
 
 
 def slice_figure(slices: dict[str, dict[str, np.ndarray]], path: Path) -> None:
@@ -182,16 +178,15 @@ def slice_figure(slices: dict[str, dict[str, np.ndarray]], path: Path) -> None:
         ax.set_title(mesh_id.rsplit("/", 1)[-1], fontsize=9)
         ax.set_xlabel("x")
         ax.set_ylabel("z (away from the camera)")
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    save_figure(fig, path, 110)
 
 
 def write_rows(rows: list[dict[str, Any]], path: Path) -> None:
-    with open(path, "w", newline="") as f:
-        w = csv.DictWriter(f, fieldnames=list(rows[0]))
-        w.writeheader()
-        w.writerows(rows)
+    text = io.StringIO(newline="")
+    w = csv.DictWriter(text, fieldnames=list(rows[0]))
+    w.writeheader()
+    w.writerows(rows)
+    write_bytes_atomic(path, text.getvalue().encode())
 
 
 def _finite(obj: Any) -> Any:
@@ -244,7 +239,7 @@ def write_report(
     out.mkdir(parents=True, exist_ok=True)
     metrics = {"run": run_info, "reconstruction": summary, "paper_table_i": PAPER_TABLE_I,
                "grasps": grasps, "trials": trials}  # fmt: skip
-    (out / "metrics.json").write_text(json.dumps(_finite(metrics), indent=1, allow_nan=False))
+    write_bytes_atomic(out / "metrics.json", json.dumps(_finite(metrics), indent=1, allow_nan=False).encode())
     report = out / "report.md"
-    report.write_text("\n".join(lines))
+    write_bytes_atomic(report, "\n".join(lines).encode())
     return report

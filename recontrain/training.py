@@ -6,10 +6,10 @@ from __future__ import annotations
 
 import contextlib
 import copy
+import io
 import itertools
 import json
 import math
-import os
 import time
 from collections.abc import Callable
 from dataclasses import asdict, dataclass
@@ -21,6 +21,7 @@ import torch.nn.functional as F
 from torch import nn
 from torch.utils.data import DataLoader, Dataset, DistributedSampler, Subset
 
+from recongen.records import write_bytes_atomic, write_json_atomic
 from recontrain import distributed
 from recontrain.geometry_cache import with_geometry
 from recontrain.grasp_net import GraspNet
@@ -246,18 +247,24 @@ def _schedule(
 
 
 def _save_atomic(obj: Any, path: Path) -> None:
-    tmp = path.with_name(f"{path.name}.partial-{os.getpid()}")
-    torch.save(obj, tmp)
-    os.replace(tmp, path)
+    """A checkpoint, serialised in memory and written by Python: on a full disk torch's own writer raises a
+    RuntimeError without the errno; this way it is an OSError naming the file, and the old file stays."""
+    buffer = io.BytesIO()
+    torch.save(obj, buffer)
+    write_bytes_atomic(path, buffer.getbuffer(), durable=True)
 
 
-def _keep_metrics_before(path: Path, epoch: int) -> None:
-    """Drop lines of epochs that a resume will train again (written after the checkpoint was last saved)."""
-    if path.is_file():
-        lines = [x for x in path.read_text().splitlines() if x and json.loads(x)["epoch"] < epoch]
-        tmp = path.with_name(path.name + ".partial")
-        tmp.write_text("".join(x + "\n" for x in lines))
-        os.replace(tmp, path)
+def _metrics_lines(path: Path, before: int | None = None) -> list[str]:
+    """metrics.jsonl's lines, those of epochs below `before` if given."""
+    if not path.is_file():
+        return []
+    lines = [x for x in path.read_text().splitlines() if x]
+    return lines if before is None else [x for x in lines if json.loads(x)["epoch"] < before]
+
+
+def _write_metrics(path: Path, lines: list[str]) -> None:
+    """The whole file rewritten atomically: a fault mid-write cannot leave a torn line (a few KiB)."""
+    write_bytes_atomic(path, "".join(x + "\n" for x in lines).encode())
 
 
 def _normalise_from(net: nn.Module, data: Dataset) -> None:
@@ -317,8 +324,9 @@ def train_network(
             average.net.load_state_dict(net.state_dict())
     train_set, val_set = (with_geometry(d, net, device) for d in (train_set, val_set))
     if main:
-        (model_dir / "settings.json").write_text(json.dumps({"network": name, **asdict(s)}, indent=1))
-        _keep_metrics_before(model_dir / "metrics.jsonl", start)
+        write_json_atomic(model_dir / "settings.json", {"network": name, **asdict(s)})
+        # lines of epochs a resume trains again were written after the checkpoint it resumes from
+        _write_metrics(model_dir / "metrics.jsonl", _metrics_lines(model_dir / "metrics.jsonl", start))
     model: nn.Module = net
     if parallel:
         if device.type == "cuda":
@@ -367,12 +375,12 @@ def train_network(
                 "best_score": best_score}  # fmt: skip
         if average:
             ckpt |= {"train_model": net.state_dict(), "average_steps": average.steps}
-        if main:
+        if main:  # the epoch's line first: a kill before last.pt is saved retrains the epoch and rewrites it
+            lines = _metrics_lines(model_dir / "metrics.jsonl")
+            _write_metrics(model_dir / "metrics.jsonl", [*lines, json.dumps(metrics)])
             if better:
                 _save_atomic(ckpt, model_dir / "best.pt")
             _save_atomic(ckpt, last)
-            with open(model_dir / "metrics.jsonl", "a") as f:
-                f.write(json.dumps(metrics) + "\n")
         best = min(best, val)
         distributed.barrier()  # the other ranks go on only once the checkpoint is on disk
         if on_epoch and main:

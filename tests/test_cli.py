@@ -2,16 +2,20 @@
 
 from __future__ import annotations
 
+import errno
 import json
 import os
 import re
 from pathlib import Path
 
 import numpy as np
+from typer.testing import CliRunner
 
+from cli import app
 from pipelines.lock import RunLock
 from recongen.catalog import read_catalog
 from tests.conftest import arrays_of, builtin_set, recon_grasp, tiny_pipeline
+from tests.faults import FaultInjector
 
 
 def _sets(items: list[str]) -> list[str]:
@@ -34,7 +38,15 @@ def test_generate_status_inspect(tmp_path: Path) -> None:
     assert proc.returncode == 0, proc.stderr
     status = recon_grasp("status", str(run), "--json")
     counts = json.loads(status.stdout)["stages"]["meshes"]
-    assert counts == {"shards": 4, "done": 4, "failed": 0, "skipped": 0, "pending": 0, "samples": 4}
+    assert counts == {
+        "shards": 4,
+        "done": 4,
+        "failed": 0,
+        "skipped": 0,
+        "pending": 0,
+        "samples": 4,
+        "damaged": 0,
+    }
     table = recon_grasp("status", str(run))
     assert table.returncode == 0 and "meshes" in table.stdout
     shard = recon_grasp("inspect", str(run / "meshes" / "shard-00000.h5"))
@@ -129,6 +141,7 @@ def test_run_end_to_end_writes_a_complete_report(tmp_path: Path) -> None:
     run = tmp_path / "run"
     proc = recon_grasp("run", "--run", str(run), "--workers", "2", *_sets(sets))
     assert proc.returncode == 0, proc.stderr[-3000:]
+    assert "pybullet build time" not in proc.stderr + proc.stdout  # the simulator's banner is kept off
     report = run / "report" / "report.md"
     assert f"report: {report}" in proc.stdout
     text = report.read_text()
@@ -160,7 +173,29 @@ def test_run_end_to_end_writes_a_complete_report(tmp_path: Path) -> None:
     grasp_only = recon_grasp("evaluate", "--run", str(run), "--what", "grasp")
     assert grasp_only.returncode == 0
     assert json.loads((run / "report" / "metrics.json").read_text())["reconstruction"] == recon  # kept
+    _evaluation_on_a_full_disk(run)
     _trials_and_a_cloud_plan(run, recon)
+
+
+def _evaluation_on_a_full_disk(run: Path) -> None:
+    """Each write of `evaluate --what grasp` (figures, metrics.json, report.md) fails in turn: one line,
+    exit 1, no partial file, and what the report had stays whole; then it completes."""
+    injector, runner = FaultInjector.installed(), CliRunner()
+    before = {p.name: p.read_bytes() for p in (run / "report").iterdir() if p.is_file()}
+    injector.arm(run / "report")
+    assert runner.invoke(app, ["evaluate", "--run", str(run), "--what", "grasp"]).exit_code == 0
+    writes = injector.disarm()
+    assert writes >= 4
+    for at in range(1, writes + 1):
+        injector.arm(run / "report", at, errno.ENOSPC)
+        faulty = runner.invoke(app, ["evaluate", "--run", str(run), "--what", "grasp"])
+        injector.disarm()
+        assert faulty.exit_code == 1 and "Traceback" not in faulty.stderr, faulty.stderr
+        assert [ln for ln in faulty.stderr.splitlines() if ln.strip()][-1].startswith("error: no space left")
+        assert not list(run.rglob("*.partial*"))
+        json.loads((run / "report" / "metrics.json").read_text())  # whole, old or new
+    for name, data in before.items():  # the same models and data: the same report once it completes
+        assert (run / "report" / name).read_bytes() == data, name
 
 
 def _trials_and_a_cloud_plan(run: Path, recon: dict) -> None:  # type: ignore[type-arg]

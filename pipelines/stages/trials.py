@@ -64,7 +64,7 @@ class TrialsStage(Stage):
         return [{**s, "trial": settings} for s in trial_objects(run, cfg.trial.objects)]
 
     def run_shard(self, cfg: PipelineConfig, run: RunDir, task: ShardTask) -> ShardOutput:
-        from recongen.grasp_sim import GraspSim  # pybullet's banner must not reach the CLI's own output
+        from recongen.grasp_sim import GraspSim  # pybullet only in the workers that simulate
         from recontrain.synthesis import PlanSettings
         from recontrain.trials import TrialSettings, run_trials
 

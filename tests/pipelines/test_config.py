@@ -68,6 +68,8 @@ def test_wrong_type_names_key_expected_type_and_value() -> None:
         load_pipeline("quickstart", ["train.pointsdf.epochs=-1"])
     with pytest.raises(ConfigError, match=r"train.local_neighbours: from 0 to views.points_per_cloud"):
         load_pipeline("quickstart", ["train.local_neighbours=1001"])
+    with pytest.raises(ConfigError, match=r"^views.points_per_cloud: must be positive, got 0$"):
+        load_pipeline("quickstart", ["views.points_per_cloud=0"])  # named itself, not a key checked by it
     with pytest.raises(ConfigError, match=r"train.sdf_clamp: >= 0"):
         load_pipeline("quickstart", ["train.sdf_clamp=-0.1"])
     with pytest.raises(ConfigError, match=r"views.train_distance: \[\] or \[near, far\]"):

@@ -193,6 +193,18 @@ def test_lock_refuses_a_second_driver_and_names_the_holder(tmp_path: Path) -> No
     RunLock(root).acquire().release()  # every lock released: the run is free again
 
 
+def test_a_refused_slice_driver_leaves_no_lock_file_of_its_own(tmp_path: Path) -> None:
+    root = tmp_path / "run"
+    with RunLock(root):
+        with pytest.raises(LockHeld):
+            RunLock(root, (1, 2)).acquire()
+        assert sorted(p.name for p in root.glob(".lock*")) == [".lock"]
+    # held and released normally, a lock file (naming its last holder) stays
+    with RunLock(root, (1, 2)), pytest.raises(LockHeld, match="slice-1-of-2"):
+        RunLock(root).acquire()
+    assert sorted(p.name for p in root.glob(".lock*")) == [".lock", ".lock.slice-1-of-2"]
+
+
 def test_lock_of_a_killed_driver_does_not_block(tmp_path: Path) -> None:
     root = tmp_path / "run"
     code = (
