@@ -27,8 +27,7 @@ from typing import Any, Literal, get_args, get_origin
 import tomli_w
 
 from pipelines.errors import BadInput
-from recongen.grasp_planner import PlannerSettings
-from recongen.grasp_settings import PhysicsSettings
+from recongen.grasp_settings import PhysicsSettings, PlannerSettings
 from recongen.kinect_noise import KinectNoise
 from recongen.volume import Volume
 

@@ -13,7 +13,7 @@ from pipelines.config import PipelineConfig, config_hash, volume_of, with_overri
 from pipelines.errors import BadInput, storage_faults
 from pipelines.lock import RunLock
 from pipelines.rundir import RunDir
-from pipelines.train_job import check_pipeline, require_models, require_stage
+from pipelines.train_job import check_pipeline, models_fingerprint, require_models, require_stage
 from recongen.catalog import CatalogMesh, read_catalog
 from recongen.records import write_bytes_atomic
 from recontrain.datasets import GraspsDataset
@@ -37,6 +37,24 @@ from recontrain.report import (
 )
 
 WHAT = ("recon", "grasp", "all")
+
+
+def report_is_current(run: RunDir, cfg: PipelineConfig) -> bool:
+    """Whether report/ holds both evaluations, each of the models there are now, under this config: then
+    `run` keeps it rather than evaluating again."""
+    previous = previous_report(run.root / "report")
+    info = previous.get("run", {})
+    if not (previous.get("reconstruction") and previous.get("grasps")):
+        return False
+    try:
+        now = {
+            "recon_models": models_fingerprint(run, RECON_MODELS),
+            "grasp_models": models_fingerprint(run, GRASP_MODELS),
+            "pipeline_hash": config_hash(cfg),
+        }
+    except FileNotFoundError:
+        return False
+    return all(info.get(k) == v for k, v in now.items())
 
 
 def evaluate(
@@ -65,6 +83,9 @@ def evaluate(
         catalog = {m.mesh_id: m for m in read_catalog(run.stage_dir("meshes"))}
         info = run_info(cfg)
         summary, grasps = previous.get("reconstruction"), previous.get("grasps")
+        for part, names, now in (("recon", RECON_MODELS, recon), ("grasp", GRASP_MODELS, grasp)):
+            key = f"{part}_models"  # what each part was computed with, for `report_is_current`
+            info[key] = models_fingerprint(run, names) if now else previous.get("run", {}).get(key)
         out.mkdir(parents=True, exist_ok=True)
         if recon:
             summary = _reconstruction(run, cfg, catalog, device, out, info, on_view)

@@ -64,8 +64,8 @@ class LocalExecutor(Executor):
 
     def __init__(self, workers: int | None = None):
         self.workers = workers or os.cpu_count() or 1
-        self._pool = self._new_pool()
-        self._futures: dict[cf.Future[ShardResult], ShardTask] = {}
+        self._pool: cf.ProcessPoolExecutor | None = None  # started by the first shard: a resume with
+        self._futures: dict[cf.Future[ShardResult], ShardTask] = {}  # nothing left to make starts none
 
     def _new_pool(self) -> cf.ProcessPoolExecutor:
         return cf.ProcessPoolExecutor(
@@ -75,6 +75,7 @@ class LocalExecutor(Executor):
         )
 
     def submit(self, task: ShardTask) -> None:
+        self._pool = self._pool or self._new_pool()
         self._futures[self._pool.submit(execute_shard, task)] = task
 
     def wait(self) -> list[ShardResult]:
@@ -91,8 +92,9 @@ class LocalExecutor(Executor):
             for task in self._futures.values():
                 results.append(_lost(task, "worker pool restarted after a worker died"))
             self._futures.clear()
-            self._pool.shutdown(wait=False, cancel_futures=True)
-            self._pool = self._new_pool()
+            if self._pool is not None:
+                self._pool.shutdown(wait=False, cancel_futures=True)
+            self._pool = None
         return results
 
     @property
@@ -100,7 +102,8 @@ class LocalExecutor(Executor):
         return len(self._futures)
 
     def shutdown(self) -> None:
-        self._pool.shutdown(wait=True, cancel_futures=True)
+        if self._pool is not None:
+            self._pool.shutdown(wait=True, cancel_futures=True)
 
 
 class RayExecutor(Executor):

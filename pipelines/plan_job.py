@@ -10,6 +10,7 @@ import numpy as np
 
 from pipelines.errors import BadInput, storage_faults
 from pipelines.rundir import RunDir
+from pipelines.stages.trials import plan_settings
 from pipelines.train_job import require_models, require_stage
 from recongen.catalog import read_catalog
 from recongen.records import write_json_atomic
@@ -74,7 +75,9 @@ def plan(run_root: str | Path, mesh_id: str, method: str = "both", seed: int = 0
     planners = _planners(run)
     results = []
     for m in methods:
-        p = planners.plan(m, scene.observation, np.random.default_rng((cfg.run.seed, seed)))
+        p = planners.plan(
+            m, scene.observation, np.random.default_rng((cfg.run.seed, seed)), plan_settings(cfg)
+        )
         depth = penetration(planners, p.q, scene.truth)
         record = {"mesh_id": mesh_id, "attempt_index": scene.attempt, **_record(p, m),
                   "penetration_depth_m": depth,
@@ -101,7 +104,7 @@ def plan_cloud(
     planners = _planners(run)
     results = []
     for m in methods:
-        p = planners.plan(m, obs, np.random.default_rng((cfg.run.seed, seed)))
+        p = planners.plan(m, obs, np.random.default_rng((cfg.run.seed, seed)), plan_settings(cfg))
         record = {"cloud": str(cloud), "camera": camera, "points": len(world), **_record(p, m)}
         results.append(_save(run, Path(cloud).stem, record))
     return results

@@ -10,8 +10,9 @@ from typing import Any
 
 from pipelines.config import load_pipeline
 from pipelines.driver import Progress
-from pipelines.evaluate_job import evaluate
+from pipelines.evaluate_job import evaluate, report_is_current
 from pipelines.jobs import ExecOptions, JobResult, generate
+from pipelines.rundir import RunDir
 from pipelines.train_job import train
 
 
@@ -41,5 +42,8 @@ def run_all(
     if result.exit_code != 0:
         return RunResult(result, None)
     train(None, root, "all", None, on_epoch, on_step)
+    run = RunDir(root)
+    if report_is_current(run, run.load_config()):  # evaluated already, these models under this config
+        return RunResult(result, run.root / "report" / "report.md")
     views = (lambda i, n: on_step("evaluate", i, n)) if on_step else None
     return RunResult(result, evaluate(None, root, "all", None, views))

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import contextlib
+import hashlib
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
@@ -50,10 +51,22 @@ def require_stage(run: RunDir, stage: str, purpose: str) -> None:
         )
 
 
+def model_file(run: RunDir, name: str) -> Path:
+    """The file a trained model is used from: best.pt, or the prior's prior.npz."""
+    return run.root / "models" / name / ("prior.npz" if name == "prior" else "best.pt")
+
+
+def models_fingerprint(run: RunDir, names: tuple[str, ...]) -> str:
+    """A digest of the models' files: results made with other models are not to be mixed in or reused."""
+    h = hashlib.sha256()
+    for name in names:
+        h.update(model_file(run, name).read_bytes())
+    return h.hexdigest()[:16]
+
+
 def require_models(run: RunDir, names: tuple[str, ...], purpose: str) -> None:
     """Refuse, naming the command to run, when a trained model (or the prior) is missing."""
-    files = {n: run.root / "models" / n / ("prior.npz" if n == "prior" else "best.pt") for n in names}
-    missing = [n for n, f in files.items() if not f.is_file()]
+    missing = [n for n in names if not model_file(run, n).is_file()]
     if missing:
         raise BadInput(
             f"{purpose} needs trained {', '.join(missing)}: "

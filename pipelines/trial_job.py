@@ -4,7 +4,6 @@ object), then the trials' section of report/ (cf. Fig. 7)."""
 from __future__ import annotations
 
 import dataclasses
-import hashlib
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -18,7 +17,7 @@ from pipelines.jobs import ExecOptions
 from pipelines.lock import RunLock
 from pipelines.rundir import RunDir
 from pipelines.stages.trials import PLANNER_MODELS, TRIALS
-from pipelines.train_job import check_pipeline, require_models, require_stage
+from pipelines.train_job import check_pipeline, models_fingerprint, require_models, require_stage
 from recontrain.report import write_report
 from recontrain.trial_report import summarise_trials, trial_columns, trials_figure
 
@@ -28,14 +27,6 @@ class TrialResult:
     stage: StageRun
     report: Path | None
     """report.md, or None when no trial shard is done."""
-
-
-def models_fingerprint(run: RunDir) -> str:
-    """A digest of the planners' model files: trials made with other models must not be mixed in."""
-    h = hashlib.sha256()
-    for name in PLANNER_MODELS:
-        h.update((run.root / "models" / name / ("prior.npz" if name == "prior" else "best.pt")).read_bytes())
-    return h.hexdigest()[:16]
 
 
 def _check_planned(run: RunDir, settings: dict[str, Any], models: str) -> None:
@@ -69,7 +60,7 @@ def trial(
     opts = opts or ExecOptions()
     require_stage(run, "grasps", "the grasp trials")
     require_models(run, PLANNER_MODELS, "the grasp trials")
-    models = models_fingerprint(run)
+    models = models_fingerprint(run, PLANNER_MODELS)
     _check_planned(run, dataclasses.asdict(cfg.trial), models)
     executor = make_executor(opts.executor, opts.workers, opts.ray_address)
     try:

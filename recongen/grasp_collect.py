@@ -11,13 +11,14 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from recongen.catalog import CatalogMesh
-from recongen.grasp_planner import PlannerSettings, plan_grasp
-from recongen.grasp_settings import PhysicsSettings
+from recongen.grasp_planner import plan_grasp
+from recongen.grasp_settings import PhysicsSettings, PlannerSettings
 from recongen.mcap_log import McapLog
 from recongen.mesh_scene import MeshScene
 from recongen.robots import proximal_of
 from recongen.scene_camera import PLACEMENTS, look_at, mesh_in_camera, to_camera, to_world
-from recongen.views import ViewFrames, ViewSettings, observe
+from recongen.view_settings import ViewSettings
+from recongen.views import ViewFrames, observe
 
 MAX_REPLANS = 5
 

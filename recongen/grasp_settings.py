@@ -1,4 +1,5 @@
-"""Settings of grasp execution, apart from the simulator so that configs load without starting pybullet."""
+"""Settings of the heuristic planner and of grasp execution, apart from the planner and the simulator so that
+configs load without scipy or pybullet."""
 
 from __future__ import annotations
 
@@ -52,3 +53,23 @@ class PhysicsSettings:
 
     def attrs(self) -> dict[str, float | int | bool]:
         return {f"physics_{k}": v for k, v in asdict(self).items()}
+
+
+@dataclass(frozen=True)
+class PlannerSettings:
+    top_standoff: float = 0.06
+    """Metres from the nearest cloud point to the palm along the top face's normal (Lu et al.: 0.06)."""
+    side_standoff: float = 0.05
+    """Same for side faces (Lu et al.: 0.03, for their palm frame; the Allegro's proximal flexion reaches
+    6 cm in front of this palm frame, so 3 cm penetrates most preshapes)."""
+    position_noise: float = 0.001
+    """Standard deviation (m) of the palm position noise."""
+    angle_noise: float = 0.035
+    """Standard deviation (rad) of the palm orientation noise about each axis."""
+    short_object: float = 0.06
+    """Objects shorter than this (m) get top grasps only (Lu et al.: 0.03; a side-on Allegro needs 6 cm)."""
+    top_probability: float = 0.5
+    """Chance of a top grasp when side grasps are possible."""
+    palm_clearance: float = 0.085
+    """Side grasps keep the palm frame at least this high (m) above the table: the lowest finger sits 4.4 cm
+    below it and spreads 2.3 cm further."""

@@ -11,9 +11,12 @@ those views).
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
-import torch
+
+if TYPE_CHECKING:  # torch only where a learned SDF is queried: configs load without it
+    import torch
 
 
 @dataclass(frozen=True)
@@ -39,6 +42,8 @@ class Volume:
 
     def distance(self, points: torch.Tensor) -> torch.Tensor:
         """Distance from points [..., 3] to the cube (0 inside)."""
+        import torch
+
         c = torch.as_tensor(self.center, dtype=points.dtype, device=points.device)
         return torch.linalg.norm(torch.relu((points - c).abs() - self.half), dim=-1)
 

@@ -318,6 +318,9 @@ def train_network(
         sched.load_state_dict(ckpt["scheduler"])
         start, step, best = ckpt["epoch"] + 1, ckpt["step"], ckpt["best_val"]
         best_score = ckpt.get("best_score", float("-inf"))
+        lines = _metrics_lines(model_dir / "metrics.jsonl", start)
+        if start >= s.epochs and lines:  # trained already: nothing to cache, load or validate
+            return json.loads(lines[-1])
     else:
         _normalise_from(net, train_set)
         if average:

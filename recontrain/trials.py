@@ -18,7 +18,7 @@ from recongen.grasp_collect import observe_on_table, pose7
 from recongen.grasp_settings import PhysicsSettings
 from recongen.mcap_log import McapLog
 from recongen.mesh_scene import MeshScene
-from recongen.views import ViewSettings
+from recongen.view_settings import ViewSettings
 from recontrain.planner import METHODS, Observation, Planners
 from recontrain.synthesis import ObjectFrame, Plan, PlanSettings
 

@@ -54,6 +54,17 @@ def recon_grasp(*args: str, **kwargs) -> subprocess.CompletedProcess[str]:  # ty
     return subprocess.run(cmd, capture_output=True, text=True, cwd=REPO, timeout=600, **kwargs)
 
 
+def recon_grasp_here(*args: str) -> subprocess.CompletedProcess[str]:
+    """Run the CLI in this process (typer's runner): for messages and exit codes, where starting a fresh
+    interpreter would cost seconds and show nothing more."""
+    from typer.testing import CliRunner
+
+    from cli import app
+
+    result = CliRunner().invoke(app, list(args))
+    return subprocess.CompletedProcess(args, result.exit_code, result.stdout, result.stderr)
+
+
 def tiny_pipeline(folder: Path) -> list[str]:
     """Six boxes written to `folder` and the `--set` overrides of a tiny pipeline over them (3 train, rest
     val/test): 3 views and 4 grasps per box, 128-point clouds."""

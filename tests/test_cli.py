@@ -5,7 +5,6 @@ from __future__ import annotations
 import errno
 import json
 import os
-import re
 from pathlib import Path
 
 import numpy as np
@@ -14,7 +13,7 @@ from typer.testing import CliRunner
 from cli import app
 from pipelines.lock import RunLock
 from recongen.catalog import read_catalog
-from tests.conftest import arrays_of, builtin_set, recon_grasp, tiny_pipeline
+from tests.conftest import arrays_of, builtin_set, recon_grasp, recon_grasp_here, tiny_pipeline
 from tests.faults import FaultInjector
 
 
@@ -138,6 +137,7 @@ def test_run_end_to_end_writes_a_complete_report(tmp_path: Path) -> None:
     sets += [f"train.{m}.epochs=1" for m in ("pointsdf", "voxelcnn", "grasp_pointsdf_scratch",
              "grasp_pointsdf_fixed", "grasp_voxelcnn_scratch", "grasp_voxelcnn_fixed")]  # fmt: skip
     sets += [f"train.{m}.batch_size=4" for m in ("pointsdf", "voxelcnn")]
+    sets += ["trial.max_seeds=1"]  # models this small accept no plan: each plan would try every seed
     run = tmp_path / "run"
     proc = recon_grasp("run", "--run", str(run), "--workers", "2", *_sets(sets))
     assert proc.returncode == 0, proc.stderr[-3000:]
@@ -157,20 +157,17 @@ def test_run_end_to_end_writes_a_complete_report(tmp_path: Path) -> None:
         assert (run / "report" / figure).read_bytes()[:4] == b"\x89PNG", figure
     for model in ("pointsdf", "grasp-voxelcnn-fixed"):
         assert (run / "models" / model / "best.pt").is_file()
-    again = recon_grasp(
-        "run", "--run", str(run), "--workers", "2", *_sets(sets)
-    )  # all done: resumes to the end
-    assert again.returncode == 0 and f"report: {report}" in again.stdout
+    # the rest in this process: each fresh interpreter would cost seconds and test nothing more
+    again = recon_grasp_here("run", "--run", str(run), "--workers", "2", *_sets(sets))
+    assert again.returncode == 0 and f"report: {report}" in again.stdout  # all done: resumes to the end
     test_ids = sorted(m.mesh_id for m in read_catalog(run / "meshes") if m.split == "test")
-    plans = [recon_grasp("plan", "--run", str(run), "--trial-object", test_ids[0]) for _ in range(2)]
-    assert all(p.returncode == 0 for p in plans), plans[0].stderr[-2000:]
+    planned = recon_grasp_here("plan", "--run", str(run), "--trial-object", test_ids[0])
+    assert planned.returncode == 0, planned.stderr[-2000:]  # that planning repeats: the trials below
     for method in ("reconstruction", "partial-view"):
         saved = json.loads((run / "plans" / f"{test_ids[0].replace('/', '_')}-{method}.json").read_text())
         assert len(saved["arm_joints"]) == 7 and len(saved["hand_joints"]) == 16
-        assert saved["min_table_distance_m"] >= 0.005 - 1e-4 and 1 <= saved["seeds_tried"] <= 5
-    same = [re.sub(r"\d+\.\d s", "", p.stdout) for p in plans]
-    assert same[0] == same[1]  # the same run and seed: the same plans, the time aside
-    grasp_only = recon_grasp("evaluate", "--run", str(run), "--what", "grasp")
+        assert saved["min_table_distance_m"] >= 0.005 - 1e-4 and saved["seeds_tried"] == 1
+    grasp_only = recon_grasp_here("evaluate", "--run", str(run), "--what", "grasp")
     assert grasp_only.returncode == 0
     assert json.loads((run / "report" / "metrics.json").read_text())["reconstruction"] == recon  # kept
     _evaluation_on_a_full_disk(run)
@@ -202,7 +199,7 @@ def _trials_and_a_cloud_plan(run: Path, recon: dict) -> None:  # type: ignore[ty
     """`trial` on the trained run: the Fig. 7 section, a shard made twice is the same, changed settings are
     refused; and `plan --cloud` on a cloud written from a trial's observation."""
     sets = _sets(["trial.objects=1", "trial.orientations=1", 'trial.placements=["high"]'])
-    proc = recon_grasp("trial", "--run", str(run), "--workers", "1", *sets)
+    proc = recon_grasp_here("trial", "--run", str(run), "--workers", "1", *sets)
     assert proc.returncode == 0, proc.stderr[-3000:]
     text = (run / "report" / "report.md").read_text()
     assert "cf. Fig. 7" in text and "Reconstruction-Grasping" in text and "cf. Table I" in text
@@ -219,31 +216,33 @@ def _trials_and_a_cloud_plan(run: Path, recon: dict) -> None:  # type: ignore[ty
     first = arrays_of(shard)
     shard.unlink()
     (run / "trials" / "shard-00000.json").unlink()
-    assert recon_grasp("trial", "--run", str(run), "--workers", "1", *sets).returncode == 0
+    assert recon_grasp_here("trial", "--run", str(run), "--workers", "0", *sets).returncode == 0
     again = arrays_of(shard)
-    for key in first:
+    for key in first:  # made again in this process rather than a worker's
         if key != "planning_seconds":  # the same plans and outcomes, the time aside
             floats = first[key].dtype.kind == "f"  # NaN where a trial has no such event (say, no collision)
             assert np.array_equal(first[key], again[key], equal_nan=floats), key
-    changed = recon_grasp("trial", "--run", str(run), *_sets(["trial.orientations=2"]))
+    changed = recon_grasp_here("trial", "--run", str(run), *_sets(["trial.orientations=2"]))
     assert_one_line_error(changed, "trial.orientations")
     cloud = run / "cloud.ply"
     _write_world_cloud(shard, cloud)
-    planned = recon_grasp("plan", "--run", str(run), "--cloud", str(cloud), "--method", "partial-view")
+    planned = recon_grasp_here("plan", "--run", str(run), "--cloud", str(cloud), "--method", "partial-view")
     assert planned.returncode == 0, planned.stderr[-2000:]
     saved = json.loads((run / "plans" / "cloud-partial-view.json").read_text())
     assert saved["camera"] == "high" and len(saved["arm_joints"]) == 7
-    assert_one_line_error(recon_grasp("plan", "--run", str(run), "--cloud", str(run / "none.ply")), "no such")
+    missing = recon_grasp_here("plan", "--run", str(run), "--cloud", str(run / "none.ply"))
+    assert_one_line_error(missing, "no such")
 
 
 def test_train_and_evaluate_refuse_a_run_without_shards(tmp_path: Path) -> None:
     run = tmp_path / "run"
     assert recon_grasp("generate", "quickstart", "--run", str(run), "--stage", "meshes",
                        *_sets(builtin_set(2))).returncode == 0  # fmt: skip
-    assert_one_line_error(recon_grasp("train", "--run", str(run), "--model", "pointsdf"), "views stage")
-    assert_one_line_error(recon_grasp("evaluate", "--run", str(run)), "views stage")
-    assert_one_line_error(recon_grasp("train", "--run", str(run), "--set", "views.sdf_points=8"), "frozen")
-    assert_one_line_error(recon_grasp("evaluate", "--run", str(run), "--what", "both"), "--what")
+    here = recon_grasp_here
+    assert_one_line_error(here("train", "--run", str(run), "--model", "pointsdf"), "views stage")
+    assert_one_line_error(here("evaluate", "--run", str(run)), "views stage")
+    assert_one_line_error(here("train", "--run", str(run), "--set", "views.sdf_points=8"), "frozen")
+    assert_one_line_error(here("evaluate", "--run", str(run), "--what", "both"), "--what")
 
 
 def _write_world_cloud(shard: Path, path: Path) -> None:

@@ -11,7 +11,6 @@ from pipelines.rundir import RunDir
 from pipelines.stage import ShardOutput, ShardSkipped, ShardTask, Stage
 from pipelines.stages.views import plan_per_mesh, view_settings
 from recongen.catalog import CatalogMesh, read_catalog_shard
-from recongen.grasp_collect import GraspCollection, collect_grasps
 from recongen.grasp_settings import ObjectLoadError
 from recongen.mcap_log import McapLog
 from recongen.shards import write_shard
@@ -36,6 +35,8 @@ class GraspsStage(Stage):
         return plan_per_mesh(run)
 
     def run_shard(self, cfg: PipelineConfig, run: RunDir, task: ShardTask) -> ShardOutput:
+        from recongen.grasp_collect import GraspCollection, collect_grasps  # pybullet: in the workers only
+
         mesh = graspable_mesh(cfg, run, task)
         g, sensor = cfg.grasps, view_settings(cfg)
         collection = GraspCollection(

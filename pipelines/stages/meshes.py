@@ -15,7 +15,6 @@ from pipelines.rundir import RunDir
 from pipelines.stage import ShardOutput, ShardSkipped, ShardTask, Stage
 from recongen.catalog import split_of
 from recongen.mcap_log import McapLog
-from recongen.mesh_repair import UnusableMesh, canonicalize, surface_samples
 from recongen.mesh_sources import MeshEntry, SourceError, discover_builtin, discover_dir
 from recongen.shards import write_shard
 
@@ -66,6 +65,8 @@ class MeshesStage(Stage):
         return [e.to_json() for e in discover(cfg)]
 
     def run_shard(self, cfg: PipelineConfig, run: RunDir, task: ShardTask) -> ShardOutput:
+        from recongen.mesh_repair import UnusableMesh, canonicalize, surface_samples  # trimesh: workers only
+
         entry = MeshEntry.from_json(task.spec)
         where = {"mesh_id": entry.mesh_id, "file": entry.source_file}
         if entry.problem:

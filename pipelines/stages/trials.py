@@ -54,6 +54,13 @@ def planners_of(run: RunDir) -> Any:
     return _planners(str(models), tuple(f.stat().st_mtime for f in files))
 
 
+def plan_settings(cfg: PipelineConfig, trial: TrialConfig | None = None) -> Any:
+    """The synthesis settings of the run (its reconstruction volume) and of its trial settings."""
+    from recontrain.synthesis import PlanSettings
+
+    return PlanSettings(max_seeds=(trial or cfg.trial).max_seeds, volume=volume_of(cfg))
+
+
 class TrialsStage(Stage):
     name = "trials"
     ref = "pipelines.stages.trials:TRIALS"
@@ -65,7 +72,6 @@ class TrialsStage(Stage):
 
     def run_shard(self, cfg: PipelineConfig, run: RunDir, task: ShardTask) -> ShardOutput:
         from recongen.grasp_sim import GraspSim  # pybullet only in the workers that simulate
-        from recontrain.synthesis import PlanSettings
         from recontrain.trials import TrialSettings, run_trials
 
         mesh = graspable_mesh(cfg, run, task)
@@ -77,7 +83,7 @@ class TrialsStage(Stage):
             tuple(trial.placements),
             tuple(trial.methods),
             trial.path_steps,
-            PlanSettings(max_seeds=trial.max_seeds, volume=volume_of(cfg)),
+            plan_settings(cfg, trial),
         )
         planners = planners_of(run)
         with McapLog(run.log_path(self.name, task.index)) as log:

@@ -2,10 +2,9 @@
 
 from __future__ import annotations
 
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
-from scipy.spatial.transform import Rotation
 
 from pipelines.config import PipelineConfig, config_hash, volume_of
 from pipelines.rundir import RunDir
@@ -13,10 +12,12 @@ from pipelines.stage import ShardOutput, ShardSkipped, ShardTask, Stage
 from recongen.camera import CAMERAS
 from recongen.catalog import read_catalog_shard
 from recongen.mcap_log import McapLog
-from recongen.mesh_repair import UnusableMesh
 from recongen.records import read_record, record_indices
 from recongen.shards import write_shard
-from recongen.views import DepthCrop, StepTimer, ViewSettings, label_views
+from recongen.view_settings import ViewSettings
+
+if TYPE_CHECKING:
+    from recongen.views import DepthCrop
 
 
 def view_settings(cfg: PipelineConfig, split: str = "") -> ViewSettings:
@@ -45,6 +46,8 @@ def _log_views(
     path: Any, columns: dict[str, np.ndarray], crop: DepthCrop, s: ViewSettings, every: int, mesh_id: str
 ) -> None:
     """Every k-th view: full depth image, the cloud in metres in the camera frame, the mesh pose."""
+    from scipy.spatial.transform import Rotation
+
     with McapLog(path) as log:
         for i in range(0, s.views, every):
             t_ns = i * 100_000_000  # views 0.1 s apart, so playback steps through them
@@ -79,6 +82,9 @@ class ViewsStage(Stage):
         return plan_per_mesh(run)
 
     def run_shard(self, cfg: PipelineConfig, run: RunDir, task: ShardTask) -> ShardOutput:
+        from recongen.mesh_repair import UnusableMesh  # Open3D, trimesh and scipy: in the workers only
+        from recongen.views import StepTimer, label_views
+
         (mesh,) = read_catalog_shard(run.shard_path("meshes", task.spec["mesh_shard"]))
         s = view_settings(cfg, mesh.split)
         timer = StepTimer()

@@ -120,7 +120,8 @@ def test_grasp_cloud_frame_is_what_the_views_stage_computes(grasp_run: RunDir) -
     """The same observe() at the recorded pose gives the recorded frame, up to the noise of a new draw."""
     from recongen.catalog import read_catalog_shard
     from recongen.mesh_scene import MeshScene
-    from recongen.views import ViewSettings, observe
+    from recongen.view_settings import ViewSettings
+    from recongen.views import observe
 
     (mesh,) = read_catalog_shard(grasp_run.shard_path("meshes", 0))
     with ShardFile(grasp_run.shard_path("grasps", 0)) as shard:

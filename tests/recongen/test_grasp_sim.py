@@ -8,13 +8,14 @@ import pytest
 import trimesh
 from scipy.spatial.transform import Rotation
 
-from recongen.grasp_planner import PlannerSettings, _frame, plan_grasp
-from recongen.grasp_settings import ObjectLoadError, PhysicsSettings
+from recongen.grasp_planner import _frame, plan_grasp
+from recongen.grasp_settings import ObjectLoadError, PhysicsSettings, PlannerSettings
 from recongen.grasp_sim import GraspSim
 from recongen.mesh_scene import MeshScene
 from recongen.robots import LOWER, UPPER, proximal_of, sample_preshape
 from recongen.scene_camera import PLACEMENTS, look_at, mesh_in_camera, to_world
-from recongen.views import ViewSettings, observe
+from recongen.view_settings import ViewSettings
+from recongen.views import observe
 
 BOX = (0.05, 0.05, 0.08)
 

@@ -13,7 +13,8 @@ from recongen.camera import CAMERAS
 from recongen.kinect_noise import KinectNoise, apply_noise
 from recongen.mesh_repair import UnusableMesh
 from recongen.mesh_scene import MeshScene
-from recongen.views import ViewSettings, label_views, random_rotations, render_depth
+from recongen.view_settings import ViewSettings
+from recongen.views import label_views, random_rotations, render_depth
 
 SMALL = ViewSettings(views=12, points=300, sdf_points=600, camera=CAMERAS["kinect_v1"])
 

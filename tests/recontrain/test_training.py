@@ -167,7 +167,7 @@ def test_killed_training_resumes_from_its_last_checkpoint(tiny_run: Path, tmp_pa
     run = copy_run(tiny_run, tmp_path / "run")
     model_dir = run / "models" / "pointsdf"
     cmd = _cli("train", "--run", str(run), "--model", "pointsdf", "--set", "train.pointsdf.epochs=5",
-               "--set", "train.pointsdf.batch_size=2")  # fmt: skip
+               "--set", "train.pointsdf.batch_size=2", "--set", "train.select_by=val_loss")  # fmt: skip
     proc = subprocess.Popen(cmd, cwd=REPO, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     try:
         deadline = time.monotonic() + 300
@@ -179,13 +179,14 @@ def test_killed_training_resumes_from_its_last_checkpoint(tiny_run: Path, tmp_pa
     finally:
         proc.wait()
     before = _metrics(model_dir)
+    ckpt_epoch = torch.load(model_dir / "last.pt", weights_only=False)["epoch"]
     assert 1 <= len(before) < 5, "the kill must land before the last epoch"
+    assert [m["epoch"] for m in before] in ([*range(ckpt_epoch + 1)], [*range(ckpt_epoch + 2)])
     done = subprocess.run(cmd, cwd=REPO, capture_output=True, text=True, timeout=600)
     assert done.returncode == 0, done.stderr
     after = _metrics(model_dir)
     assert [m["epoch"] for m in after] == [0, 1, 2, 3, 4]  # each epoch once: none lost, none trained twice
-    ckpt_epoch = before[-1]["epoch"]
-    assert after[: ckpt_epoch + 1] == before[: ckpt_epoch + 1]  # epochs before the kill were not retrained
+    assert after[: ckpt_epoch + 1] == before[: ckpt_epoch + 1]  # epochs checkpointed were not retrained
     per_epoch = after[0]["step"]
     assert [m["step"] for m in after] == [per_epoch * (e + 1) for e in range(5)]  # the counter goes on
     assert not list(model_dir.glob("*.partial*"))
