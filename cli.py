@@ -13,11 +13,13 @@ from rich import box
 from rich.markup import escape
 from rich.table import Table
 
-from pipelines.config import iter_keys
+from pipelines.config.schema import iter_keys
 from pipelines.console import RichProgress, TrainProgress, console, out
+from pipelines.engine.rundir import RunDir
+from pipelines.engine.status import problem_shards, run_status
 from pipelines.errors import BadInput, StorageError
 from pipelines.inspect_file import describe_file
-from pipelines.jobs import (
+from pipelines.jobs.generate import (
     EXIT_BAD_INPUT,
     EXIT_FAILED_SHARDS,
     EXIT_INTERRUPTED,
@@ -27,9 +29,7 @@ from pipelines.jobs import (
     generate,
     resume,
 )
-from pipelines.rundir import RunDir
 from pipelines.stages import GENERATION_STAGES
-from pipelines.status import problem_shards, run_status
 
 app = typer.Typer(
     help="Learned-reconstruction and grasp datasets (PointSDF, ICRA 2020) as resumable sharded jobs.",
@@ -169,7 +169,7 @@ def train_cmd(
     ] = None,
 ) -> None:
     """Train a model (or all, in dependency order) on the run's shards; running it again resumes."""
-    from pipelines.train_job import is_main, train  # torch and friends only for the commands that use them
+    from pipelines.jobs.train import is_main, train  # torch and friends only for the commands that use them
 
     bar = TrainProgress()
     results = _guarded(
@@ -193,7 +193,7 @@ def evaluate_cmd(
     ] = None,
 ) -> None:
     """Evaluate the trained models on the test split and write the report (report/report.md)."""
-    from pipelines.evaluate_job import evaluate
+    from pipelines.jobs.evaluate import evaluate
 
     bar = TrainProgress()
     report = _guarded(
@@ -221,7 +221,7 @@ def run_cmd(
     ] = None,
 ) -> None:
     """Generate, train and evaluate end to end, ending with the report; the same command resumes."""
-    from pipelines.run_job import run_all
+    from pipelines.jobs.run import run_all
 
     opts = ExecOptions(workers, executor, ray_address, None, retries)
     bar = TrainProgress()
@@ -249,7 +249,7 @@ def trial_cmd(
 ) -> None:
     """Simulated grasp trials of both planners on the held-out objects (cf. Fig. 7), one resumable shard per
     object; adds the trials' section to the report."""
-    from pipelines.trial_job import trial
+    from pipelines.jobs.trial import trial
 
     opts = ExecOptions(workers, executor, ray_address, None, retries)
     progress = RichProgress()
@@ -285,7 +285,7 @@ def plan_cmd(
     seed: Annotated[int, typer.Option(help="Seed of the prior samples the solver starts from.")] = 0,
 ) -> None:
     """Plan a grasp (arm and hand joints) for an observed object or a cloud; saved under plans/."""
-    from pipelines.plan_job import plan, plan_cloud
+    from pipelines.jobs.plan import plan, plan_cloud
 
     if (trial_object is None) == (cloud is None):
         _fail("give one of --trial-object MESH_ID or --cloud FILE")

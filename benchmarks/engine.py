@@ -21,10 +21,10 @@ sys.path.insert(0, str(Path(__file__).parent))
 
 from noop_stage import NOOP
 
-from pipelines.config import PipelineConfig
-from pipelines.driver import drive_stage
-from pipelines.executors import LocalExecutor
-from pipelines.rundir import RunDir
+from pipelines.config.schema import PipelineConfig
+from pipelines.engine.driver import drive_stage
+from pipelines.engine.executors import LocalExecutor
+from pipelines.engine.rundir import RunDir
 
 
 def naive_manifest(shards: int, folder: Path) -> float:

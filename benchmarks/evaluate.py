@@ -15,12 +15,12 @@ import time
 import numpy as np
 import torch
 
-from recongen.mesh_repair import load_mesh_file, repair_mesh
-from recongen.mesh_scene import MeshScene
-from recongen.mesh_sources import discover_builtin
-from recontrain.mise import dense_grid, mise
-from recontrain.pointsdf import PointSDF
-from recontrain.reconstruct import PointSDFField
+from recongen.meshes.repair import load_mesh_file, repair_mesh
+from recongen.meshes.scene import MeshScene
+from recongen.meshes.sources import discover_builtin
+from recontrain.evaluation.mise import dense_grid, mise
+from recontrain.evaluation.reconstruct import PointSDFField
+from recontrain.models.pointsdf import PointSDF
 
 
 class MeshSDF:

@@ -16,8 +16,8 @@ from pathlib import Path
 
 import numpy as np
 
-from pipelines.jobs import ExecOptions, generate
-from recongen.shards import StageReader
+from pipelines.jobs.generate import ExecOptions, generate
+from recongen.store.shards import StageReader
 
 
 def main() -> None:

@@ -4,10 +4,10 @@ from __future__ import annotations
 
 from typing import Any
 
-from pipelines.config import PipelineConfig
-from pipelines.rundir import RunDir
-from pipelines.stage import ShardOutput, ShardTask, Stage
-from recongen.records import commit_file, partial_path
+from pipelines.config.schema import PipelineConfig
+from pipelines.engine.rundir import RunDir
+from pipelines.engine.stage import ShardOutput, ShardTask, Stage
+from recongen.store.records import commit_file, partial_path
 
 
 class NoopStage(Stage):

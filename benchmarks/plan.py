@@ -19,14 +19,14 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from recongen.catalog import read_catalog
+from recongen.meshes.catalog import read_catalog
 from recongen.robots import KUKA_BASE
-from recontrain.observations import grasp_scenes
-from recontrain.planner import METHODS, Planners
-from recontrain.robot_model import ArmHand
-from recontrain.seeding import prior_seeds
-from recontrain.synthesis import PlanSettings
-from recontrain.trials import penetration
+from recontrain.planning.observations import grasp_scenes
+from recontrain.planning.planners import METHODS, Planners
+from recontrain.planning.robot_model import ArmHand
+from recontrain.planning.seeding import prior_seeds
+from recontrain.planning.synthesis import PlanSettings
+from recontrain.planning.trials import penetration
 
 
 def naive_plan(planners: Planners, method: str, obs, rng: np.random.Generator):  # type: ignore[no-untyped-def]

@@ -20,15 +20,15 @@ from pathlib import Path
 
 import torch
 
-from pipelines.config import volume_of
-from pipelines.rundir import RunDir
-from pipelines.train_job import train_and_val, train_settings
-from recongen.catalog import read_catalog
-from recontrain.datasets import split_of_meshes
-from recontrain.evaluation import views_of_split
-from recontrain.reconstruct import load_trained
-from recontrain.selection import SignIoU
-from recontrain.training import train_network
+from pipelines.config.schema import volume_of
+from pipelines.engine.rundir import RunDir
+from pipelines.jobs.train import train_and_val, train_settings
+from recongen.meshes.catalog import read_catalog
+from recontrain.data.datasets import split_of_meshes
+from recontrain.evaluation.held_out import views_of_split
+from recontrain.evaluation.reconstruct import load_trained
+from recontrain.training.loop import train_network
+from recontrain.training.selection import SignIoU
 
 
 def main() -> None:

@@ -18,8 +18,8 @@ import time
 import torch
 import torch.nn.functional as F
 
-from recontrain.grasp_net import GraspNet
-from recontrain.pointconv import (
+from recontrain.models.grasp_net import GraspNet
+from recontrain.models.pointconv import (
     POINTSDF_LAYERS,
     PointConvEncoder,
     farthest_point_sample,
@@ -28,9 +28,9 @@ from recontrain.pointconv import (
     group_density,
     knn,
 )
-from recontrain.pointsdf import PointSDF
-from recontrain.training import autocast_for, native_bfloat16
-from recontrain.voxelcnn import VoxelCNN
+from recontrain.models.pointsdf import PointSDF
+from recontrain.models.voxelcnn import VoxelCNN
+from recontrain.training.loop import autocast_for, native_bfloat16
 
 
 def samples_per_second(step, batch: int, steps: int) -> float:  # type: ignore[no-untyped-def]

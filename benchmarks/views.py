@@ -24,15 +24,15 @@ import numpy as np
 import pybullet as p
 import trimesh
 
-from pipelines.config import load_pipeline
-from pipelines.jobs import ExecOptions, generate
-from pipelines.rundir import RunDir
-from pipelines.seeds import shard_seed
-from pipelines.stage import ShardTask
+from pipelines.config.schema import load_pipeline
+from pipelines.engine.rundir import RunDir
+from pipelines.engine.seeds import shard_seed
+from pipelines.engine.stage import ShardTask
+from pipelines.jobs.generate import ExecOptions, generate
 from pipelines.stages.views import VIEWS, view_settings
-from recongen.catalog import read_catalog
-from recongen.mesh_scene import MeshScene
-from recongen.views import object_translations, observe, random_rotations, sample_sdf_queries
+from recongen.meshes.catalog import read_catalog
+from recongen.meshes.scene import MeshScene
+from recongen.views.labelling import object_translations, observe, random_rotations, sample_sdf_queries
 
 
 def bumpy_sphere(path: Path) -> None:

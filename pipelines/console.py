@@ -14,7 +14,7 @@ from rich.progress import (
     TimeRemainingColumn,
 )
 
-from pipelines.worker import ShardResult
+from pipelines.engine.worker import ShardResult
 
 console = Console(stderr=True)
 """Progress, notes and errors."""

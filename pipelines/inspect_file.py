@@ -6,8 +6,8 @@ from pathlib import Path
 from typing import Any
 
 from pipelines.errors import BadInput
-from recongen.mcap_log import summarize_mcap
-from recongen.shards import SchemaError, ShardFile
+from recongen.store.mcap_log import summarize_mcap
+from recongen.store.shards import SchemaError, ShardFile
 
 
 def describe_shard(path: Path) -> dict[str, Any]:

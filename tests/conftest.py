@@ -82,7 +82,7 @@ def tiny_pipeline(folder: Path) -> list[str]:
 def tiny_run(tmp_path_factory: pytest.TempPathFactory) -> Path:
     """A generated run of the tiny pipeline, shared by the training tests, which must not write into it
     (they train into their own copies)."""
-    from pipelines.jobs import ExecOptions, generate
+    from pipelines.jobs.generate import ExecOptions, generate
 
     root = tmp_path_factory.mktemp("data")
     sets = tiny_pipeline(root / "objs")
@@ -101,7 +101,7 @@ def builtin_set(limit: int) -> list[str]:
 
 
 def arrays_of(path: Path) -> dict[str, np.ndarray]:
-    from recongen.shards import ShardFile
+    from recongen.store.shards import ShardFile
 
     with ShardFile(path) as shard:
         return {k: shard[k] for k in shard.keys()}  # noqa: SIM118 - ShardFile is not a dict

@@ -11,8 +11,8 @@ import numpy as np
 from typer.testing import CliRunner
 
 from cli import app
-from pipelines.lock import RunLock
-from recongen.catalog import read_catalog
+from pipelines.engine.lock import RunLock
+from recongen.meshes.catalog import read_catalog
 from tests.conftest import arrays_of, builtin_set, recon_grasp, recon_grasp_here, tiny_pipeline
 from tests.faults import FaultInjector
 

@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import difflib
 
+from pipelines.engine.stage import Stage
 from pipelines.errors import BadInput
-from pipelines.stage import Stage
 from pipelines.stages.grasps import GRASPS
 from pipelines.stages.meshes import MESHES
 from pipelines.stages.views import VIEWS

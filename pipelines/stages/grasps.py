@@ -6,14 +6,14 @@ from typing import Any
 
 import numpy as np
 
-from pipelines.config import PipelineConfig, config_hash
-from pipelines.rundir import RunDir
-from pipelines.stage import ShardOutput, ShardSkipped, ShardTask, Stage
+from pipelines.config.schema import PipelineConfig, config_hash
+from pipelines.engine.rundir import RunDir
+from pipelines.engine.stage import ShardOutput, ShardSkipped, ShardTask, Stage
 from pipelines.stages.views import plan_per_mesh, view_settings
-from recongen.catalog import CatalogMesh, read_catalog_shard
-from recongen.grasp_settings import ObjectLoadError
-from recongen.mcap_log import McapLog
-from recongen.shards import write_shard
+from recongen.grasps.settings import ObjectLoadError
+from recongen.meshes.catalog import CatalogMesh, read_catalog_shard
+from recongen.store.mcap_log import McapLog
+from recongen.store.shards import write_shard
 
 
 def graspable_mesh(cfg: PipelineConfig, run: RunDir, task: ShardTask) -> CatalogMesh:
@@ -35,7 +35,7 @@ class GraspsStage(Stage):
         return plan_per_mesh(run)
 
     def run_shard(self, cfg: PipelineConfig, run: RunDir, task: ShardTask) -> ShardOutput:
-        from recongen.grasp_collect import GraspCollection, collect_grasps  # pybullet: in the workers only
+        from recongen.grasps.collect import GraspCollection, collect_grasps  # pybullet: in the workers only
 
         mesh = graspable_mesh(cfg, run, task)
         g, sensor = cfg.grasps, view_settings(cfg)

@@ -9,14 +9,14 @@ from typing import Any
 
 import numpy as np
 
-from pipelines.config import MeshesConfig, MeshSource, PipelineConfig, build, config_hash
+from pipelines.config.schema import MeshesConfig, MeshSource, PipelineConfig, build, config_hash
+from pipelines.engine.rundir import RunDir
+from pipelines.engine.stage import ShardOutput, ShardSkipped, ShardTask, Stage
 from pipelines.errors import BadInput
-from pipelines.rundir import RunDir
-from pipelines.stage import ShardOutput, ShardSkipped, ShardTask, Stage
-from recongen.catalog import split_of
-from recongen.mcap_log import McapLog
-from recongen.mesh_sources import MeshEntry, SourceError, discover_builtin, discover_dir
-from recongen.shards import write_shard
+from recongen.meshes.catalog import split_of
+from recongen.meshes.sources import MeshEntry, SourceError, discover_builtin, discover_dir
+from recongen.store.mcap_log import McapLog
+from recongen.store.shards import write_shard
 
 
 def _source_entries(src: MeshSource) -> list[MeshEntry]:
@@ -65,7 +65,11 @@ class MeshesStage(Stage):
         return [e.to_json() for e in discover(cfg)]
 
     def run_shard(self, cfg: PipelineConfig, run: RunDir, task: ShardTask) -> ShardOutput:
-        from recongen.mesh_repair import UnusableMesh, canonicalize, surface_samples  # trimesh: workers only
+        from recongen.meshes.repair import (  # trimesh: workers only
+            UnusableMesh,
+            canonicalize,
+            surface_samples,
+        )
 
         entry = MeshEntry.from_json(task.spec)
         where = {"mesh_id": entry.mesh_id, "file": entry.source_file}

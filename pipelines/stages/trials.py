@@ -11,16 +11,16 @@ from typing import Any
 
 import numpy as np
 
-from pipelines.config import PipelineConfig, TrialConfig, build, config_hash, volume_of
-from pipelines.rundir import RunDir
-from pipelines.stage import ShardOutput, ShardSkipped, ShardTask, Stage
+from pipelines.config.schema import PipelineConfig, TrialConfig, build, config_hash, volume_of
+from pipelines.engine.rundir import RunDir
+from pipelines.engine.stage import ShardOutput, ShardSkipped, ShardTask, Stage
 from pipelines.stages.grasps import graspable_mesh
 from pipelines.stages.views import plan_per_mesh, view_settings
-from recongen.catalog import read_catalog_shard
-from recongen.grasp_settings import ObjectLoadError
-from recongen.mcap_log import McapLog
+from recongen.grasps.settings import ObjectLoadError
+from recongen.meshes.catalog import read_catalog_shard
 from recongen.robots import KUKA_BASE
-from recongen.shards import write_shard
+from recongen.store.mcap_log import McapLog
+from recongen.store.shards import write_shard
 
 PLANNER_MODELS = ("pointsdf", "grasp-pointsdf-fixed", "grasp-pointsdf-scratch", "prior")
 
@@ -40,8 +40,8 @@ def trial_objects(run: RunDir, objects: int) -> list[dict[str, Any]]:
 @cache
 def _planners(models: str, stamp: tuple[float, ...]) -> Any:
     """The run's planners, loaded once per worker process (and again if a model file changes)."""
-    from recontrain.planner import Planners
-    from recontrain.robot_model import ArmHand
+    from recontrain.planning.planners import Planners
+    from recontrain.planning.robot_model import ArmHand
 
     base = np.eye(4)
     base[:3, 3] = KUKA_BASE
@@ -56,7 +56,7 @@ def planners_of(run: RunDir) -> Any:
 
 def plan_settings(cfg: PipelineConfig, trial: TrialConfig | None = None) -> Any:
     """The synthesis settings of the run (its reconstruction volume) and of its trial settings."""
-    from recontrain.synthesis import PlanSettings
+    from recontrain.planning.synthesis import PlanSettings
 
     return PlanSettings(max_seeds=(trial or cfg.trial).max_seeds, volume=volume_of(cfg))
 
@@ -71,8 +71,8 @@ class TrialsStage(Stage):
         return [{**s, "trial": settings} for s in trial_objects(run, cfg.trial.objects)]
 
     def run_shard(self, cfg: PipelineConfig, run: RunDir, task: ShardTask) -> ShardOutput:
-        from recongen.grasp_sim import GraspSim  # pybullet only in the workers that simulate
-        from recontrain.trials import TrialSettings, run_trials
+        from recongen.grasps.sim import GraspSim  # pybullet only in the workers that simulate
+        from recontrain.planning.trials import TrialSettings, run_trials
 
         mesh = graspable_mesh(cfg, run, task)
         trial: TrialConfig = build(TrialConfig, task.spec["trial"])

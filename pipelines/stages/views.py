@@ -6,18 +6,18 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from pipelines.config import PipelineConfig, config_hash, volume_of
-from pipelines.rundir import RunDir
-from pipelines.stage import ShardOutput, ShardSkipped, ShardTask, Stage
-from recongen.camera import CAMERAS
-from recongen.catalog import read_catalog_shard
-from recongen.mcap_log import McapLog
-from recongen.records import read_record, record_indices
-from recongen.shards import write_shard
-from recongen.view_settings import ViewSettings
+from pipelines.config.schema import PipelineConfig, config_hash, volume_of
+from pipelines.engine.rundir import RunDir
+from pipelines.engine.stage import ShardOutput, ShardSkipped, ShardTask, Stage
+from recongen.meshes.catalog import read_catalog_shard
+from recongen.sensors.camera import CAMERAS
+from recongen.store.mcap_log import McapLog
+from recongen.store.records import read_record, record_indices
+from recongen.store.shards import write_shard
+from recongen.views.settings import ViewSettings
 
 if TYPE_CHECKING:
-    from recongen.views import DepthCrop
+    from recongen.views.labelling import DepthCrop
 
 
 def view_settings(cfg: PipelineConfig, split: str = "") -> ViewSettings:
@@ -82,8 +82,8 @@ class ViewsStage(Stage):
         return plan_per_mesh(run)
 
     def run_shard(self, cfg: PipelineConfig, run: RunDir, task: ShardTask) -> ShardOutput:
-        from recongen.mesh_repair import UnusableMesh  # Open3D, trimesh and scipy: in the workers only
-        from recongen.views import StepTimer, label_views
+        from recongen.meshes.repair import UnusableMesh  # Open3D, trimesh and scipy: in the workers only
+        from recongen.views.labelling import StepTimer, label_views
 
         (mesh,) = read_catalog_shard(run.shard_path("meshes", task.spec["mesh_shard"]))
         s = view_settings(cfg, mesh.split)

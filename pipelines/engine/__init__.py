@@ -1,0 +1,1 @@
+"""The run engine: run directory, lock, driver, executors, workers and status."""

@@ -1,0 +1,1 @@
+"""The jobs the CLI starts: generate, train, evaluate, plan, trial and run."""

@@ -1,0 +1,126 @@
+"""The `plan` job: a grasp by either planner for an object the grasps stage observed, or for a cloud file;
+saved under plans/."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from pipelines.engine.rundir import RunDir
+from pipelines.errors import BadInput, storage_faults
+from pipelines.jobs.train import require_models, require_stage
+from pipelines.stages.trials import plan_settings
+from recongen.meshes.catalog import read_catalog
+from recongen.robots import ALLEGRO_JOINTS, KUKA_BASE
+from recongen.sensors.placements import PLACEMENTS
+from recongen.store.records import write_json_atomic
+from recontrain.planning.observations import grasp_scenes, observation_from_cloud
+from recontrain.planning.planners import METHODS, Planners
+from recontrain.planning.robot_model import ArmHand
+from recontrain.planning.synthesis import Plan
+from recontrain.planning.trials import penetration
+from recontrain.training.distributed import pick_device
+
+NEEDED = ("pointsdf", "grasp-pointsdf-fixed", "grasp-pointsdf-scratch", "prior")
+
+
+def _planners(run: RunDir) -> Planners:
+    require_models(run, NEEDED, "planning")
+    base = np.eye(4)
+    base[:3, 3] = KUKA_BASE
+    return Planners(run.root / "models", ArmHand(), base, pick_device(run.load_config().train.device))
+
+
+def _methods(method: str) -> list[str]:
+    methods = list(METHODS) if method == "both" else [method]
+    if any(m not in METHODS for m in methods):
+        raise BadInput(f"--method {method!r}: one of {', '.join(METHODS)} or both")
+    return methods
+
+
+def _save(run: RunDir, stem: str, record: dict[str, Any]) -> dict[str, Any]:
+    out_dir = run.root / "plans"
+    path = out_dir / f"{stem}-{record['method']}.json"
+    with storage_faults(out_dir):
+        out_dir.mkdir(exist_ok=True)
+        write_json_atomic(path, record)
+    return {**record, "file": str(path)}
+
+
+def _record(p: Plan, method: str) -> dict[str, Any]:
+    return {
+        "method": method, "accepted": p.accepted, "probability": p.probability, "cost": p.cost,
+        "log_prior": p.log_prior, "seconds": p.seconds, "seeds_tried": p.seeds_tried,
+        "min_object_distance_m": p.min_object_distance, "min_table_distance_m": p.min_table_distance,
+        "arm_joints": p.q[:7].tolist(),
+        "hand_joints": dict(zip(ALLEGRO_JOINTS, p.q[7:].tolist(), strict=True)), "solver": p.diagnostics,
+    }  # fmt: skip
+
+
+def plan(run_root: str | Path, mesh_id: str, method: str = "both", seed: int = 0) -> list[dict[str, Any]]:
+    """Plan for the first grasps-stage observation of `mesh_id` with one planner or both; each plan is
+    written to plans/<object>-<method>.json and returned."""
+    run = RunDir(run_root)
+    cfg = run.load_config()
+    methods = _methods(method)
+    require_stage(run, "grasps", "planning")
+    catalog = {m.mesh_id: m for m in read_catalog(run.stage_dir("meshes"))}
+    scenes = grasp_scenes(run.stage_dir("grasps"), catalog, {mesh_id})
+    if not scenes:
+        near = sorted(m for m in catalog if catalog[m].split == "test")[:5]
+        raise BadInput(f"no grasps-stage observation of {mesh_id!r}; test objects include {', '.join(near)}")
+    scene = scenes[0]
+    planners = _planners(run)
+    results = []
+    for m in methods:
+        p = planners.plan(
+            m, scene.observation, np.random.default_rng((cfg.run.seed, seed)), plan_settings(cfg)
+        )
+        depth = penetration(planners, p.q, scene.truth)
+        record = {"mesh_id": mesh_id, "attempt_index": scene.attempt, **_record(p, m),
+                  "penetration_depth_m": depth,
+                  "penetrates_true_object": depth > cfg.grasps.physics.penetration}  # fmt: skip
+        results.append(_save(run, mesh_id.replace("/", "_"), record))
+    return results
+
+
+def plan_cloud(
+    run_root: str | Path, cloud: str | Path, camera: str, method: str = "both", seed: int = 0
+) -> list[dict[str, Any]]:
+    """Plan for a user's point cloud (.ply/.pcd/.xyz, world frame: table top z = 0, the arm's base at
+    KUKA_BASE) seen from the `camera` placement; saved as plans/<file stem>-<method>.json."""
+    run = RunDir(run_root)
+    if not run.exists():
+        raise BadInput(f"{run.root} is not a recon-grasp run (no pipeline.toml)")
+    cfg = run.load_config()
+    methods = _methods(method)
+    if camera not in PLACEMENTS:
+        raise BadInput(f"--camera {camera!r}: one of {', '.join(PLACEMENTS)}")
+    world = read_cloud(Path(cloud))
+    rng = np.random.default_rng((cfg.run.seed, seed))
+    obs = observation_from_cloud(world, camera, cfg.views.points_per_cloud, cfg.views.cloud_sampling, rng)
+    planners = _planners(run)
+    results = []
+    for m in methods:
+        p = planners.plan(m, obs, np.random.default_rng((cfg.run.seed, seed)), plan_settings(cfg))
+        record = {"cloud": str(cloud), "camera": camera, "points": len(world), **_record(p, m)}
+        results.append(_save(run, Path(cloud).stem, record))
+    return results
+
+
+def read_cloud(path: Path) -> np.ndarray:
+    """[N, 3] finite points of a point-cloud file (or a mesh's vertices); BadInput when there are none."""
+    if not path.is_file():
+        raise BadInput(f"--cloud {path}: no such file")
+    import open3d as o3d  # here: the CLI must start without it
+
+    pcd = o3d.io.read_point_cloud(str(path))
+    points = np.asarray(pcd.points, dtype=np.float64)
+    points = points[np.isfinite(points).all(1)]
+    if len(points) < 10:
+        raise BadInput(
+            f"--cloud {path}: {len(points)} readable points; need a cloud of the object (.ply, .pcd)"
+        )
+    return points

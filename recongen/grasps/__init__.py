@@ -1,0 +1,1 @@
+"""Heuristic-planner grasps of the Allegro hand in pybullet: settings, planner, simulator."""

@@ -1,0 +1,349 @@
+"""Grasp execution in pybullet (DIRECT): a table, the object at physical size, the Allegro hand floating on a
+constraint or on the KUKA iiwa's flange; preshape, approach, close, lift 15 cm, hold, label by the lift."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import trimesh
+from scipy.spatial.transform import Rotation
+
+from recongen.bullet import pybullet as p
+from recongen.grasps.settings import ObjectLoadError, PhysicsSettings
+from recongen.robots import (
+    ALLEGRO_JOINTS,
+    FINGER_JOINTS,
+    FINGERS,
+    FLANGE_TO_PALM,
+    KUKA_BASE,
+    LOWER,
+    UPPER,
+    allegro_urdf,
+    kuka_urdf,
+)
+
+TABLE_HALF = (0.5, 0.5, 0.25)  # thick, so a pushed object cannot tunnel through it
+PARK = (0.0, 0.0, 1.5)  # where the hand waits between attempts, clear of everything
+KUKA_EE = 6
+
+
+@dataclass
+class GraspOutcome:
+    label: bool
+    lift: float
+    """Metres the object rose."""
+    fingers: int
+    """Fingers touching the object at the end."""
+    reason: str
+    """'' on success, else why the attempt failed."""
+
+
+class GraspSim:
+    """One pybullet world (one shard's); attempts restore a saved state rather than rebuilding it."""
+
+    def __init__(self, physics: PhysicsSettings, mode: str = "floating"):
+        if mode not in ("floating", "arm"):
+            raise ValueError(f"unknown hand mode {mode!r}")
+        self.physics, self.mode = physics, mode
+        self.cid = p.connect(p.DIRECT)
+        c = {"physicsClientId": self.cid}
+        p.setGravity(0, 0, -9.81, **c)
+        p.setPhysicsEngineParameter(
+            fixedTimeStep=physics.time_step, numSolverIterations=physics.solver_iterations, **c
+        )
+        table = p.createCollisionShape(p.GEOM_BOX, halfExtents=TABLE_HALF, **c)
+        self.table = p.createMultiBody(0, table, basePosition=(0, 0, -TABLE_HALF[2]), **c)
+        self.hand = p.loadURDF(str(allegro_urdf()), basePosition=PARK, **c)
+        names = {
+            p.getJointInfo(self.hand, j, **c)[1].decode(): j for j in range(p.getNumJoints(self.hand, **c))
+        }
+        self.joint_ids = [names[j] for j in ALLEGRO_JOINTS]
+        self.finger_of_link = {names[j]: f for f in FINGERS for j in FINGER_JOINTS[f]}
+        for name, j in names.items():  # fingertips are fixed links of the last joint's finger
+            if name.endswith("_tip"):
+                self.finger_of_link[j] = self.finger_of_link[names[name.removesuffix("_tip")]]
+        p.changeDynamics(self.table, -1, lateralFriction=physics.object_friction, **c)
+        for link in range(-1, p.getNumJoints(self.hand, **c)):
+            p.changeDynamics(self.hand, link, lateralFriction=physics.hand_friction, **c)
+        for j in range(p.getNumJoints(self.hand, **c)):
+            p.changeDynamics(self.hand, j, jointDamping=physics.joint_damping, **c)
+        # pybullet keeps a base's pose, and constraint frames, at the inertial origin, not the URDF link frame
+        self.hand_com = np.array(p.getDynamicsInfo(self.hand, -1, **c)[3])
+        self.kuka = None
+        if mode == "floating":  # the palm follows a world constraint
+            self.palm = p.createConstraint(
+                self.hand, -1, -1, -1, p.JOINT_FIXED, (0, 0, 0), (0, 0, 0), PARK, **c
+            )
+        else:  # the palm is bolted to the iiwa's flange; the arm's joint motors move it
+            self.kuka = p.loadURDF(str(kuka_urdf()), basePosition=KUKA_BASE, useFixedBase=True, **c)
+            self.arm_joints = list(range(p.getNumJoints(self.kuka, **c)))
+            mount = np.array([0.0, 0.0, FLANGE_TO_PALM]) - np.array(
+                p.getDynamicsInfo(self.kuka, KUKA_EE, **c)[3]
+            )
+            self.palm = p.createConstraint(
+                self.kuka, KUKA_EE, self.hand, -1, p.JOINT_FIXED, (0, 0, 0), mount, -self.hand_com, **c
+            )
+            p.changeConstraint(self.palm, maxForce=10 * physics.palm_force, erp=0.8, **c)  # a bolted mount
+            for link in range(-1, p.getNumJoints(self.hand, **c)):
+                p.setCollisionFilterPair(self.kuka, self.hand, KUKA_EE, link, 0, **c)
+        self.object: int | None = None
+        self.rest_z = 0.0
+        self._state: int | None = None
+
+    def close(self) -> None:
+        p.disconnect(self.cid)
+
+    # ------------------------------------------------------------------ scene
+
+    def load_object(self, vertices: np.ndarray, volume: float, yaw: float) -> tuple[np.ndarray, np.ndarray]:
+        """Place the mesh (metres, its own frame) on the table at a yaw, let it settle; returns its pose."""
+        c = {"physicsClientId": self.cid}
+        if self.object is not None:
+            p.removeBody(self.object, **c)
+        try:  # pybullet makes dynamic mesh bodies convex; give it the hull, which it cannot get wrong
+            hull = trimesh.convex.convex_hull(np.asarray(vertices, dtype=np.float64))
+            shape = p.createCollisionShape(p.GEOM_MESH, vertices=hull.vertices.tolist(), **c)
+        except Exception as err:  # qhull and pybullet raise their own types
+            raise ObjectLoadError(
+                f"pybullet cannot load the mesh: {type(err).__name__}: {err}".splitlines()[0]
+            ) from None
+        if shape < 0 or hull.volume <= 0:
+            raise ObjectLoadError("pybullet cannot load the mesh: no collision shape of positive volume")
+        quat = Rotation.from_euler("z", yaw).as_quat()
+        lowest = (Rotation.from_quat(quat).apply(hull.vertices))[:, 2].min()
+        mass = max(volume * self.physics.object_density, 0.01)
+        self.object = p.createMultiBody(
+            mass, shape, basePosition=(0, 0, -lowest + 0.001), baseOrientation=quat, **c
+        )
+        p.changeDynamics(self.object, -1, lateralFriction=self.physics.object_friction, **c)
+        self._park()
+        for _ in range(int(0.5 / self.physics.time_step)):
+            p.stepSimulation(**c)
+        pos, orn = p.getBasePositionAndOrientation(self.object, **c)
+        self.rest_z = pos[2]
+        self._state = p.saveState(**c)
+        return np.array(pos), np.array(orn)
+
+    def remove_object(self) -> None:
+        if self.object is not None:
+            p.removeBody(self.object, physicsClientId=self.cid)
+            self.object = None
+        self._park()
+        self._state = p.saveState(physicsClientId=self.cid)
+
+    def _com(self, position: np.ndarray, quat: np.ndarray) -> np.ndarray:
+        """The hand base's inertial origin for a palm_link pose."""
+        return np.asarray(position) + Rotation.from_quat(quat).apply(self.hand_com)
+
+    def palm_link_pose(self) -> tuple[np.ndarray, np.ndarray]:
+        """The palm_link frame's world pose now."""
+        com, quat = p.getBasePositionAndOrientation(self.hand, physicsClientId=self.cid)
+        return np.array(com) - Rotation.from_quat(quat).apply(self.hand_com), np.array(quat)
+
+    def _park(self) -> None:
+        c = {"physicsClientId": self.cid}
+        if self.kuka is not None:  # arm upright, hand on its flange
+            for j in self.arm_joints:
+                p.resetJointState(self.kuka, j, 0.0, **c)
+                p.setJointMotorControl2(self.kuka, j, p.POSITION_CONTROL, 0.0, force=300, **c)
+            self._hand_to_flange()
+            return
+        p.resetBasePositionAndOrientation(self.hand, PARK, (0, 0, 0, 1), **c)
+        p.changeConstraint(self.palm, PARK, (0, 0, 0, 1), maxForce=self.physics.palm_force, **c)
+
+    def _hand_to_flange(self) -> None:
+        c = {"physicsClientId": self.cid}
+        flange = p.getLinkState(self.kuka, KUKA_EE, computeForwardKinematics=True, **c)
+        palm = Rotation.from_quat(flange[5]).apply([0, 0, FLANGE_TO_PALM]) + np.array(flange[4])
+        p.resetBasePositionAndOrientation(self.hand, self._com(palm, flange[5]), flange[5], **c)
+
+    # ------------------------------------------------------------------ attempts
+
+    def _set_palm(self, position: np.ndarray, quat: np.ndarray) -> str:
+        """Move the palm_link there at once; '' or the reason it cannot (arm mode: IK)."""
+        c = {"physicsClientId": self.cid}
+        if self.kuka is not None:
+            flange = np.asarray(position) - Rotation.from_quat(quat).apply([0, 0, FLANGE_TO_PALM])
+            q = p.calculateInverseKinematics(self.kuka, KUKA_EE, flange, quat, maxNumIterations=200, **c)
+            for j, angle in zip(self.arm_joints, q, strict=False):
+                p.resetJointState(self.kuka, j, angle, **c)
+                p.setJointMotorControl2(self.kuka, j, p.POSITION_CONTROL, angle, force=300, **c)
+            self._hand_to_flange()  # where the flange holds it, reachable or not
+            state = p.getLinkState(self.kuka, KUKA_EE, computeForwardKinematics=True, **c)
+            return (
+                "palm pose unreachable by the arm"
+                if np.linalg.norm(np.array(state[4]) - flange) > 0.01
+                else ""
+            )
+        com = self._com(position, quat)
+        p.resetBasePositionAndOrientation(self.hand, com, quat, **c)
+        p.changeConstraint(self.palm, com, quat, maxForce=self.physics.palm_force, **c)
+        return ""
+
+    def _deep_contacts(self, robot: int, body: int, links: range | None = None) -> list[tuple[object, ...]]:
+        """pybullet's contact points of `robot` (its `links`, or all) deeper into `body` than the tolerance;
+        collision detection must have run."""
+        return [
+            pt
+            for pt in p.getClosestPoints(robot, body, 0.0, physicsClientId=self.cid)
+            if pt[8] < -self.physics.penetration and (links is None or pt[3] in links)
+        ]
+
+    def _penetration(self) -> str:
+        c = {"physicsClientId": self.cid}
+        p.performCollisionDetection(**c)
+        for body, what in ((self.object, "object"), (self.table, "table")):
+            if body is None:
+                continue
+            deep = self._deep_contacts(self.hand, body)
+            if deep:
+                link = min(deep, key=lambda pt: pt[8])[3]
+                part = "palm" if link < 0 else p.getJointInfo(self.hand, link, **c)[12].decode()
+                return f"preshape penetrates the {what} ({part})"
+        return ""
+
+    def _step(
+        self, seconds: float, palm_path: np.ndarray | None = None, quat: np.ndarray | None = None
+    ) -> None:
+        c = {"physicsClientId": self.cid}
+        steps = max(1, round(seconds / self.physics.time_step))
+        for k in range(steps):
+            if palm_path is not None:
+                target = palm_path[min(k * len(palm_path) // steps, len(palm_path) - 1)]
+                if self.kuka is None:
+                    com = self._com(target, quat)
+                    p.changeConstraint(self.palm, com, quat, maxForce=self.physics.palm_force, **c)
+                elif k % 8 == 0:  # the arm's motors follow the palm path by IK
+                    self._track_arm(target, quat)
+            p.stepSimulation(**c)
+
+    def _track_arm(self, palm: np.ndarray, quat: np.ndarray) -> None:
+        c = {"physicsClientId": self.cid}
+        flange = palm - Rotation.from_quat(quat).apply([0, 0, FLANGE_TO_PALM])
+        q = p.calculateInverseKinematics(self.kuka, KUKA_EE, flange, quat, maxNumIterations=20, **c)
+        for j, angle in zip(self.arm_joints, q, strict=False):
+            p.setJointMotorControl2(self.kuka, j, p.POSITION_CONTROL, angle, force=300, **c)
+
+    def fingers_touching(self) -> int:
+        if self.object is None:
+            return 0
+        links = {pt[3] for pt in p.getContactPoints(self.hand, self.object, physicsClientId=self.cid)}
+        return len({self.finger_of_link[link] for link in links if link in self.finger_of_link})
+
+    def attempt(self, position: np.ndarray, quat: np.ndarray, joints: np.ndarray) -> GraspOutcome:
+        """Preshape at the palm pose, close, lift, hold; the label is the object's rise and finger contact."""
+        c = {"physicsClientId": self.cid}
+        ph = self.physics
+        p.restoreState(self._state, **c)
+        for j, angle in zip(self.joint_ids, joints, strict=True):
+            p.resetJointState(self.hand, j, angle, **c)
+        why = self._set_palm(np.asarray(position), np.asarray(quat))
+        if why:
+            return GraspOutcome(False, 0.0, 0, why)
+        why = self._penetration()
+        if why:
+            return GraspOutcome(False, 0.0, 0, why)
+        # approach: from a standoff back along the palm normal (palm +x faces the object) in to the preshape
+        normal = Rotation.from_quat(quat).apply([1.0, 0.0, 0.0])
+        start = np.asarray(position) - normal * ph.approach_distance
+        for j, angle in zip(self.joint_ids, joints, strict=True):  # hold the preshape on the way in
+            p.setJointMotorControl2(self.hand, j, p.POSITION_CONTROL, angle, force=ph.close_force, **c)
+        if self._set_palm(start, np.asarray(quat)):
+            return GraspOutcome(False, 0.0, 0, "approach start unreachable by the arm")
+        self._step(
+            ph.approach_time, start + np.linspace(0, 1, 32)[:, None] * (np.asarray(position) - start), quat
+        )
+        return self._close_and_lift(np.asarray(position), np.asarray(quat), joints)
+
+    def _close_and_lift(self, position: np.ndarray, quat: np.ndarray, joints: np.ndarray) -> GraspOutcome:
+        """From the preshape at the palm pose: close, lift the palm 15 cm, hold; label by rise and contact."""
+        c = {"physicsClientId": self.cid}
+        ph = self.physics
+        closed = np.where(
+            np.isin(np.arange(16), [0, 4, 8, 12]), joints, UPPER
+        )  # spread joints keep the preshape
+        for j, target in zip(self.joint_ids, closed, strict=True):
+            p.setJointMotorControl2(
+                self.hand,
+                j,
+                p.POSITION_CONTROL,
+                target,
+                force=ph.close_force,
+                maxVelocity=ph.close_speed,
+                **c,
+            )
+        self._step(ph.close_time)
+        path = position + np.linspace(0, 1, 64)[:, None] * np.array([0.0, 0.0, ph.lift_height])
+        self._step(ph.lift_time, path, quat)
+        self._step(ph.hold_time, path[-1:], quat)
+        if ph.shake:
+            shake = path[-1] + 0.03 * np.array([[1, 0, 0], [-1, 0, 0], [0, 1, 0], [0, -1, 0], [0, 0, 0]])
+            self._step(1.0, shake, quat)
+        if self.object is None:
+            return GraspOutcome(False, 0.0, 0, "no object")
+        lift = p.getBasePositionAndOrientation(self.object, **c)[0][2] - self.rest_z
+        fingers = self.fingers_touching()
+        if lift <= ph.success_height:
+            return GraspOutcome(False, lift, fingers, "object not lifted")
+        if fingers < ph.min_fingers:
+            return GraspOutcome(False, lift, fingers, f"only {fingers} finger(s) touching")
+        return GraspOutcome(True, lift, fingers, "")
+
+    # ------------------------------------------------------------------ planned configurations (arm mode)
+
+    def _set_configuration(self, arm: np.ndarray, hand: np.ndarray) -> None:
+        """Put arm and hand at these joints at once, their motors holding them there."""
+        c = {"physicsClientId": self.cid}
+        for j, angle in zip(self.arm_joints, arm, strict=True):
+            p.resetJointState(self.kuka, j, angle, **c)
+            p.setJointMotorControl2(self.kuka, j, p.POSITION_CONTROL, angle, force=300, **c)
+        self._hand_to_flange()
+        for j, angle in zip(self.joint_ids, hand, strict=True):
+            p.resetJointState(self.hand, j, angle, **c)
+            p.setJointMotorControl2(
+                self.hand, j, p.POSITION_CONTROL, angle, force=self.physics.close_force, **c
+            )
+
+    def _robot_collides(self) -> str:
+        """'' or what the arm or hand penetrates (object or table) deeper than the physics tolerance."""
+        c = {"physicsClientId": self.cid}
+        p.performCollisionDetection(**c)
+        for body, what in ((self.object, "object"), (self.table, "table")):
+            if body is None:
+                continue
+            for robot, links in ((self.hand, None), (self.kuka, range(len(self.arm_joints)))):
+                if self._deep_contacts(robot, body, links):
+                    return f"{'hand' if robot == self.hand else 'arm'} penetrates the {what}"
+        return ""
+
+    def path_collision(self, arm: np.ndarray, hand: np.ndarray, steps: int = 32) -> tuple[float, str]:
+        """The straight joint-space path from the parked arm (joints 0, the hand open: 0 within its limits)
+        to a configuration, checked at `steps` points: the first fraction of the path where arm or hand
+        collides, and with what (nan and '' when clear). No motion planner: the paper sets the planned
+        configuration."""
+        if self.kuka is None:
+            raise ValueError("path checks need the arm (mode 'arm')")
+        p.restoreState(self._state, physicsClientId=self.cid)
+        start = np.concatenate([np.zeros(len(arm)), np.clip(np.zeros(16), LOWER, UPPER)])
+        target = np.concatenate([arm, hand])
+        for t in np.linspace(0.0, 1.0, steps + 1)[1:]:
+            q = start + t * (target - start)
+            self._set_configuration(q[: len(arm)], q[len(arm) :])
+            why = self._robot_collides()
+            if why:
+                return float(t), why
+        return float("nan"), ""
+
+    def attempt_configuration(self, arm: np.ndarray, hand: np.ndarray) -> GraspOutcome:
+        """Set the planned arm-hand configuration, close, lift 15 cm, hold. A configuration that penetrates
+        the object or the table fails as it is: a real arm would have struck it on the way."""
+        if self.kuka is None:
+            raise ValueError("planned configurations need the arm (mode 'arm')")
+        p.restoreState(self._state, physicsClientId=self.cid)
+        self._set_configuration(arm, hand)
+        why = self._robot_collides()
+        if why:
+            return GraspOutcome(False, 0.0, 0, f"planned configuration: {why}")
+        position, quat = self.palm_link_pose()
+        return self._close_and_lift(position, quat, hand)

@@ -1,0 +1,1 @@
+"""The cameras, the Kinect noise model and the camera placements beside the robot."""

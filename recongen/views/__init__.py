@@ -1,0 +1,1 @@
+"""Views of a mesh: settings, depth rendering, clouds in the object frame, SDF labels."""

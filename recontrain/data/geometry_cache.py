@@ -1,0 +1,68 @@
+"""The PointConv encoder's geometry of every cloud of a dataset, computed once and handed out with its items.
+
+Farthest points, neighbourhoods and kernel densities depend on a cloud alone, not on the weights, and a
+dataset's clouds stay the same from epoch to epoch: recomputing them every step took 40% of the encoder's
+forward pass on this CPU (`benchmarks/train.py` times the step both ways).
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import torch
+from torch.utils.data import Dataset
+
+from recontrain.models.pointconv import LayerGeometry, PointConvEncoder
+
+CACHE_BYTES = 2 << 30
+"""A dataset whose geometry would take more memory than this is left to compute it per batch."""
+CHUNK = 64  # clouds per batched geometry pass
+
+
+def geometry_bytes(encoder: PointConvEncoder) -> int:
+    """Bytes of one cloud's geometry as cached: int32 indices and float32 densities."""
+    return sum(layer.spec.npoint * (4 + 8 * layer.spec.k) for layer in encoder.layers)
+
+
+class WithGeometry(Dataset):
+    """`data`'s items (which must have a `cloud(i)`), each with the key "geometry": the encoder's
+    `LayerGeometry` of its cloud, one per layer."""
+
+    def __init__(self, data: Dataset, encoder: PointConvEncoder, device: torch.device):
+        self.data = data
+        n = len(data)  # type: ignore[arg-type]
+        parts: list[list[LayerGeometry]] = []
+        for a in range(0, n, CHUNK):
+            clouds = torch.stack([data.cloud(i) for i in range(a, min(n, a + CHUNK))]).to(device)  # type: ignore[attr-defined]
+            parts.append([_compact(g) for g in encoder.geometry(clouds)])
+        by_layer = zip(*parts, strict=True)  # chunks' geometry, layer by layer
+        self.layers = [LayerGeometry(*(torch.cat(t) for t in zip(*layer, strict=True))) for layer in by_layer]
+
+    @property
+    def epoch(self) -> int:
+        return self.data.epoch  # type: ignore[attr-defined, no-any-return]
+
+    @epoch.setter
+    def epoch(self, value: int) -> None:
+        self.data.epoch = value  # type: ignore[attr-defined]
+
+    def __len__(self) -> int:
+        return len(self.data)  # type: ignore[arg-type]
+
+    def __getitem__(self, i: int) -> dict[str, Any]:
+        return {**self.data[i], "geometry": [LayerGeometry(*(t[i] for t in g)) for g in self.layers]}
+
+
+def _compact(g: LayerGeometry) -> LayerGeometry:
+    return LayerGeometry(g.centroids.int().cpu(), g.neighbours.int().cpu(), g.density.float().cpu())
+
+
+def with_geometry(data: Dataset, net: torch.nn.Module, device: torch.device) -> Dataset:
+    """`data` with its geometry cached, where `net` has a PointConv encoder, `data` its clouds and the cache
+    fits CACHE_BYTES; else `data` itself."""
+    encoder = getattr(net, "encoder", None)
+    if not isinstance(encoder, PointConvEncoder) or not hasattr(data, "cloud") or not len(data):  # type: ignore[arg-type]
+        return data
+    if len(data) * geometry_bytes(encoder) > CACHE_BYTES:  # type: ignore[arg-type]
+        return data
+    return WithGeometry(data, encoder, device)

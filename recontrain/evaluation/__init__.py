@@ -1,0 +1,1 @@
+"""The paper's evaluations: meshes by MISE, Occupancy Networks metrics, the report."""

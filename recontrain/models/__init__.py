@@ -1,0 +1,1 @@
+"""The networks (PointConv, PointSDF, VoxelCNN, grasp nets) and the grasp prior."""

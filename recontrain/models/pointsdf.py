@@ -1,0 +1,115 @@
+"""PointSDF: f(o, x) = s, a cloud embedding and a query point to a signed distance in (-1, 1) (tanh).
+
+Sizes of the authors' model (REFERENCE.md): query branch Dense 512 + 256 (ReLU, dropout 0.2); decoder on
+concat(embedding, query features): Dense 512, 512, 256, the 512-d input concatenated back in, Dense 512 x 4,
+then Dense 1 and tanh; batch norm and ReLU after every hidden Dense of the decoder.
+
+`local_neighbours` > 0 adds to the query branch's input what the cloud shows around each query (see
+`LocalFeatures`); 0 is the authors' model, where a query reaches the cloud only through the embedding.
+"""
+
+from __future__ import annotations
+
+import math
+
+import torch
+from torch import nn
+
+from recontrain.models.pointconv import LayerGeometry, PointConvEncoder, gather, knn
+
+LOCAL_WIDTH = 64
+QUERY_CHUNK = 16_384  # queries per k-nearest search: bounds the [Q, N] distance matrix of a large batch
+
+
+def _dense(c_in: int, c_out: int) -> nn.Sequential:
+    return nn.Sequential(nn.Linear(c_in, c_out), nn.BatchNorm1d(c_out), nn.ReLU(inplace=True))
+
+
+def repeats(points: torch.Tensor) -> torch.Tensor:
+    """[B, N] True at each copy of a point after its first: a view with fewer pixels than the cloud has
+    points draws them with replacement (the authors' exactly 1000), most quickstart views 2-3 times each."""
+    key = points.double() @ torch.tensor([1.0, math.pi, math.e], dtype=torch.float64, device=points.device)
+    order = key.argsort(dim=1)  # equal points are neighbours in this order
+    ranked = gather(points, order)
+    same = torch.zeros(points.shape[:2], dtype=torch.bool, device=points.device)
+    same[:, 1:] = (ranked[:, 1:] == ranked[:, :-1]).all(-1)
+    return torch.zeros_like(same).scatter(1, order, same)
+
+
+class _Neighbourhood(nn.Module):
+    """Offsets to k chosen cloud points and their distance, through a shared MLP, then a max over the k."""
+
+    def __init__(self, k: int, width: int, dims: slice):
+        super().__init__()
+        self.k, self.dims = k, dims  # dims: the coordinates that pick the neighbours
+        self.mlp = nn.Sequential(
+            nn.Linear(4, width), nn.ReLU(inplace=True), nn.Linear(width, width), nn.ReLU(inplace=True)
+        )
+
+    def forward(self, points: torch.Tensor, queries: torch.Tensor, repeated: torch.Tensor) -> torch.Tensor:
+        """points [B, N, 3], queries [B, Q, 3], repeated [B, N] (`repeats`) -> [B, Q, width]."""
+        k, d = min(self.k, points.shape[1]), self.dims
+        # copies rank after every distinct point, so the k are k distinct points wherever the cloud has them,
+        # whatever a view's pixel count
+        chunks = queries.split(QUERY_CHUNK, 1)
+        idx = torch.cat([knn(q[..., d], points[..., d], k, last=repeated) for q in chunks], dim=1)
+        rel = gather(points, idx) - queries[:, :, None]  # [B, Q, k, 3]: differentiable in the queries
+        return self.mlp(torch.cat([rel, rel[..., d].norm(dim=-1, keepdim=True)], dim=-1)).amax(2)
+
+
+class LocalFeatures(nn.Module):
+    """What the cloud shows around each query, independent of the cloud's order and of repeated points: its
+    k nearest distinct cloud points, and the k nearest its line of sight.
+
+    The object frame keeps the camera's axes and the camera is 1.5 m away, so a line of sight is close to
+    the z axis (within about 6 degrees across an object of 30 cm): the points nearest the query in x, y are
+    the surface the camera saw in front of or behind it, and none near means outside the silhouette.
+
+    Why: through the 256-d embedding alone the decoder learnt the mean shape long before the cloud's (one
+    blob for every test view of the quickstart). VoxelCNN has this locality for free, its grid lying on the
+    cloud. On the quickstart's views, 300 steps took PointSDF's sign IoU on the test views from 0.27 to 0.36
+    with the nearest points alone, and to 0.40 with the line of sight too.
+    """
+
+    def __init__(self, k: int, width: int = LOCAL_WIDTH):
+        super().__init__()
+        self.k, self.width = k, 2 * width
+        self.near = _Neighbourhood(k, width, slice(0, 3))
+        self.sight = _Neighbourhood(k, width, slice(0, 2))
+
+    def forward(self, points: torch.Tensor, queries: torch.Tensor) -> torch.Tensor:
+        """points [B, N, 3], queries [B, Q, 3] -> [B, Q, width]."""
+        rep = repeats(points)
+        return torch.cat([self.near(points, queries, rep), self.sight(points, queries, rep)], dim=-1)
+
+
+class PointSDF(nn.Module):
+    def __init__(
+        self, encoder: PointConvEncoder | None = None, dropout: float = 0.2, local_neighbours: int = 0
+    ):
+        super().__init__()
+        self.encoder = encoder or PointConvEncoder()
+        e = self.encoder.embedding_size
+        self.local = LocalFeatures(local_neighbours) if local_neighbours > 0 else None
+        width = 3 + (self.local.width if self.local else 0)  # xyz, and what the cloud shows around it
+        self.query = nn.Sequential(
+            nn.Linear(width, 512), nn.ReLU(inplace=True), nn.Dropout(dropout),
+            nn.Linear(512, 256), nn.ReLU(inplace=True), nn.Dropout(dropout),
+        )  # fmt: skip
+        self.first = nn.Sequential(_dense(e + 256, 512), _dense(512, 512), _dense(512, 256))
+        self.second = nn.Sequential(*[_dense(256 + e + 256 if i == 0 else 512, 512) for i in range(4)])
+        self.out = nn.Linear(512, 1)
+
+    def decode(self, embedding: torch.Tensor, points: torch.Tensor, queries: torch.Tensor) -> torch.Tensor:
+        """embedding [B, E] of the clouds points [B, N, 3], queries [B, Q, 3] -> SDF [B, Q]."""
+        b, q, _ = queries.shape
+        x = torch.cat([queries, self.local(points, queries)], dim=-1) if self.local else queries
+        z = torch.cat([embedding[:, None].expand(b, q, -1), self.query(x)], dim=-1).reshape(b * q, -1)
+        h = self.first(z)
+        h = self.second(torch.cat([h, z], dim=-1))
+        return torch.tanh(self.out(h)).reshape(b, q)
+
+    def forward(
+        self, points: torch.Tensor, queries: torch.Tensor, geometry: list[LayerGeometry] | None = None
+    ) -> torch.Tensor:
+        return self.decode(self.encoder(points, geometry), points, queries)

@@ -1,0 +1,1 @@
+"""Grasp synthesis with the learned SDF: kinematics, the optimiser, planners, trials."""

@@ -1,0 +1,101 @@
+"""The two grasp planners of the paper, assembled from a run's trained models for one observed cloud:
+Reconstruction-Grasping (PointSDF-Fixed classifier, the learned PointSDF as the object's collision model) and
+Partial-View-Grasping (PointSDF-Scratch classifier, the partial cloud voxelised at 32^3)."""
+
+from __future__ import annotations
+
+import contextlib
+from collections.abc import Iterator
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+from threadpoolctl import threadpool_limits
+
+from recontrain.evaluation.reconstruct import load_trained
+from recontrain.models.prior import TorchPrior
+from recontrain.planning.collision import learned_sdf, partial_view_sdf
+from recontrain.planning.robot_model import ArmHand
+from recontrain.planning.seeding import prior_seeds
+from recontrain.planning.synthesis import GraspProblem, ObjectFrame, Plan, PlanSettings
+
+METHODS = {"reconstruction": "grasp-pointsdf-fixed", "partial-view": "grasp-pointsdf-scratch"}
+"""Planner -> the grasp classifier it scores with."""
+
+
+@dataclass
+class Observation:
+    points: np.ndarray
+    """[N, 3] cloud in its object frame."""
+    extent: np.ndarray
+    frame: ObjectFrame
+
+
+class Planners:
+    """The trained models of a run, loaded once, and the robot model; `plan` for any observation."""
+
+    def __init__(
+        self, models_dir: Path, robot: ArmHand, base: np.ndarray, device: torch.device | None = None
+    ):
+        self.device = device or torch.device("cpu")
+        self.robot, self.base = robot, base
+        self.pointsdf = load_trained("pointsdf", models_dir, self.device)
+        self.classifiers = {m: load_trained(n, models_dir, self.device) for m, n in METHODS.items()}
+        self.prior = TorchPrior.load(models_dir / "prior" / "prior.npz")
+
+    def problem(self, method: str, obs: Observation, settings: PlanSettings) -> GraspProblem:
+        if method not in METHODS:
+            raise ValueError(f"unknown planner {method!r}; one of {', '.join(METHODS)}")
+        net = self.classifiers[method]
+        cloud = torch.as_tensor(obs.points, dtype=torch.float32, device=self.device)[None]
+        extent = torch.as_tensor(obs.extent, dtype=torch.float32, device=self.device)[None]
+        with torch.no_grad():
+            emb = net.encoder(cloud)  # the cloud is fixed while the configuration moves
+
+        def log_h(config: torch.Tensor) -> torch.Tensor:
+            c = config.to(device=self.device, dtype=torch.float32)
+            logit = net.from_embedding(emb.expand(len(c), -1), extent.expand(len(c), -1), c)
+            return F.logsigmoid(logit).to(config)
+
+        if method == "reconstruction":
+            sdf, coarse = learned_sdf(
+                self.pointsdf, obs.points, obs.frame, self.device, settings.sdf_grid, settings.volume
+            )
+        else:
+            sdf, coarse = partial_view_sdf(obs.points, obs.frame), None
+        peak = self.prior.peak()
+
+        def log_g(config: torch.Tensor) -> torch.Tensor:
+            # relative to the density's peak (<= 0): a peaked 14-D mixture has log g >> 0, which would meet
+            # the hinge at beta on its own, whatever the classifier says
+            return self.prior(config) - peak
+
+        return GraspProblem(
+            self.robot, self.base, obs.frame, sdf, log_h, log_g, settings, object_coarse=coarse
+        )
+
+    def plan(
+        self, method: str, obs: Observation, rng: np.random.Generator, settings: PlanSettings | None = None
+    ) -> Plan:
+        """Seeds from the prior's side grasps (IK to the arm), then SLSQP from each until one is accepted."""
+        settings = settings or PlanSettings()
+        with single_threaded():
+            problem = self.problem(method, obs, settings)
+            seeds = prior_seeds(self.prior, self.robot, obs.frame, self.base, settings.max_seeds, rng)
+            return problem.plan(seeds)
+
+
+@contextlib.contextmanager
+def single_threaded() -> Iterator[None]:
+    """Planning is thousands of tiny tensor ops and SLSQP steps, where intra-op threads cost more than they
+    give (measured on a busy 2-core machine: a 29x64-point transform 0.05 ms on one thread, 6 ms on two; an
+    SLSQP iteration 0.26 ms with one BLAS thread, 0.85 ms with two)."""
+    before = torch.get_num_threads()
+    torch.set_num_threads(1)
+    try:
+        with threadpool_limits(limits=1):
+            yield
+    finally:
+        torch.set_num_threads(before)

@@ -1,0 +1,265 @@
+"""Grasp synthesis (Sec. IV of the paper): the whole arm-hand configuration q found by SLSQP, maximising the
+grasp classifier and prior score, subject to joint limits, the table and the object as collision constraints
+for every robot link. Gradients and constraint Jacobians come from autograd.
+
+The objective is Eq. 4's hinge on the log score s = log h(q_g, o) + alpha log g(q_g): max(beta - s, 0)^2 with
+beta = -2 (REFERENCE.md writes s with the opposite sign; the hinge pushes the score up until it passes beta,
+which only holds for the log score itself). q_g is the 14-D classifier input: the palm pose in the cloud's
+object frame and the 8 proximal joints.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import numpy as np
+import torch
+from scipy.optimize import minimize
+
+from recongen.robots import ALLEGRO_JOINTS, PROXIMAL
+from recongen.volume import DEFAULT_VOLUME, Volume
+from recontrain.planning.robot_model import ArmHand
+
+PointSdf = Callable[[torch.Tensor], torch.Tensor]
+"""[..., 3] world points (metres) -> [...] signed distance in metres, positive outside; differentiable."""
+ConfigScore = Callable[[torch.Tensor], torch.Tensor]
+"""[B, 14] grasp configs -> [B] log-probability (log h for the classifier, log g for the prior)."""
+
+PROXIMAL_COLUMNS = [7 + ALLEGRO_JOINTS.index(j) for j in PROXIMAL]
+"""Where the 8 proximal Allegro joints sit in the 23-D arm-hand configuration."""
+
+
+@dataclass(frozen=True)
+class ObjectFrame:
+    """The cloud's object frame: camera axes, the cloud's box centre, scaled to the unit box."""
+
+    r_wc: np.ndarray
+    """3x3 camera-to-world rotation (columns: the camera axes in the world)."""
+    eye: np.ndarray
+    center: np.ndarray
+    scale: float
+
+    def to_object(self, points: torch.Tensor) -> torch.Tensor:
+        r = torch.as_tensor(self.r_wc, dtype=points.dtype)
+        eye, c = (torch.as_tensor(v, dtype=points.dtype) for v in (self.eye, self.center))
+        return ((points - eye) @ r - c) * self.scale
+
+
+def matrix_to_rpy(r: torch.Tensor) -> torch.Tensor:
+    """[B, 3, 3] -> [B, 3] roll, pitch, yaw with R = Rz(yaw) Ry(pitch) Rx(roll) (scipy's 'xyz' extrinsic),
+    as the grasps stage records palm orientations."""
+    roll = torch.atan2(r[:, 2, 1], r[:, 2, 2])
+    pitch = torch.asin(torch.clamp(-r[:, 2, 0], -1 + 1e-9, 1 - 1e-9))
+    yaw = torch.atan2(r[:, 1, 0], r[:, 0, 0])
+    return torch.stack([roll, pitch, yaw], -1)
+
+
+def grasp_config(
+    robot: ArmHand, q: torch.Tensor, frame: ObjectFrame, base: torch.Tensor, palm: torch.Tensor | None = None
+) -> torch.Tensor:
+    """[B, 23] arm-hand configurations -> [B, 14] classifier inputs, differentiable; `palm` [B, 4, 4] when
+    the caller's FK pass already has it."""
+    palm = robot.palm(q, base) if palm is None else palm
+    position = frame.to_object(palm[:, :3, 3])
+    rotation = torch.as_tensor(frame.r_wc, dtype=q.dtype).T @ palm[:, :3, :3]
+    return torch.cat([position, matrix_to_rpy(rotation), q[:, PROXIMAL_COLUMNS]], -1)
+
+
+def table_sdf(points: torch.Tensor, top: float = 0.0) -> torch.Tensor:
+    """The table as a half-space below z = top (the grasps stage's table is far wider than the reach)."""
+    return points[..., 2] - top
+
+
+@dataclass(frozen=True)
+class PlanSettings:
+    alpha: float = 1.0
+    """Weight of the prior's log-density in the score."""
+    beta: float = -2.0
+    margin: float = 0.005
+    """Metres every link must keep from the table and the object."""
+    accept_probability: float = 0.6
+    accept_cost: float = 5.0
+    max_seeds: int = 5
+    max_iterations: int = 60
+    candidates: int = 4
+    """Points per link where the exact object SDF is evaluated, picked by the coarse stand-in."""
+    sdf_grid: int = 16
+    """Lattice points a side of the learned SDF's coarse stand-in (one network query each, once a plan);
+    0: no stand-in, the network at every link point."""
+    exact_within: float = 0.03
+    """Metres: links whose coarse distance is above this keep the stand-in's value (far from any contact)."""
+    volume: Volume = DEFAULT_VOLUME
+    """Where the learned SDF holds (the views stage's reconstruction volume); the distance to it outside."""
+
+
+@dataclass
+class Plan:
+    q: np.ndarray
+    cost: float
+    probability: float
+    log_prior: float
+    min_object_distance: float
+    min_table_distance: float
+    accepted: bool
+    seconds: float
+    seeds_tried: int
+    """Seeds solved before stopping (the plan is the accepted one, or the best)."""
+    diagnostics: list[dict[str, object]] = field(default_factory=list)
+    """Per seed: SLSQP's status, message, iterations, the start and end cost."""
+
+
+class GraspProblem:
+    """One planning problem: a robot, its base, the object's SDF and the scores, as functions of q."""
+
+    def __init__(
+        self,
+        robot: ArmHand,
+        base: np.ndarray,
+        frame: ObjectFrame,
+        object_sdf: PointSdf,
+        log_h: ConfigScore,
+        log_g: ConfigScore,
+        settings: PlanSettings = PlanSettings(),
+        table_top: float = 0.0,
+        object_coarse: PointSdf | None = None,
+    ):
+        """`object_coarse`: a cheap stand-in for `object_sdf` (say, sampled on a grid) that picks each link's
+        few candidate nearest points, where the exact SDF is then evaluated; None evaluates it everywhere."""
+        self.robot, self.frame, self.s = robot, frame, settings
+        self.object_coarse = object_coarse
+        self.base = torch.as_tensor(base, dtype=torch.float64)
+        self.object_sdf, self.log_h, self.log_g, self.table_top = object_sdf, log_h, log_g, table_top
+        self.bounds = list(zip(robot.lower, robot.upper, strict=True))
+        # the arm's base link stands on the table: no joint moves it, so it is no constraint
+        fixed = [not robot.arm.ancestors.get(n, [0]) for n in robot.link_names]
+        self._fixed_links = torch.tensor(fixed)[:, None]
+
+    def _scores(
+        self, q: torch.Tensor, palm: torch.Tensor | None = None
+    ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """Eq. 4's cost [B], log h and log g for [B, 23] configurations."""
+        config = grasp_config(self.robot, q, self.frame, self.base, palm)
+        log_h, log_g = self.log_h(config), self.log_g(config)
+        return torch.relu(self.s.beta - (log_h + self.s.alpha * log_g)) ** 2, log_h, log_g
+
+    def _table(self, pts: torch.Tensor) -> torch.Tensor:
+        """Table distance of link points [..., L, P, 3]; the links no joint moves count as clear."""
+        return table_sdf(pts, self.table_top).masked_fill(self._fixed_links, 1.0)
+
+    def terms(self, q: torch.Tensor) -> dict[str, torch.Tensor]:
+        """For [B, 23] q: cost [B], log h, log g, and per link the least object and table distance [B, L]."""
+        k = self.robot.state(q, self.base)
+        cost, log_h, log_g = self._scores(q, k.palm)
+        pts = self.robot.points_of(k)  # [B, L, P, 3]
+        near_object, near_table = self.object_sdf(pts).amin(-1), self._table(pts).amin(-1)
+        return {"cost": cost, "log_h": log_h, "log_g": log_g, "object": near_object, "table": near_table}
+
+    def _nearest(self, pts: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """Per link and obstacle (object, table), the point of the link [L, P, 3] nearest it: its distance
+        [2L], the SDF's gradient there [2L, 3] and which link point it is [2L]."""
+        rows = torch.arange(len(pts))
+        table = self._table(pts)  # [L, P]
+        table_which = table.argmin(-1)
+        if self.object_coarse is None:
+            candidates = torch.arange(pts.shape[1]).expand(len(pts), -1)
+            sub = pts.detach().clone().requires_grad_(True)
+            near = self.object_sdf(sub)  # [L, P]
+        else:  # the exact SDF only at each close link's few nearest points by the stand-in
+            approx = self.object_coarse(pts)
+            k = min(self.s.candidates, pts.shape[1])
+            candidates = approx.topk(k, -1, largest=False).indices  # [L, k]
+            close = approx.amin(-1) < self.s.exact_within
+            sub = pts[rows[:, None], candidates].detach().requires_grad_(True)
+            near = self.object_coarse(sub).clone()
+            if close.any():
+                near[close] = self.object_sdf(sub[close])
+        (grads,) = torch.autograd.grad(near.sum(), sub)  # each point's value depends on it alone
+        best = near.argmin(-1)
+        up = torch.tensor([0.0, 0.0, 1.0], dtype=pts.dtype).expand(len(pts), 3)  # the table's gradient
+        distance = torch.cat([near[rows, best], table[rows, table_which]]).detach()
+        which = torch.cat([candidates[rows, best], table_which])
+        return distance, torch.cat([grads[rows, best], up]), which
+
+    def _values_and_gradients(self, x: np.ndarray) -> tuple[dict[str, np.ndarray], dict[str, np.ndarray]]:
+        """The cost and constraints at x with their gradients, from one FK pass. A link's constraint is its
+        nearest point's SDF (the min over its points), so its gradient is that SDF's gradient times the
+        point's Jacobian."""
+        q = torch.tensor(x[None], dtype=torch.float64, requires_grad=True)
+        k = self.robot.state(q, self.base)
+        cost = self._scores(q, k.palm)[0][0]
+        (cost_grad,) = torch.autograd.grad(cost, q)
+        with torch.no_grad():  # the constraints' gradients come from the geometric Jacobian, not autograd
+            pts = self.robot.points_of(k)[0]
+        distance, sdf_grad, which = self._nearest(pts)
+        n_links = len(self.robot.link_names)
+        links = torch.arange(2 * n_links) % n_links
+        jac = self.robot.jacobian_of(k, links, which)  # [2L, 3, 23]
+        cons_jac = torch.einsum("ci,cij->cj", sdf_grad, jac)
+        values = {"cost": cost.item(), "cons": (distance - self.s.margin).numpy()}
+        return values, {"cost": cost_grad[0].numpy(), "cons": cons_jac.numpy()}
+
+    def solve(self, q0: np.ndarray) -> tuple[np.ndarray, dict[str, object]]:
+        """SLSQP from q0; constraints: every link's minimum distance to object and table above the margin."""
+        cache: dict[bytes, tuple[dict[str, np.ndarray], dict[str, np.ndarray]]] = {}
+
+        def evaluate(x: np.ndarray) -> tuple[dict[str, np.ndarray], dict[str, np.ndarray]]:
+            key = x.tobytes()
+            if key not in cache:  # SLSQP asks for the value and the gradient at the same x separately
+                cache.clear()
+                cache[key] = self._values_and_gradients(x)
+            return cache[key]
+
+        start = evaluate(q0)[0]["cost"]
+        res = minimize(
+            lambda x: (evaluate(x)[0]["cost"], evaluate(x)[1]["cost"]),
+            q0,
+            jac=True,
+            method="SLSQP",
+            bounds=self.bounds,
+            constraints=[
+                {
+                    "type": "ineq",
+                    "fun": lambda x: evaluate(x)[0]["cons"],
+                    "jac": lambda x: evaluate(x)[1]["cons"],
+                }
+            ],
+            options={"maxiter": self.s.max_iterations, "ftol": 1e-6},
+        )
+        x = np.clip(res.x, self.robot.lower, self.robot.upper)
+        info = {"status": int(res.status), "message": str(res.message), "iterations": int(res.nit),
+                "start_cost": float(start), "end_cost": float(evaluate(x)[0]["cost"])}  # fmt: skip
+        return x, info
+
+    def _rank(self, plan: Plan) -> tuple[bool, float, float]:
+        """Collision-free first, then lower cost, then higher success probability."""
+        clear = min(plan.min_object_distance, plan.min_table_distance) >= self.s.margin - 1e-4
+        return clear, -plan.cost, plan.probability
+
+    def plan(self, seeds: list[np.ndarray]) -> Plan:
+        """Solve from each seed in turn until one is accepted (h above the threshold, cost below the bound and
+        no collision); else the best feasible solution found, marked not accepted."""
+        t0, best, diagnostics = time.perf_counter(), None, []
+        for i, seed in enumerate(seeds[: self.s.max_seeds]):
+            x, info = self.solve(np.clip(seed, self.robot.lower, self.robot.upper))
+            diagnostics.append(info)
+            with torch.no_grad():
+                t = {k: v[0].item() if v.dim() == 1 else v[0].min().item()
+                     for k, v in self.terms(torch.tensor(x[None], dtype=torch.float64)).items()}  # fmt: skip
+            clear = min(t["object"], t["table"]) >= self.s.margin - 1e-4
+            h = float(np.exp(t["log_h"]))
+            accepted = clear and h > self.s.accept_probability and t["cost"] < self.s.accept_cost
+            plan = Plan(x, t["cost"], h, t["log_g"], t["object"], t["table"], accepted, 0.0, i + 1)
+            if best is None or accepted or self._rank(plan) > self._rank(best):
+                best = plan
+            if accepted:
+                break
+        if best is None:
+            raise ValueError("grasp synthesis needs at least one seed")
+        best.seconds, best.diagnostics, best.seeds_tried = (
+            time.perf_counter() - t0,
+            diagnostics,
+            len(diagnostics),
+        )
+        return best

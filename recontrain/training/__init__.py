@@ -1,0 +1,1 @@
+"""Training: the loop, losses, schedules, checkpoints, DDP and best-epoch selection."""

@@ -1,0 +1,74 @@
+"""PointSDF's IoU from the sign of its SDF alone, for choosing the best epoch and for budget studies.
+
+The IoU metric's uniform points in the true mesh's padded box (`metrics.iou`), mapped into each view's object
+frame once; a network is then scored by `sdf <= 0` there (and inside the reconstruction volume, as a MISE mesh
+would be), without MISE or marching cubes. On thin objects the validation MSE and the IoU part ways: in one
+run the lowest-MSE epoch scored a test IoU of 0.08 where an earlier one scored 0.21, so a run may keep its
+best epoch by this score instead (`train.select_by = "val_iou"`; Occupancy Networks select by validation
+IoU).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+from torch import nn
+
+from recongen.meshes.scene import MeshScene
+from recongen.volume import DEFAULT_VOLUME, Volume
+from recontrain.evaluation.held_out import TestView, group_of, summarise
+from recontrain.evaluation.metrics import IOU_BOX, normalising_transform, occupancy_iou
+from recontrain.evaluation.reconstruct import PointSDFField, true_mesh
+
+SCORE_POINTS = 10_000
+"""Uniform points per view, a tenth of the metric's: on the quickstart's test views the score moved by at
+most 0.002 against 30,000."""
+
+
+@dataclass
+class ScoredView:
+    view: TestView
+    queries: np.ndarray
+    """The metric's points in the view's object frame [N, 3]."""
+    inside: np.ndarray
+    """Which of them the true mesh holds."""
+    in_volume: np.ndarray
+    """Which of them the reconstruction volume holds: the only ones a prediction can hold."""
+
+
+class SignIoU:
+    """Mean IoU of `sdf <= 0` over fixed views, each object's views averaged first (as in the report)."""
+
+    def __init__(
+        self,
+        views: list[TestView],
+        points: int = SCORE_POINTS,
+        seed: int = 0,
+        volume: Volume = DEFAULT_VOLUME,
+    ):
+        self.views: list[ScoredView] = []
+        box = np.random.default_rng(seed).uniform(-IOU_BOX, IOU_BOX, (points, 3))
+        for v in views:
+            gt = true_mesh(v.mesh, v.mesh_to_object)
+            t = normalising_transform(gt)
+            x = (box - t[:3, 3]) / t[0, 0]  # the metric normalises both meshes alike: undo it for the queries
+            inside = MeshScene(gt.vertices, gt.faces).inside(x)
+            self.views.append(ScoredView(v, x, inside, volume.contains(x)))
+
+    def per_group(self, net: nn.Module, device: torch.device) -> dict[str, float]:
+        """'all' and each collection's mean IoU."""
+        rows = []
+        was_training = net.training
+        net.eval()
+        for s in self.views:
+            pred = (PointSDFField(net, s.view.points, device)(s.queries) <= 0) & s.in_volume
+            mesh_id = s.view.mesh.mesh_id
+            rows.append({"model": "pointsdf", "mesh_id": mesh_id, "group": group_of(mesh_id),
+                         "iou": occupancy_iou(pred, s.inside)})  # fmt: skip
+        net.train(was_training)
+        return {g: stats["iou"]["mean"] for g, stats in summarise(rows)["pointsdf"].items()} if rows else {}
+
+    def __call__(self, net: nn.Module, device: torch.device) -> float:
+        return self.per_group(net, device).get("all", 0.0)

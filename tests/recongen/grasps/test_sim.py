@@ -1,0 +1,120 @@
+"""Grasp execution in pybullet on tiny real scenes: a graspable box, an empty table, a palm inside the box."""
+
+from __future__ import annotations
+
+import numpy as np
+import pybullet as pb
+import pytest
+import trimesh
+from scipy.spatial.transform import Rotation
+
+from recongen.grasps.planner import _frame, plan_grasp
+from recongen.grasps.settings import ObjectLoadError, PhysicsSettings, PlannerSettings
+from recongen.grasps.sim import GraspSim
+from recongen.meshes.scene import MeshScene
+from recongen.robots import LOWER, UPPER, proximal_of, sample_preshape
+from recongen.sensors.placements import PLACEMENTS, look_at, mesh_in_camera, to_world
+from recongen.views.labelling import observe
+from recongen.views.settings import ViewSettings
+
+BOX = (0.05, 0.05, 0.08)
+
+
+@pytest.fixture(scope="module")
+def scene():
+    sim = GraspSim(PhysicsSettings(), "floating")
+    box = trimesh.creation.box(BOX)
+    pos, quat = sim.load_object(box.vertices, box.volume, 0.3)
+    eye = PLACEMENTS["high"]
+    r_wc = look_at(eye)
+    rot, trans = mesh_in_camera(r_wc, eye, pos, quat)
+    s = ViewSettings(views=1, points=1000)
+    canonical = box.vertices / max(BOX)
+    _, frames, _ = observe(
+        MeshScene(canonical, box.faces), max(BOX), rot[None], trans[None], s, np.random.default_rng(0)
+    )
+    cloud = to_world(frames.points[0] / frames.scale[0] + frames.center[0], r_wc, eye)
+    yield sim, cloud, eye
+    sim.close()
+
+
+def top_plans(cloud, eye, n):  # type: ignore[no-untyped-def]
+    rng = np.random.default_rng(1)
+    settings = PlannerSettings(top_probability=1.0)
+    return [plan_grasp(cloud, eye, settings, rng) for _ in range(n)]
+
+
+def test_the_cloud_sits_on_the_box(scene) -> None:
+    _, cloud, _ = scene
+    assert cloud[:, 2].max() == pytest.approx(BOX[2], abs=0.006) and cloud[:, 2].min() > -0.005
+
+
+def test_a_box_of_graspable_size_succeeds_on_most_top_grasps(scene) -> None:
+    sim, cloud, eye = scene
+    plans = top_plans(cloud, eye, 12)
+    assert all(p.top for p in plans)
+    outcomes = [sim.attempt(p.palm_position, p.palm_quat, p.joints) for p in plans]
+    assert sum(o.label for o in outcomes) >= 7, [o.reason for o in outcomes]
+    for o in outcomes:
+        assert o.label == (o.lift > 0.05 and o.fingers >= 2)
+
+
+def test_without_the_object_every_attempt_fails(scene) -> None:
+    sim, cloud, eye = scene
+    plans = top_plans(cloud, eye, 4)
+    sim.remove_object()
+    try:
+        for plan in plans:
+            out = sim.attempt(plan.palm_position, plan.palm_quat, plan.joints)
+            assert not out.label and out.reason == "no object"
+            # nothing stopped the fingers: every flexion joint closed to within 0.15 rad of its upper limit
+            angles = [pb.getJointState(sim.hand, j, physicsClientId=sim.cid)[0] for j in sim.joint_ids]
+            flexion = [1, 2, 3, 5, 6, 7, 9, 10, 11]
+            assert np.all(np.abs(np.array(angles)[flexion] - UPPER[flexion]) < 0.15)
+    finally:
+        box = trimesh.creation.box(BOX)
+        sim.load_object(box.vertices, box.volume, 0.3)
+
+
+def test_a_palm_inside_the_object_is_rejected(scene) -> None:
+    sim, _, _ = scene
+    quat = Rotation.from_matrix(_frame(np.array([0, 0, -1.0]), np.array([1.0, 0, 0]))).as_quat()
+    out = sim.attempt(np.array([0.0, 0.0, 0.04]), quat, sample_preshape(np.random.default_rng(0)))
+    assert not out.label and out.reason.startswith("preshape penetrates the object")
+
+
+def test_a_mesh_pybullet_cannot_load_is_refused_with_the_reason() -> None:
+    sim = GraspSim(PhysicsSettings(), "floating")
+    flat = np.c_[np.random.default_rng(0).random((50, 2)), np.zeros(50)]  # no volume: no body
+    with pytest.raises(ObjectLoadError, match="pybullet cannot load the mesh"):
+        sim.load_object(flat, 1e-4, 0.0)
+    sim.close()
+
+
+def test_arm_mode_carries_the_hand_on_the_flange(scene) -> None:
+    _, cloud, eye = scene
+    sim = GraspSim(PhysicsSettings(), "arm")
+    box = trimesh.creation.box(BOX)
+    sim.load_object(box.vertices, box.volume, 0.3)
+    outcomes = [sim.attempt(p.palm_position, p.palm_quat, p.joints) for p in top_plans(cloud, eye, 6)]
+    assert any(o.label for o in outcomes), [o.reason for o in outcomes]
+    quat = Rotation.from_matrix(_frame(np.array([0, 0, -1.0]), np.array([1.0, 0, 0]))).as_quat()
+    target = np.array([0.05, 0.0, 0.25])
+    assert sim._set_palm(target, quat) == ""
+    for _ in range(60):
+        pb.stepSimulation(physicsClientId=sim.cid)
+    flange = pb.getLinkState(sim.kuka, 6, computeForwardKinematics=True, physicsClientId=sim.cid)
+    palm, _ = sim.palm_link_pose()
+    mounted = Rotation.from_quat(flange[5]).apply([0, 0, 0.11]) + np.array(flange[4])
+    assert np.linalg.norm(palm - mounted) < 0.005  # the hand rides on the flange
+    assert np.linalg.norm(palm - target) < 0.01  # where IK took it
+    sim.close()
+
+
+def test_preshapes_follow_the_planner_ranges() -> None:
+    q = np.array([sample_preshape(np.random.default_rng(i)) for i in range(500)])
+    assert (q >= LOWER - 1e-12).all() and (q <= UPPER + 1e-12).all()
+    assert np.allclose(q[:, [2, 3, 6, 7, 10, 11, 14, 15]], 0.0)  # the last two joints of each finger are 0
+    mid = (LOWER + UPPER) / 2
+    assert (q[:, 1] <= mid[1] + 1e-12).all()  # joint 1 in [mid - 50%, mid]
+    assert proximal_of(q).shape == (500, 8)

@@ -1,0 +1,58 @@
+"""Datasets over real (tiny) views and grasps shards: object-level splits, lazy handles, loader workers."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+from torch.utils.data import DataLoader
+
+from recontrain.data.datasets import GraspsDataset, ViewsDataset, split_of_meshes
+
+
+@pytest.fixture
+def run(tiny_run: Path) -> Path:
+    return tiny_run
+
+
+def test_views_rows_follow_the_object_split(run: Path) -> None:
+    splits = split_of_meshes(run / "meshes")
+    assert set(splits.values()) <= {"train", "val", "test"} and len(splits) == 6
+    sets = {s: ViewsDataset(run / "views", splits, s, sdf_per_item=64) for s in ("train", "val", "test")}
+    assert sum(len(d) for d in sets.values()) == 6 * 3
+    for name, data in sets.items():
+        for path, row in data.rows:
+            import h5py
+
+            with h5py.File(path) as f:
+                assert splits[f["mesh_id"].asstr()[row]] == name  # no object in two splits
+    item = sets["train"][0]
+    assert (
+        item["points"].shape == (128, 3) and item["queries"].shape == (64, 3) and item["sdf"].shape == (64,)
+    )
+    assert item["occupancy"].shape == (32, 32, 32) and 0 < item["occupancy"].mean() < 1
+
+
+def test_sdf_points_are_redrawn_per_epoch(run: Path) -> None:
+    splits = split_of_meshes(run / "meshes")
+    data = ViewsDataset(run / "views", splits, "train", sdf_per_item=64)
+    a = data[0]["queries"]
+    data.epoch = 1
+    assert not torch.equal(a, data[0]["queries"])
+    data.epoch = 0
+    assert torch.equal(a, data[0]["queries"])
+
+
+def test_loaders_with_worker_processes(run: Path) -> None:
+    splits = split_of_meshes(run / "meshes")
+    views = ViewsDataset(run / "views", splits, "train", sdf_per_item=32)
+    grasps = GraspsDataset(run / "grasps", splits, "train")
+    for data in (views, grasps):
+        data[0]  # handles opened in this process must not leak into the workers
+        batches = list(DataLoader(data, batch_size=2, num_workers=2))
+        assert sum(len(b["points"]) for b in batches) == len(data)
+    assert grasps.configs().shape == (len(grasps), 14)
+    labels = np.array([grasps[i]["label"].item() for i in range(len(grasps))])
+    assert set(labels) <= {0.0, 1.0}

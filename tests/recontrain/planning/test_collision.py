@@ -1,0 +1,58 @@
+"""The two object collision models behind the planner's SDF interface, in metres and the world frame."""
+
+from __future__ import annotations
+
+import numpy as np
+import torch
+
+from recongen.volume import DEFAULT_VOLUME
+from recontrain.models.pointsdf import PointSDF
+from recontrain.planning.collision import learned_sdf, partial_view_sdf
+from recontrain.planning.synthesis import ObjectFrame
+
+FRAME = ObjectFrame(np.eye(3), np.zeros(3), np.array([0.1, 0.0, 0.2]), 5.0)  # 20 cm unit box at (0.1, 0, 0.2)
+
+
+def test_partial_view_sdf_of_a_sphere_shell() -> None:
+    d = np.random.default_rng(0).normal(size=(3000, 3))
+    shell = 0.4 * d / np.linalg.norm(d, axis=1, keepdims=True)  # object frame
+    sdf = partial_view_sdf(shell, FRAME)
+    world = lambda p: torch.tensor(np.asarray(p) / FRAME.scale + FRAME.center)  # noqa: E731
+    on = sdf(world(shell[:50])).numpy()
+    assert np.all(on < 0.01) and np.all(on > -0.02)  # within a voxel of the observed surface (metres)
+    far = sdf(world([[0.0, 0.0, 3.0]])).item()
+    assert far * FRAME.scale > 2.0  # far outside the grid: the distance grows
+    probe = world([[0.5, 0.0, 0.0]]).requires_grad_(True)  # outside the shell, inside the grid
+    (grad,) = torch.autograd.grad(sdf(probe).sum(), probe)
+    assert grad[0, 0] > 0  # moving away from the shell increases the distance
+
+
+def test_learned_sdf_is_the_network_inside_and_the_volume_outside() -> None:
+    torch.manual_seed(0)
+    net = PointSDF().eval()
+    cloud = np.random.default_rng(1).uniform(-0.5, 0.5, (1000, 3)).astype(np.float32)
+    sdf, stand_in = learned_sdf(net, cloud, FRAME, torch.device("cpu"))
+    assert stand_in is None
+    inside = np.array([[0.1, -0.2, 0.3]])
+    with torch.no_grad():
+        direct = net(torch.from_numpy(cloud)[None], torch.tensor(inside, dtype=torch.float32)[None])[0, 0]
+    world = torch.tensor(inside / FRAME.scale + FRAME.center)
+    assert torch.isclose(sdf(world)[0], direct.double() / FRAME.scale, atol=1e-6)
+    past = np.array([[DEFAULT_VOLUME.hi[0] + 1.0, 0.0, DEFAULT_VOLUME.center[2]]])  # 1.0 past the volume
+    outside = torch.tensor(past / FRAME.scale + FRAME.center)
+    assert torch.isclose(sdf(outside)[0], torch.tensor(1.0 / FRAME.scale, dtype=torch.float64))
+
+
+def test_the_lattice_stand_in_is_the_network_at_its_nodes_and_trilinear_between() -> None:
+    torch.manual_seed(0)
+    net = PointSDF().eval()
+    cloud = np.random.default_rng(1).uniform(-0.5, 0.5, (1000, 3)).astype(np.float32)
+    sdf, stand_in = learned_sdf(net, cloud, FRAME, torch.device("cpu"), lattice=9)
+    assert stand_in is not None
+    world = lambda p: torch.tensor(np.asarray(p) / FRAME.scale + FRAME.center)  # noqa: E731
+    x, y, z = (np.linspace(DEFAULT_VOLUME.lo[k], DEFAULT_VOLUME.hi[k], 9) for k in range(3))
+    nodes = np.array([[x[1], y[4], z[7]], [x[8], y[0], z[2]], [x[3], y[3], z[5]]])
+    assert torch.allclose(stand_in(world(nodes)), sdf(world(nodes)), atol=1e-6)  # the axes are not mixed up
+    step = np.array([x[1] - x[0], 0.0, 0.0])
+    ends = sdf(world([nodes[0], nodes[0] + step]))
+    assert torch.isclose(stand_in(world([nodes[0] + step / 2]))[0], ends.mean(), atol=1e-6)

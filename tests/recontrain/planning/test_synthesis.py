@@ -1,0 +1,121 @@
+"""Grasp synthesis behind its constraint interface, with analytic stand-ins for the learned parts: an
+optimisation from a colliding seed ends collision-free, within the joint limits, at a lower cost."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+
+from recongen.robots import KUKA_BASE
+from recontrain.planning.robot_model import ArmHand
+from recontrain.planning.seeding import arm_ik
+from recontrain.planning.synthesis import GraspProblem, ObjectFrame, PlanSettings, grasp_config
+
+
+@pytest.fixture(scope="module")
+def robot() -> ArmHand:
+    return ArmHand(points_per_link=32)
+
+
+def _base() -> np.ndarray:
+    base = np.eye(4)
+    base[:3, 3] = KUKA_BASE
+    return base
+
+
+SEED = np.array([0.0, 0.9, 0.0, -1.2, 0.0, 1.0, 0.0] + [0.0, 0.6, 0.3, 0.2] * 3 + [0.8, 0.4, 0.3, 0.3])
+
+
+def test_from_a_colliding_seed_to_a_clear_lower_cost_plan(robot: ArmHand) -> None:
+    base = torch.tensor(_base())
+    q0 = torch.tensor(SEED[None])
+    palm = robot.palm(q0, base)[0]
+    centre = palm[:3, 3] + 0.06 * palm[:3, 2]  # the ball sits in the hand, between the fingers
+    radius = 0.05
+
+    def ball(points: torch.Tensor) -> torch.Tensor:
+        return torch.linalg.norm(points - centre, dim=-1) - radius
+
+    frame = ObjectFrame(np.eye(3), np.zeros(3), centre.numpy(), 1 / 0.12)
+    target = torch.tensor([0.0, 0.0, 1.3])  # object-frame palm target: above the ball, out of it
+
+    def log_h(config: torch.Tensor) -> torch.Tensor:
+        return -((config[:, :3] - target) ** 2).sum(-1)
+
+    problem = GraspProblem(robot, _base(), frame, ball, log_h, lambda c: torch.zeros(len(c)),
+                           PlanSettings(alpha=0.0, beta=0.0, margin=0.002, max_iterations=80))  # fmt: skip
+    start = problem.terms(q0)
+    assert start["object"].min() < 0  # the seed penetrates the ball
+    plan = problem.plan([SEED])
+    assert plan.min_object_distance >= 0.002 - 1e-4 and plan.min_table_distance >= 0.002 - 1e-4
+    assert np.all(plan.q >= robot.lower - 1e-9) and np.all(plan.q <= robot.upper + 1e-9)
+    assert plan.cost < start["cost"].item()
+    assert plan.diagnostics[0]["start_cost"] == pytest.approx(start["cost"].item())
+
+
+def test_gradients_match_finite_differences(robot: ArmHand) -> None:
+    centre = torch.tensor([-0.05, 0.0, 0.35], dtype=torch.float64)
+
+    def ball(points: torch.Tensor) -> torch.Tensor:
+        return torch.linalg.norm(points - centre, dim=-1) - 0.08
+
+    frame = ObjectFrame(np.eye(3), np.zeros(3), centre.numpy(), 8.0)
+    problem = GraspProblem(robot, _base(), frame, ball, lambda c: -(c[:, :6] ** 2).sum(-1) / 10,
+                           lambda c: -(c[:, 6:] ** 2).sum(-1), PlanSettings(beta=0.0))  # fmt: skip
+    x = SEED + np.random.default_rng(0).normal(0, 0.05, 23)
+    _, grads = problem._values_and_gradients(x)
+    eps = 1e-6
+    for j in range(23):
+        dx = np.zeros(23)
+        dx[j] = eps
+        hi, lo = problem._values_and_gradients(x + dx)[0], problem._values_and_gradients(x - dx)[0]
+        assert (hi["cost"] - lo["cost"]) / (2 * eps) == pytest.approx(grads["cost"][j], rel=1e-4, abs=1e-6)
+        fd = (hi["cons"] - lo["cons"]) / (2 * eps)  # the nearest point does not change within eps here
+        assert np.allclose(fd, grads["cons"][:, j], rtol=1e-4, atol=1e-6)
+
+
+def test_config_is_the_palm_pose_in_the_object_frame(robot: ArmHand) -> None:
+    frame = ObjectFrame(np.eye(3), np.zeros(3), np.array([0.0, 0.0, 0.5]), 2.0)
+    q = torch.tensor(SEED[None])
+    config = grasp_config(robot, q, frame, torch.tensor(_base()))[0]
+    palm = robot.palm(q, torch.tensor(_base()))[0]
+    assert torch.allclose(config[:3], (palm[:3, 3] - torch.tensor([0.0, 0.0, 0.5])) * 2.0)
+    assert config.shape == (14,)
+
+
+def test_arm_ik_reaches_a_reachable_palm_pose(robot: ArmHand) -> None:
+    base = _base()
+    q = SEED.copy()
+    q[:7] += np.array([0.3, -0.2, 0.2, 0.3, -0.2, -0.3, 0.4])
+    target = robot.palm(torch.tensor(q[None]), torch.tensor(base))[0].numpy()
+    got = arm_ik(robot, target, base)
+    reached = robot.palm(torch.tensor(np.concatenate([got, q[7:]])[None]), torch.tensor(base))[0].numpy()
+    assert np.abs(reached[:3, 3] - target[:3, 3]).max() < 1e-3
+    assert np.abs(reached[:3, :3] - target[:3, :3]).max() < 1e-2
+    assert np.all(got >= robot.arm.lower) and np.all(got <= robot.arm.upper)
+
+
+def test_seeds_from_the_prior_put_the_palm_at_the_sampled_config(robot: ArmHand) -> None:
+    from sklearn.mixture import GaussianMixture
+
+    from recontrain.models.prior import TorchPrior
+    from recontrain.planning.seeding import palm_target, prior_seeds
+    from recontrain.planning.synthesis import PROXIMAL_COLUMNS
+
+    frame = ObjectFrame(np.eye(3), np.zeros(3), np.array([0.0, 0.0, 0.15]), 8.0)
+    rng = np.random.default_rng(0)
+    configs = np.concatenate([rng.normal([0, -0.8, 0], 0.05, (200, 3)), rng.normal([0, 0, 0], 0.05, (200, 3)),
+                              rng.normal(0.5, 0.05, (200, 8))], 1)  # fmt: skip
+    prior = TorchPrior(GaussianMixture(2, random_state=0).fit(configs))
+    samples = prior.sample(prior.side_component, 2, np.random.default_rng(1))
+    seeds = prior_seeds(prior, robot, frame, _base(), 2, np.random.default_rng(1))
+    assert len(seeds) == 2 and all(s.shape == (23,) for s in seeds)
+    lo, hi = robot.lower[PROXIMAL_COLUMNS], robot.upper[PROXIMAL_COLUMNS]
+    for s, sample in zip(seeds, samples, strict=True):
+        assert np.allclose(s[PROXIMAL_COLUMNS], np.clip(sample[6:], lo, hi))  # the sampled preshape
+        palm = robot.palm(torch.tensor(s[None]), torch.tensor(_base()))[0].numpy()
+        assert palm[2, 3] >= 0.0  # above the table
+        target = palm_target(sample, frame)
+        target[2, 3] = max(target[2, 3], 0.05)
+        assert np.linalg.norm(palm[:3, 3] - target[:3, 3]) < 0.02  # reachable here: the IK gets there

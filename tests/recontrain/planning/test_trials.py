@@ -1,0 +1,73 @@
+"""Trials: the planner's robot model and the simulator agree on where a configuration puts the hand, and a
+planned configuration is executed, or refused, as the paper's trials need."""
+
+from __future__ import annotations
+
+import numpy as np
+import pybullet as pb
+import pytest
+import torch
+import trimesh
+from scipy.spatial.transform import Rotation
+
+from recongen.grasps.planner import _frame
+from recongen.grasps.settings import PhysicsSettings
+from recongen.grasps.sim import GraspSim
+from recongen.robots import KUKA_BASE
+from recontrain.planning.robot_model import ArmHand
+
+BOX = (0.05, 0.05, 0.08)
+
+
+@pytest.fixture(scope="module")
+def arm_sim():
+    sim = GraspSim(PhysicsSettings(), "arm")
+    box = trimesh.creation.box(BOX)
+    sim.load_object(box.vertices, box.volume, 0.3)
+    yield sim
+    sim.close()
+
+
+def _base() -> torch.Tensor:
+    base = torch.eye(4, dtype=torch.float64)
+    base[:3, 3] = torch.tensor(KUKA_BASE)
+    return base
+
+
+def _arm_joints(sim: GraspSim) -> np.ndarray:
+    return np.array([pb.getJointState(sim.kuka, j, physicsClientId=sim.cid)[0] for j in sim.arm_joints])
+
+
+def test_model_and_simulator_put_the_palm_in_the_same_place(arm_sim: GraspSim) -> None:
+    robot = ArmHand(points_per_link=8)
+    rng = np.random.default_rng(0)
+    for _ in range(5):
+        q = rng.uniform(np.maximum(robot.lower, -2.0), np.minimum(robot.upper, 2.0))
+        arm_sim._set_configuration(q[:7], q[7:])
+        position, quat = arm_sim.palm_link_pose()
+        palm = robot.palm(torch.tensor(q[None]), _base())[0].numpy()
+        assert np.linalg.norm(palm[:3, 3] - position) < 1e-4
+        angle = Rotation.from_matrix(palm[:3, :3].T @ Rotation.from_quat(quat).as_matrix()).magnitude()
+        assert angle < 1e-4
+
+
+def test_a_configuration_inside_the_object_fails_and_its_path_is_flagged(arm_sim: GraspSim) -> None:
+    down = Rotation.from_matrix(_frame(np.array([0, 0, -1.0]), np.array([1.0, 0, 0]))).as_quat()
+    arm_sim._park()  # IK starts from the parked arm, so its solution does not depend on the test order
+    assert arm_sim._set_palm(np.array([0.0, 0.0, 0.04]), down) == ""  # IK: the palm in the box's middle
+    arm, hand = _arm_joints(arm_sim), np.zeros(16)
+    out = arm_sim.attempt_configuration(arm, hand)
+    assert not out.label and out.reason == "planned configuration: hand penetrates the object"
+    at, what = arm_sim.path_collision(arm, hand)
+    assert 0 < at <= 1 and what
+
+
+def test_a_clear_configuration_is_closed_and_lifted(arm_sim: GraspSim) -> None:
+    down = Rotation.from_matrix(_frame(np.array([0, 0, -1.0]), np.array([1.0, 0, 0]))).as_quat()
+    arm_sim._park()
+    assert arm_sim._set_palm(np.array([0.0, 0.0, 0.30]), down) == ""  # high above the box
+    arm = _arm_joints(arm_sim)
+    at, what = arm_sim.path_collision(arm, np.zeros(16))
+    assert np.isnan(at) and what == ""
+    out = arm_sim.attempt_configuration(arm, np.zeros(16))
+    assert not out.label and out.reason == "object not lifted" and out.lift == pytest.approx(0, abs=0.01)

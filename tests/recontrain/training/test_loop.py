@@ -1,0 +1,278 @@
+"""Training on real tiny shards: metrics per epoch, checkpoints, resume, a frozen encoder for `fixed`, the
+normalisation stored with the model, a killed run resumed, a 2-rank DDP run on CPU, and bfloat16 autocast
+only where the device has it natively."""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+import torch
+
+from recontrain.data.datasets import GraspsDataset, ViewsDataset, split_of_meshes
+from recontrain.evaluation.reconstruct import load_trained
+from recontrain.models.voxelcnn import VoxelCNN
+from recontrain.training.loop import (
+    Architecture,
+    LayoutMismatch,
+    TrainSettings,
+    WeightAverage,
+    autocast_for,
+    build_network,
+    loss_of,
+    native_bfloat16,
+    recalibrate_batch_norm,
+    train_network,
+)
+from tests.conftest import REPO, copy_run
+
+
+def _metrics(model_dir: Path) -> list[dict]:  # type: ignore[type-arg]
+    return [json.loads(x) for x in (model_dir / "metrics.jsonl").read_text().splitlines()]
+
+
+def test_train_resume_and_fixed_encoder(tiny_run: Path, tmp_path: Path) -> None:
+    splits = split_of_meshes(tiny_run / "meshes")
+    views = [ViewsDataset(tiny_run / "views", splits, s, 32) for s in ("train", "val")]
+    models = tmp_path / "models"
+    s = TrainSettings(epochs=2, batch_size=2, lr=1e-4)
+    train_network("pointsdf", views[0], views[1], models / "pointsdf", models, s)
+    lines = _metrics(models / "pointsdf")
+    assert [m["epoch"] for m in lines] == [0, 1] and all(m["val_loss"] > 0 for m in lines)
+    assert (models / "pointsdf" / "best.pt").is_file() and (models / "pointsdf" / "last.pt").is_file()
+
+    again = train_network(
+        "pointsdf", views[0], views[1], models / "pointsdf", models, TrainSettings(3, 2, 1e-4)
+    )
+    lines = _metrics(models / "pointsdf")
+    assert [m["epoch"] for m in lines] == [0, 1, 2]  # resumed: only the new epoch was trained
+    assert again["step"] == 2 * lines[1]["step"] - lines[0]["step"]  # the step counter goes on
+
+    grasps = [GraspsDataset(tiny_run / "grasps", splits, s) for s in ("train", "val")]
+    train_network(
+        "grasp-pointsdf-fixed", grasps[0], grasps[1], models / "fixed", models, TrainSettings(1, 4, 1e-3)
+    )
+    trained = torch.load(models / "pointsdf" / "best.pt", weights_only=False)["model"]
+    fixed = torch.load(models / "fixed" / "last.pt", weights_only=False)["model"]
+    for key, value in fixed.items():
+        if key.startswith("encoder."):
+            assert torch.equal(value, trained[key]), key  # frozen, batch-norm statistics included
+    # the input statistics of the training set travel with the model
+    configs = torch.from_numpy(grasps[0].configs())
+    assert torch.allclose(fixed["config_mean"], configs.mean(0))
+    assert torch.allclose(fixed["config_std"], configs.std(0).clamp_min(1e-6))
+    net = build_network("grasp-pointsdf-fixed", models)
+    net.load_state_dict(fixed)
+    assert torch.equal(net.config_mean, fixed["config_mean"])
+
+
+def test_a_checkpoint_records_its_layout(tiny_run: Path, tmp_path: Path) -> None:
+    splits = split_of_meshes(tiny_run / "meshes")
+    views = [ViewsDataset(tiny_run / "views", splits, s, 32) for s in ("train", "val")]
+    models = tmp_path / "models"
+    arch = Architecture(encoder_head="max", query_dropout=0.0, local_neighbours=8)
+    train_network(
+        "pointsdf", *views, models / "pointsdf", models, TrainSettings(1, 2, 1e-4, architecture=arch)
+    )
+    net = load_trained("pointsdf", models, torch.device("cpu"))  # rebuilt from the checkpoint alone
+    assert net.encoder.pool == "max" and net.encoder.head[0].in_features == 512
+    assert not any(isinstance(m, torch.nn.Dropout) and m.p > 0 for m in net.modules())
+    assert net.local is not None and net.local.k == 8
+    # the fixed grasp net takes the trained encoder in its layout, whatever its own settings say
+    fixed = build_network("grasp-pointsdf-fixed", models)
+    assert fixed.encoder.pool == "max"
+    assert torch.equal(fixed.encoder.head[0].weight, net.encoder.head[0].weight)
+    assert build_network("grasp-pointsdf-scratch", models).encoder.pool == "flatten"
+    with pytest.raises(LayoutMismatch, match="remove it to retrain"):  # resuming in another layout
+        train_network("pointsdf", *views, models / "pointsdf", models, TrainSettings(2, 2, 1e-4))
+
+
+def test_weight_average_ramps_its_decay_then_follows_the_weights() -> None:
+    net = torch.nn.Linear(2, 1)
+    start = net.weight.detach().clone()
+    avg = WeightAverage(net, decay=0.9)
+    with torch.no_grad():
+        net.weight.add_(1.0)
+    avg.update(net)  # decay (1 + 1) / (10 + 1): mostly the new weights already
+    assert torch.allclose(avg.net.weight, start * 2 / 11 + (start + 1) * 9 / 11)
+    for _ in range(200):
+        avg.update(net)
+    assert torch.allclose(avg.net.weight, net.weight, atol=1e-6)
+
+
+class _Fixed(torch.nn.Module):
+    """A 'network' that outputs given SDFs, whatever the cloud and queries."""
+
+    def __init__(self, sdf: torch.Tensor):
+        super().__init__()
+        self.sdf = torch.nn.Parameter(sdf.clone())
+
+    def forward(self, points: torch.Tensor, queries: torch.Tensor, geometry: object = None) -> torch.Tensor:
+        return self.sdf
+
+
+def test_clamped_l1_ignores_errors_beyond_the_clamp_and_weighs_near_points_alike() -> None:
+    out = torch.tensor([[0.30, 0.50, 0.01, -0.02, 0.30]])
+    label = torch.tensor([[0.60, 0.20, -0.01, -0.02, -0.05]])
+    batch = {"points": torch.zeros(1, 5, 3), "queries": torch.zeros(1, 5, 3), "sdf": label}
+    net = _Fixed(out)
+    assert loss_of("pointsdf", net, batch).item() == pytest.approx(((out - label) ** 2).mean().item())
+    # both far points lie beyond 0.1 on their label's side: no loss; the near pair differs by 0.02; a
+    # prediction beyond the clamp on the wrong side counts in full and is pulled back
+    loss = loss_of("pointsdf", net, batch, sdf_clamp=0.1)
+    assert loss.item() == pytest.approx((0.02 + 0.35) / 5)
+    loss.backward()
+    assert net.sdf.grad is not None
+    assert net.sdf.grad[0, :2].abs().max() == 0
+    assert net.sdf.grad[0, 2] == pytest.approx(0.2) and net.sdf.grad[0, 4] == pytest.approx(0.2)
+
+
+def test_an_averaged_model_is_what_is_kept_and_resumed(tiny_run: Path, tmp_path: Path) -> None:
+    splits = split_of_meshes(tiny_run / "meshes")
+    views = [ViewsDataset(tiny_run / "views", splits, s, 32) for s in ("train", "val")]
+    model_dir = tmp_path / "models" / "voxelcnn"
+    train_network("voxelcnn", *views, model_dir, model_dir.parent, TrainSettings(1, 2, 1e-3, ema=0.9))
+    ckpt = torch.load(model_dir / "last.pt", weights_only=False)
+    assert ckpt["average_steps"] == ckpt["step"] > 0
+    w = "encoder.convs.0.0.weight"
+    assert not torch.equal(ckpt["model"][w], ckpt["train_model"][w])  # the average, not the last weights
+    net = load_trained("voxelcnn", model_dir.parent, torch.device("cpu"))
+    assert torch.equal(net.state_dict()[w], ckpt["model"][w])
+    train_network("voxelcnn", *views, model_dir, model_dir.parent, TrainSettings(2, 2, 1e-3, ema=0.9))
+    again = torch.load(model_dir / "last.pt", weights_only=False)
+    assert again["epoch"] == 1 and again["average_steps"] == again["step"] == 2 * ckpt["step"]
+
+
+def test_cosine_schedule_anneals_to_zero_over_the_epochs(tiny_run: Path, tmp_path: Path) -> None:
+    splits = split_of_meshes(tiny_run / "meshes")
+    views = [ViewsDataset(tiny_run / "views", splits, s, 32) for s in ("train", "val")]
+    model_dir = tmp_path / "models" / "voxelcnn"
+    train_network("voxelcnn", *views, model_dir, model_dir.parent, TrainSettings(3, 2, 1e-3, cosine=True))
+    lrs = [m["lr"] for m in _metrics(model_dir)]  # the rate the next epoch trains at
+    assert lrs == pytest.approx([1e-3 * 0.5 * (1 + math.cos(math.pi * e / 3)) for e in (1, 2, 3)], abs=1e-12)
+
+
+def _cli(*args: str) -> list[str]:
+    return [sys.executable, "-c", "from cli import app; app()", *args]
+
+
+def test_killed_training_resumes_from_its_last_checkpoint(tiny_run: Path, tmp_path: Path) -> None:
+    run = copy_run(tiny_run, tmp_path / "run")
+    model_dir = run / "models" / "pointsdf"
+    cmd = _cli("train", "--run", str(run), "--model", "pointsdf", "--set", "train.pointsdf.epochs=5",
+               "--set", "train.pointsdf.batch_size=2", "--set", "train.select_by=val_loss")  # fmt: skip
+    proc = subprocess.Popen(cmd, cwd=REPO, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    try:
+        deadline = time.monotonic() + 300
+        while not (model_dir / "last.pt").is_file():
+            assert proc.poll() is None and time.monotonic() < deadline, "training ended before a checkpoint"
+            time.sleep(0.05)
+        time.sleep(0.3)  # into the next epoch
+        os.kill(proc.pid, signal.SIGKILL)
+    finally:
+        proc.wait()
+    before = _metrics(model_dir)
+    ckpt_epoch = torch.load(model_dir / "last.pt", weights_only=False)["epoch"]
+    assert 1 <= len(before) < 5, "the kill must land before the last epoch"
+    assert [m["epoch"] for m in before] in ([*range(ckpt_epoch + 1)], [*range(ckpt_epoch + 2)])
+    done = subprocess.run(cmd, cwd=REPO, capture_output=True, text=True, timeout=600)
+    assert done.returncode == 0, done.stderr
+    after = _metrics(model_dir)
+    assert [m["epoch"] for m in after] == [0, 1, 2, 3, 4]  # each epoch once: none lost, none trained twice
+    assert after[: ckpt_epoch + 1] == before[: ckpt_epoch + 1]  # epochs checkpointed were not retrained
+    per_epoch = after[0]["step"]
+    assert [m["step"] for m in after] == [per_epoch * (e + 1) for e in range(5)]  # the counter goes on
+    assert not list(model_dir.glob("*.partial*"))
+
+
+def test_two_rank_ddp_on_cpu_writes_one_checkpoint(tiny_run: Path, tmp_path: Path) -> None:
+    run = copy_run(tiny_run, tmp_path / "run")
+    script = [sys.executable, "-m", "torch.distributed.run", "--standalone", "--nproc-per-node", "2"]
+    exe = str(Path(sys.executable).with_name("recon-grasp"))  # as the README has it: $(which recon-grasp)
+    cli = [exe, "train", "--run-dir", str(run), "--model", "voxelcnn",
+           "--set", "train.voxelcnn.epochs=2", "--set", "train.voxelcnn.batch_size=2"]  # fmt: skip
+    env = {**os.environ, "OMP_NUM_THREADS": "1"}
+    done = subprocess.run([*script, *cli], cwd=REPO, capture_output=True, text=True, timeout=600, env=env)
+    assert done.returncode == 0, done.stderr[-3000:]
+    model_dir = run / "models" / "voxelcnn"
+    assert [m["epoch"] for m in _metrics(model_dir)] == [0, 1]  # rank 0 alone wrote the metrics
+    assert sorted(p.name for p in model_dir.iterdir()) == [
+        "best.pt",
+        "last.pt",
+        "metrics.jsonl",
+        "settings.json",
+    ]
+    ckpt = torch.load(model_dir / "last.pt", weights_only=False)
+    net = VoxelCNN()
+    net.load_state_dict(ckpt["model"])  # a plain single-process model: no DDP `module.` prefixes
+    net.eval()
+    assert net(torch.rand(1, 128, 3) - 0.5).shape == (1, 32, 32, 32)
+
+
+def test_batch_norm_recalibration_averages_the_batches() -> None:
+    torch.manual_seed(0)
+    net = VoxelCNN()
+    norms = [m for m in net.modules() if isinstance(m, torch.nn.modules.batchnorm._BatchNorm)]
+    frozen, trained = norms[0], norms[1:]
+    frozen.requires_grad_(False)
+    frozen.running_mean.fill_(7.0)  # a frozen layer (a `fixed` net's encoder) keeps its statistics
+    for m in trained:
+        m.running_mean.fill_(5.0)  # stale
+    seen: dict[int, list[torch.Tensor]] = {id(m): [] for m in trained}
+    hooks = [m.register_forward_hook(lambda m, x, _: seen[id(m)].append(x[0].detach())) for m in trained]
+    clouds = [{"points": torch.rand(64, 3) - 0.5} for _ in range(8)]
+    loader = torch.utils.data.DataLoader(clouds, 4)
+    used = recalibrate_batch_norm("voxelcnn", net, loader, torch.device("cpu"), 5)
+    for h in hooks:
+        h.remove()
+    assert used == 2 and not net.training
+    assert torch.all(frozen.running_mean == 7.0)
+    for m in trained:
+        inputs = torch.cat(seen[id(m)])  # [N, C, ...]: the mean over everything but the channel
+        expected = inputs.transpose(0, 1).flatten(1).mean(1)
+        assert torch.allclose(m.running_mean, expected, atol=1e-5)
+        assert m.momentum == 0.1  # restored for the next epoch's training
+
+
+def test_bfloat16_autocast_only_where_native_and_losses_stay_float32(monkeypatch: pytest.MonkeyPatch) -> None:
+    cpu = torch.device("cpu")
+    layer = torch.nn.Linear(3, 2)
+    x = torch.rand(4, 3)
+    with autocast_for(cpu, enabled=False):
+        assert layer(x).dtype == torch.float32
+    with autocast_for(cpu, enabled=True):
+        want = torch.bfloat16 if native_bfloat16(cpu) else torch.float32
+        assert layer(x).dtype == want
+        net = VoxelCNN()
+        batch = {"points": torch.rand(2, 64, 3) - 0.5, "occupancy": torch.zeros(2, 32, 32, 32)}
+        assert loss_of("voxelcnn", net, batch).dtype == torch.float32
+    monkeypatch.setattr(torch.ops.mkldnn, "_is_mkldnn_bf16_supported", lambda: False)
+    assert not native_bfloat16(cpu)  # an older CPU: `train.amp` is ignored, not emulated
+    with autocast_for(cpu, enabled=True):
+        assert layer(x).dtype == torch.float32
+
+
+def test_best_checkpoint_by_score_and_the_score_survives_a_resume(tiny_run: Path, tmp_path: Path) -> None:
+    splits = split_of_meshes(tiny_run / "meshes")
+    views = [ViewsDataset(tiny_run / "views", splits, s, 32) for s in ("train", "val")]
+    model_dir = tmp_path / "models" / "pointsdf"
+    given = iter([0.2, 0.6, 0.4, 0.5, 0.7])  # the epochs' scores: best at epoch 1, then at epoch 4
+
+    def score(net: torch.nn.Module, device: torch.device) -> float:
+        assert not net.training  # scored as evaluated: dropout off, re-estimated statistics
+        return next(given)
+
+    train_network("pointsdf", *views, model_dir, model_dir.parent, TrainSettings(3, 2, 1e-4), score=score)
+    assert [m["val_score"] for m in _metrics(model_dir)] == [0.2, 0.6, 0.4]
+    assert torch.load(model_dir / "best.pt", weights_only=False)["epoch"] == 1  # whatever the val losses
+    train_network("pointsdf", *views, model_dir, model_dir.parent, TrainSettings(4, 2, 1e-4), score=score)
+    assert torch.load(model_dir / "best.pt", weights_only=False)["epoch"] == 1  # 0.5 < 0.6 kept from before
+    train_network("pointsdf", *views, model_dir, model_dir.parent, TrainSettings(5, 2, 1e-4), score=score)
+    assert torch.load(model_dir / "best.pt", weights_only=False)["epoch"] == 4
