@@ -30,7 +30,7 @@ from recontrain.models.pointconv import (
 )
 from recontrain.models.pointsdf import PointSDF
 from recontrain.models.voxelcnn import VoxelCNN
-from recontrain.training.loop import autocast_for, native_bfloat16
+from recontrain.training.precision import autocast_for, native_bfloat16
 
 
 def samples_per_second(step, batch: int, steps: int) -> float:  # type: ignore[no-untyped-def]

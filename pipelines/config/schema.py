@@ -189,7 +189,7 @@ class TrainConfig:
     sdf_clamp: float = 0.0
     """> 0: PointSDF trains on DeepSDF's clamped L1 loss with this clamp (object-frame units; DeepSDF: 0.1)
     rather than the authors' MSE; a prediction beyond it on the wrong side still counts
-    (`recontrain.training.loop.loss_of`)."""
+    (`recontrain.training.losses.loss_of`)."""
     val_iou_views: int = 2
     """Views of each validation object that `select_by = "val_iou"` scores after every epoch (the first
     valid ones): 10,000 network queries each."""

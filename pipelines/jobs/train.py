@@ -19,16 +19,10 @@ from recongen.meshes.catalog import read_catalog
 from recongen.store.records import write_json_atomic
 from recontrain.data.datasets import GraspsDataset, ViewsDataset, split_of_meshes
 from recontrain.evaluation.held_out import views_of_split
+from recontrain.models.factory import ENCODER_OF, NETWORKS, Architecture, LayoutMismatch
 from recontrain.models.prior import fit_prior
 from recontrain.training.distributed import is_main
-from recontrain.training.loop import (
-    ENCODER_OF,
-    NETWORKS,
-    Architecture,
-    LayoutMismatch,
-    TrainSettings,
-    train_network,
-)
+from recontrain.training.loop import TrainSettings, train_network
 from recontrain.training.selection import SignIoU
 
 MODELS = (*NETWORKS, "prior")

@@ -14,7 +14,7 @@ from recongen.meshes.catalog import CatalogMesh
 from recongen.meshes.scene import MeshScene
 from recongen.volume import DEFAULT_VOLUME, Volume
 from recontrain.evaluation.mise import Extraction, SdfFn, mise, occupancy_mesh
-from recontrain.training.loop import architecture_of, build_network
+from recontrain.models.factory import architecture_of, build_network
 
 
 def load_trained(name: str, models_dir: Path, device: torch.device, checkpoint: str = "best.pt") -> nn.Module:

@@ -1,15 +1,12 @@
-"""Training of every model on the views and grasps datasets: Adam with the REFERENCE.md schedules, gradient
-clipping, batch-norm statistics re-estimated after each epoch, a checkpoint every epoch written atomically,
-the best-on-validation kept, resume from the latest checkpoint, and one metrics.jsonl line per epoch."""
+"""The training loop of every network on the views and grasps datasets: Adam with the papers' schedules
+(docs/reference.md#authors-code, #grasp-net), gradient clipping, batch-norm statistics re-estimated after
+each epoch, a checkpoint every epoch written atomically, the best-on-validation kept, resume from the latest
+checkpoint, and one metrics.jsonl line per epoch."""
 
 from __future__ import annotations
 
 import contextlib
-import copy
-import io
-import itertools
 import json
-import math
 import time
 from collections.abc import Callable
 from dataclasses import asdict, dataclass
@@ -17,59 +14,27 @@ from pathlib import Path
 from typing import Any
 
 import torch
-import torch.nn.functional as F
 from torch import nn
 from torch.utils.data import DataLoader, Dataset, DistributedSampler, Subset
 
-from recongen.store.records import write_bytes_atomic, write_json_atomic
+from recongen.store.records import write_json_atomic
 from recontrain.data.geometry_cache import with_geometry
-from recontrain.models.grasp_net import GraspNet
-from recontrain.models.pointconv import EncoderHead, PointConvEncoder
-from recontrain.models.pointsdf import PointSDF
-from recontrain.models.voxelcnn import VoxelCNN, VoxelEncoder
-from recontrain.training import distributed
-
-NETWORKS = (
-    "pointsdf",
-    "voxelcnn",
-    "grasp-pointsdf-scratch",
-    "grasp-pointsdf-fixed",
-    "grasp-voxelcnn-scratch",
-    "grasp-voxelcnn-fixed",
+from recontrain.models.factory import (
+    AUTHORS_ARCHITECTURE,
+    Architecture,
+    LayoutMismatch,
+    architecture_of,
+    build_network,
+    layout_of,
 )
-ENCODER_OF = {"grasp-pointsdf-fixed": "pointsdf", "grasp-voxelcnn-fixed": "voxelcnn"}
-"""The reconstruction model whose trained encoder a `fixed` grasp net loads and freezes."""
-
-
-@dataclass(frozen=True)
-class Architecture:
-    """Choices in the networks' layout that a checkpoint records, so that it can be rebuilt to load."""
-
-    encoder_head: EncoderHead = "flatten"
-    """How the PointConv encoder pools its last 36 centroids ('flatten': the authors'; `PointConvEncoder`)."""
-    query_dropout: float = 0.2
-    """Dropout in PointSDF's query branch (the authors: 0.2)."""
-    local_neighbours: int = 0
-    """Cloud points nearest each query that PointSDF's query branch sees (0: the authors', none)."""
-
-
-AUTHORS_ARCHITECTURE = Architecture()
-
-
-class LayoutMismatch(ValueError):
-    """A checkpoint to resume from was trained in another layout than the one asked for."""
-
-
-def _layout(name: str, arch: Architecture) -> tuple[Any, ...]:
-    """The parts of `arch` that shape network `name` (a fixed net's encoder comes from its checkpoint)."""
-    if name == "pointsdf":
-        return arch.encoder_head, arch.query_dropout, arch.local_neighbours
-    return (arch.encoder_head,) if name == "grasp-pointsdf-scratch" else ()
-
-
-def architecture_of(checkpoint: dict[str, Any]) -> Architecture:
-    """The layout a checkpoint was trained with (the authors' for one saved before layouts were recorded)."""
-    return Architecture(**checkpoint.get("architecture", {}))
+from recontrain.models.grasp_net import GraspNet
+from recontrain.training import distributed
+from recontrain.training.averaging import WeightAverage
+from recontrain.training.batch_norm import recalibrate_batch_norm
+from recontrain.training.checkpoints import metrics_lines, save_checkpoint, write_metrics
+from recontrain.training.losses import loss_of, to_device
+from recontrain.training.precision import autocast_for
+from recontrain.training.schedules import schedule_for
 
 
 @dataclass(frozen=True)
@@ -95,176 +60,6 @@ class TrainSettings:
     sdf_clamp: float = 0.0
     """> 0: PointSDF's loss is DeepSDF's clamped L1, |clamp(f, -d, d) - clamp(s, -d, d)| with d this, where a
     prediction beyond d on the wrong side of its label is not clamped (`loss_of`); 0: the authors' MSE."""
-
-
-class WeightAverage:
-    """An exponential moving average of a network's weights (Polyak averaging), the decay ramped up as
-    (1 + t) / (10 + t) over the first steps so the average does not hold on to the initial weights.
-
-    Why: over a few hundred steps the last weights of PointSDF swing from step to step, and so does the
-    sign of its SDF at thin parts: between checkpoints 100 steps apart the quickstart's test IoU went 0.30,
-    0.24, 0.40, 0.26. Batch-norm statistics are not averaged; they are re-estimated for the average.
-    """
-
-    def __init__(self, net: nn.Module, decay: float):
-        self.decay, self.steps = decay, 0
-        self.net = copy.deepcopy(net)  # requires_grad as the net's: batch-norm re-estimation goes by it
-
-    @torch.no_grad()
-    def update(self, net: nn.Module) -> None:
-        self.steps += 1
-        d = min(self.decay, (1 + self.steps) / (10 + self.steps))
-        for avg, p in zip(self.net.parameters(), net.parameters(), strict=True):
-            avg.lerp_(p.detach(), 1 - d)
-
-
-def native_bfloat16(device: torch.device) -> bool:
-    """CUDA, or a CPU whose oneDNN has bfloat16 kernels (AVX512-BF16 or AMX): there training steps of the
-    PointConv nets measured 1.4-1.7x faster under bfloat16 autocast (benchmarks/train.py); elsewhere it is
-    emulated and slower."""
-    if device.type == "cuda":
-        return True
-    try:
-        return device.type == "cpu" and bool(torch.ops.mkldnn._is_mkldnn_bf16_supported())
-    except (AttributeError, RuntimeError):  # a build without oneDNN
-        return False
-
-
-def autocast_for(device: torch.device, enabled: bool) -> torch.autocast:
-    """The training steps' bfloat16 autocast (off unless enabled and native on this device)."""
-    return torch.autocast(device.type, torch.bfloat16, enabled=enabled and native_bfloat16(device))
-
-
-def build_network(name: str, models_dir: Path, arch: Architecture = AUTHORS_ARCHITECTURE) -> nn.Module:
-    """A fresh network; `fixed` grasp nets get the trained encoder of their reconstruction model (in that
-    model's layout, whatever `arch` says)."""
-    if name == "pointsdf":
-        return PointSDF(PointConvEncoder(head=arch.encoder_head), arch.query_dropout, arch.local_neighbours)
-    if name == "voxelcnn":
-        return VoxelCNN()
-    checkpoint: dict[str, Any] = {}
-    if name in ENCODER_OF:
-        best = models_dir / ENCODER_OF[name] / "best.pt"
-        if not best.is_file():
-            raise FileNotFoundError(f"{name} needs a trained {ENCODER_OF[name]}: train it first")
-        checkpoint = torch.load(best, map_location="cpu", weights_only=True)
-        arch = architecture_of(checkpoint)
-    encoder: nn.Module = PointConvEncoder(head=arch.encoder_head) if "pointsdf" in name else VoxelEncoder()
-    if checkpoint:
-        state = checkpoint["model"]
-        encoder.load_state_dict(
-            {k[len("encoder.") :]: v for k, v in state.items() if k.startswith("encoder.")}
-        )
-    return GraspNet(encoder, fixed=name in ENCODER_OF)
-
-
-def forward_of(name: str, net: nn.Module, batch: dict[str, torch.Tensor]) -> torch.Tensor:
-    """The network's output on a batch: SDFs, occupancy logits or grasp logits."""
-    geometry = batch.get("geometry")  # `geometry_cache.WithGeometry`'s, where the data has it
-    if name == "pointsdf":
-        return net(batch["points"], batch["queries"], geometry)
-    if name == "voxelcnn":
-        return net(batch["points"])
-    return net(batch["points"], batch["extent"], batch["config"], geometry)
-
-
-def to_device(batch: dict[str, Any], device: torch.device) -> dict[str, Any]:
-    """A collated batch on `device`: its tensors, and those in its lists and named tuples (the geometry)."""
-
-    def move(x: Any) -> Any:
-        if isinstance(x, torch.Tensor):
-            return x.to(device, non_blocking=True)
-        if isinstance(x, tuple) and hasattr(x, "_fields"):
-            return type(x)(*(move(v) for v in x))
-        return type(x)(move(v) for v in x) if isinstance(x, list | tuple) else x
-
-    return {k: move(v) for k, v in batch.items()}
-
-
-def loss_of(
-    name: str, net: nn.Module, batch: dict[str, torch.Tensor], sdf_clamp: float = 0.0
-) -> torch.Tensor:
-    """The training loss of a batch; PointSDF's is the authors' MSE, or with `sdf_clamp` > 0 DeepSDF's clamped
-    L1, |clamp(f) - clamp(s)|: the SDF's sign is what the meshes take, and under MSE the far uniform points,
-    whose labels are 10-30 times the near-surface ones, outweigh the points that decide it. In the quickstart
-    it took PointSDF's test IoU from 0.48 to 0.50."""
-    out = forward_of(name, net, batch).float()  # the loss in float32 under bfloat16 autocast
-    if name == "pointsdf" and sdf_clamp > 0:
-        label = batch["sdf"].clamp(-sdf_clamp, sdf_clamp)
-        # no loss where both lie beyond the clamp on one side; elsewhere the prediction itself is not clamped,
-        # so one beyond the clamp on the wrong side still has a gradient (clamping it too stalled training)
-        beyond = (label.abs() >= sdf_clamp) & (out * label.sign() >= sdf_clamp)
-        return torch.where(beyond, 0.0, (out - label).abs()).mean()
-    if name == "pointsdf":
-        return F.mse_loss(out, batch["sdf"])
-    return F.binary_cross_entropy_with_logits(out, batch["occupancy" if name == "voxelcnn" else "label"])
-
-
-@torch.no_grad()
-def recalibrate_batch_norm(
-    name: str,
-    net: nn.Module,
-    loader: DataLoader,
-    device: torch.device,
-    batches: int,
-    amp: torch.autocast | None = None,
-) -> int:
-    """Re-estimate the running statistics of the trainable batch-norm layers as plain averages over `batches`
-    training batches, with the weights as they now are and dropout off. Over a few hundred steps the running
-    averages trail fast-moving weights: in one quickstart-sized run the stale statistics alone left PointSDF's
-    test meshes empty. A frozen encoder keeps its statistics. Returns the batches used."""
-    norms = [m for m in net.modules() if isinstance(m, nn.modules.batchnorm._BatchNorm)]
-    norms = [m for m in norms if any(p.requires_grad for p in m.parameters())]
-    if not norms or batches <= 0:
-        return 0
-    net.eval()  # dropout off; only the layers being re-estimated use batch statistics
-    momenta = [m.momentum for m in norms]
-    for m in norms:
-        m.reset_running_stats()
-        m.momentum = None  # None: a cumulative average over the batches
-        m.train()
-    used = 0
-    for batch in itertools.islice(loader, batches):
-        with amp or contextlib.nullcontext():
-            forward_of(name, net, to_device(batch, device))
-        used += 1
-    for m, momentum in zip(norms, momenta, strict=True):
-        m.momentum = momentum
-    net.eval()
-    return used
-
-
-def _schedule(
-    name: str, opt: torch.optim.Optimizer, s: TrainSettings
-) -> torch.optim.lr_scheduler.LRScheduler:
-    """The learning rate by epoch: the papers' (constant for the reconstruction nets, Lu et al.'s steps for
-    the grasp nets), or with `cosine` a half cosine from lr down to 0 over the run's epochs."""
-    if s.cosine:
-        return torch.optim.lr_scheduler.LambdaLR(opt, lambda e: 0.5 * (1 + math.cos(math.pi * e / s.epochs)))
-    if name.startswith("grasp"):  # Lu et al.: lr / 10 at epoch 30, / 100 at 60
-        return torch.optim.lr_scheduler.MultiStepLR(opt, milestones=[30, 60], gamma=0.1)
-    return torch.optim.lr_scheduler.LambdaLR(opt, lambda _: 1.0)
-
-
-def _save_atomic(obj: Any, path: Path) -> None:
-    """A checkpoint, serialised in memory and written by Python: on a full disk torch's own writer raises a
-    RuntimeError without the errno; this way it is an OSError naming the file, and the old file stays."""
-    buffer = io.BytesIO()
-    torch.save(obj, buffer)
-    write_bytes_atomic(path, buffer.getbuffer(), durable=True)
-
-
-def _metrics_lines(path: Path, before: int | None = None) -> list[str]:
-    """metrics.jsonl's lines, those of epochs below `before` if given."""
-    if not path.is_file():
-        return []
-    lines = [x for x in path.read_text().splitlines() if x]
-    return lines if before is None else [x for x in lines if json.loads(x)["epoch"] < before]
-
-
-def _write_metrics(path: Path, lines: list[str]) -> None:
-    """The whole file rewritten atomically: a fault mid-write cannot leave a torn line (a few KiB)."""
-    write_bytes_atomic(path, "".join(x + "\n" for x in lines).encode())
 
 
 def _normalise_from(net: nn.Module, data: Dataset) -> None:
@@ -301,12 +96,12 @@ def train_network(
     torch.manual_seed(s.seed)
     net = build_network(name, models_dir, s.architecture).to(device)
     opt = torch.optim.Adam([p for p in net.parameters() if p.requires_grad], lr=s.lr)
-    sched = _schedule(name, opt, s)
+    sched = schedule_for(name, opt, s.epochs, s.cosine)
     last, start, step, best, best_score = model_dir / "last.pt", 0, 0, float("inf"), float("-inf")
     average = WeightAverage(net, s.ema) if s.ema > 0 else None
     if last.is_file():  # running the same command again resumes
         ckpt = torch.load(last, map_location=device, weights_only=False)
-        if _layout(name, was := architecture_of(ckpt)) != _layout(name, s.architecture):
+        if layout_of(name, was := architecture_of(ckpt)) != layout_of(name, s.architecture):
             raise LayoutMismatch(
                 f"{model_dir} was trained as {was}, not {s.architecture}: remove it to retrain"
             )
@@ -318,7 +113,7 @@ def train_network(
         sched.load_state_dict(ckpt["scheduler"])
         start, step, best = ckpt["epoch"] + 1, ckpt["step"], ckpt["best_val"]
         best_score = ckpt.get("best_score", float("-inf"))
-        lines = _metrics_lines(model_dir / "metrics.jsonl", start)
+        lines = metrics_lines(model_dir / "metrics.jsonl", start)
         if start >= s.epochs and lines:  # trained already: nothing to cache, load or validate
             return json.loads(lines[-1])
     else:
@@ -329,7 +124,7 @@ def train_network(
     if main:
         write_json_atomic(model_dir / "settings.json", {"network": name, **asdict(s)})
         # lines of epochs a resume trains again were written after the checkpoint it resumes from
-        _write_metrics(model_dir / "metrics.jsonl", _metrics_lines(model_dir / "metrics.jsonl", start))
+        write_metrics(model_dir / "metrics.jsonl", metrics_lines(model_dir / "metrics.jsonl", start))
     model: nn.Module = net
     if parallel:
         if device.type == "cuda":
@@ -379,11 +174,11 @@ def train_network(
         if average:
             ckpt |= {"train_model": net.state_dict(), "average_steps": average.steps}
         if main:  # the epoch's line first: a kill before last.pt is saved retrains the epoch and rewrites it
-            lines = _metrics_lines(model_dir / "metrics.jsonl")
-            _write_metrics(model_dir / "metrics.jsonl", [*lines, json.dumps(metrics)])
+            lines = metrics_lines(model_dir / "metrics.jsonl")
+            write_metrics(model_dir / "metrics.jsonl", [*lines, json.dumps(metrics)])
             if better:
-                _save_atomic(ckpt, model_dir / "best.pt")
-            _save_atomic(ckpt, last)
+                save_checkpoint(ckpt, model_dir / "best.pt")
+            save_checkpoint(ckpt, last)
         best = min(best, val)
         distributed.barrier()  # the other ranks go on only once the checkpoint is on disk
         if on_epoch and main:

@@ -9,9 +9,10 @@ from torch.utils.data import DataLoader
 
 from recontrain.data.datasets import GraspsDataset, ViewsDataset, split_of_meshes
 from recontrain.data.geometry_cache import WithGeometry, with_geometry
+from recontrain.models.factory import build_network
 from recontrain.models.pointconv import PointConvEncoder
 from recontrain.models.voxelcnn import VoxelCNN
-from recontrain.training.loop import build_network, loss_of, to_device
+from recontrain.training.losses import loss_of, to_device
 
 
 def test_the_encoder_with_given_geometry_is_the_encoder() -> None:

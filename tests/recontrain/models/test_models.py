@@ -15,7 +15,7 @@ from recontrain.models.pointconv import LayerSpec, PointConvEncoder
 from recontrain.models.pointsdf import PointSDF
 from recontrain.models.prior import TorchPrior, fit_prior
 from recontrain.models.voxelcnn import VoxelCNN
-from recontrain.training.loop import recalibrate_batch_norm
+from recontrain.training.batch_norm import recalibrate_batch_norm
 
 SMALL = (LayerSpec(64, 0.05, (16, 16, 32), k=8), LayerSpec(16, 0.1, (32, 32, 64), k=8))
 

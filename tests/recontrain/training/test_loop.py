@@ -1,6 +1,5 @@
 """Training on real tiny shards: metrics per epoch, checkpoints, resume, a frozen encoder for `fixed`, the
-normalisation stored with the model, a killed run resumed, a 2-rank DDP run on CPU, and bfloat16 autocast
-only where the device has it natively."""
+normalisation stored with the model, a killed run resumed and a 2-rank DDP run on CPU."""
 
 from __future__ import annotations
 
@@ -18,19 +17,9 @@ import torch
 
 from recontrain.data.datasets import GraspsDataset, ViewsDataset, split_of_meshes
 from recontrain.evaluation.reconstruct import load_trained
+from recontrain.models.factory import Architecture, LayoutMismatch, build_network
 from recontrain.models.voxelcnn import VoxelCNN
-from recontrain.training.loop import (
-    Architecture,
-    LayoutMismatch,
-    TrainSettings,
-    WeightAverage,
-    autocast_for,
-    build_network,
-    loss_of,
-    native_bfloat16,
-    recalibrate_batch_norm,
-    train_network,
-)
+from recontrain.training.loop import TrainSettings, train_network
 from tests.conftest import REPO, copy_run
 
 
@@ -92,46 +81,6 @@ def test_a_checkpoint_records_its_layout(tiny_run: Path, tmp_path: Path) -> None
     assert build_network("grasp-pointsdf-scratch", models).encoder.pool == "flatten"
     with pytest.raises(LayoutMismatch, match="remove it to retrain"):  # resuming in another layout
         train_network("pointsdf", *views, models / "pointsdf", models, TrainSettings(2, 2, 1e-4))
-
-
-def test_weight_average_ramps_its_decay_then_follows_the_weights() -> None:
-    net = torch.nn.Linear(2, 1)
-    start = net.weight.detach().clone()
-    avg = WeightAverage(net, decay=0.9)
-    with torch.no_grad():
-        net.weight.add_(1.0)
-    avg.update(net)  # decay (1 + 1) / (10 + 1): mostly the new weights already
-    assert torch.allclose(avg.net.weight, start * 2 / 11 + (start + 1) * 9 / 11)
-    for _ in range(200):
-        avg.update(net)
-    assert torch.allclose(avg.net.weight, net.weight, atol=1e-6)
-
-
-class _Fixed(torch.nn.Module):
-    """A 'network' that outputs given SDFs, whatever the cloud and queries."""
-
-    def __init__(self, sdf: torch.Tensor):
-        super().__init__()
-        self.sdf = torch.nn.Parameter(sdf.clone())
-
-    def forward(self, points: torch.Tensor, queries: torch.Tensor, geometry: object = None) -> torch.Tensor:
-        return self.sdf
-
-
-def test_clamped_l1_ignores_errors_beyond_the_clamp_and_weighs_near_points_alike() -> None:
-    out = torch.tensor([[0.30, 0.50, 0.01, -0.02, 0.30]])
-    label = torch.tensor([[0.60, 0.20, -0.01, -0.02, -0.05]])
-    batch = {"points": torch.zeros(1, 5, 3), "queries": torch.zeros(1, 5, 3), "sdf": label}
-    net = _Fixed(out)
-    assert loss_of("pointsdf", net, batch).item() == pytest.approx(((out - label) ** 2).mean().item())
-    # both far points lie beyond 0.1 on their label's side: no loss; the near pair differs by 0.02; a
-    # prediction beyond the clamp on the wrong side counts in full and is pulled back
-    loss = loss_of("pointsdf", net, batch, sdf_clamp=0.1)
-    assert loss.item() == pytest.approx((0.02 + 0.35) / 5)
-    loss.backward()
-    assert net.sdf.grad is not None
-    assert net.sdf.grad[0, :2].abs().max() == 0
-    assert net.sdf.grad[0, 2] == pytest.approx(0.2) and net.sdf.grad[0, 4] == pytest.approx(0.2)
 
 
 def test_an_averaged_model_is_what_is_kept_and_resumed(tiny_run: Path, tmp_path: Path) -> None:
@@ -214,49 +163,6 @@ def test_two_rank_ddp_on_cpu_writes_one_checkpoint(tiny_run: Path, tmp_path: Pat
     net.load_state_dict(ckpt["model"])  # a plain single-process model: no DDP `module.` prefixes
     net.eval()
     assert net(torch.rand(1, 128, 3) - 0.5).shape == (1, 32, 32, 32)
-
-
-def test_batch_norm_recalibration_averages_the_batches() -> None:
-    torch.manual_seed(0)
-    net = VoxelCNN()
-    norms = [m for m in net.modules() if isinstance(m, torch.nn.modules.batchnorm._BatchNorm)]
-    frozen, trained = norms[0], norms[1:]
-    frozen.requires_grad_(False)
-    frozen.running_mean.fill_(7.0)  # a frozen layer (a `fixed` net's encoder) keeps its statistics
-    for m in trained:
-        m.running_mean.fill_(5.0)  # stale
-    seen: dict[int, list[torch.Tensor]] = {id(m): [] for m in trained}
-    hooks = [m.register_forward_hook(lambda m, x, _: seen[id(m)].append(x[0].detach())) for m in trained]
-    clouds = [{"points": torch.rand(64, 3) - 0.5} for _ in range(8)]
-    loader = torch.utils.data.DataLoader(clouds, 4)
-    used = recalibrate_batch_norm("voxelcnn", net, loader, torch.device("cpu"), 5)
-    for h in hooks:
-        h.remove()
-    assert used == 2 and not net.training
-    assert torch.all(frozen.running_mean == 7.0)
-    for m in trained:
-        inputs = torch.cat(seen[id(m)])  # [N, C, ...]: the mean over everything but the channel
-        expected = inputs.transpose(0, 1).flatten(1).mean(1)
-        assert torch.allclose(m.running_mean, expected, atol=1e-5)
-        assert m.momentum == 0.1  # restored for the next epoch's training
-
-
-def test_bfloat16_autocast_only_where_native_and_losses_stay_float32(monkeypatch: pytest.MonkeyPatch) -> None:
-    cpu = torch.device("cpu")
-    layer = torch.nn.Linear(3, 2)
-    x = torch.rand(4, 3)
-    with autocast_for(cpu, enabled=False):
-        assert layer(x).dtype == torch.float32
-    with autocast_for(cpu, enabled=True):
-        want = torch.bfloat16 if native_bfloat16(cpu) else torch.float32
-        assert layer(x).dtype == want
-        net = VoxelCNN()
-        batch = {"points": torch.rand(2, 64, 3) - 0.5, "occupancy": torch.zeros(2, 32, 32, 32)}
-        assert loss_of("voxelcnn", net, batch).dtype == torch.float32
-    monkeypatch.setattr(torch.ops.mkldnn, "_is_mkldnn_bf16_supported", lambda: False)
-    assert not native_bfloat16(cpu)  # an older CPU: `train.amp` is ignored, not emulated
-    with autocast_for(cpu, enabled=True):
-        assert layer(x).dtype == torch.float32
 
 
 def test_best_checkpoint_by_score_and_the_score_survives_a_resume(tiny_run: Path, tmp_path: Path) -> None:

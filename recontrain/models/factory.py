@@ -1,0 +1,83 @@
+"""The networks by name: building each one (a `fixed` grasp net with its reconstruction model's trained
+encoder), and the layout choices a checkpoint records so it can be rebuilt to load."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import torch
+from torch import nn
+
+from recontrain.models.grasp_net import GraspNet
+from recontrain.models.pointconv import EncoderHead, PointConvEncoder
+from recontrain.models.pointsdf import PointSDF
+from recontrain.models.voxelcnn import VoxelCNN, VoxelEncoder
+
+NETWORKS = (
+    "pointsdf",
+    "voxelcnn",
+    "grasp-pointsdf-scratch",
+    "grasp-pointsdf-fixed",
+    "grasp-voxelcnn-scratch",
+    "grasp-voxelcnn-fixed",
+)
+
+
+ENCODER_OF = {"grasp-pointsdf-fixed": "pointsdf", "grasp-voxelcnn-fixed": "voxelcnn"}
+"""The reconstruction model whose trained encoder a `fixed` grasp net loads and freezes."""
+
+
+@dataclass(frozen=True)
+class Architecture:
+    """Choices in the networks' layout that a checkpoint records, so that it can be rebuilt to load."""
+
+    encoder_head: EncoderHead = "flatten"
+    """How the PointConv encoder pools its last 36 centroids ('flatten': the authors'; `PointConvEncoder`)."""
+    query_dropout: float = 0.2
+    """Dropout in PointSDF's query branch (the authors: 0.2)."""
+    local_neighbours: int = 0
+    """Cloud points nearest each query that PointSDF's query branch sees (0: the authors', none)."""
+
+
+AUTHORS_ARCHITECTURE = Architecture()
+
+
+class LayoutMismatch(ValueError):
+    """A checkpoint to resume from was trained in another layout than the one asked for."""
+
+
+def layout_of(name: str, arch: Architecture) -> tuple[Any, ...]:
+    """The parts of `arch` that shape network `name` (a fixed net's encoder comes from its checkpoint)."""
+    if name == "pointsdf":
+        return arch.encoder_head, arch.query_dropout, arch.local_neighbours
+    return (arch.encoder_head,) if name == "grasp-pointsdf-scratch" else ()
+
+
+def architecture_of(checkpoint: dict[str, Any]) -> Architecture:
+    """The layout a checkpoint was trained with (the authors' for one saved before layouts were recorded)."""
+    return Architecture(**checkpoint.get("architecture", {}))
+
+
+def build_network(name: str, models_dir: Path, arch: Architecture = AUTHORS_ARCHITECTURE) -> nn.Module:
+    """A fresh network; `fixed` grasp nets get the trained encoder of their reconstruction model (in that
+    model's layout, whatever `arch` says)."""
+    if name == "pointsdf":
+        return PointSDF(PointConvEncoder(head=arch.encoder_head), arch.query_dropout, arch.local_neighbours)
+    if name == "voxelcnn":
+        return VoxelCNN()
+    checkpoint: dict[str, Any] = {}
+    if name in ENCODER_OF:
+        best = models_dir / ENCODER_OF[name] / "best.pt"
+        if not best.is_file():
+            raise FileNotFoundError(f"{name} needs a trained {ENCODER_OF[name]}: train it first")
+        checkpoint = torch.load(best, map_location="cpu", weights_only=True)
+        arch = architecture_of(checkpoint)
+    encoder: nn.Module = PointConvEncoder(head=arch.encoder_head) if "pointsdf" in name else VoxelEncoder()
+    if checkpoint:
+        state = checkpoint["model"]
+        encoder.load_state_dict(
+            {k[len("encoder.") :]: v for k, v in state.items() if k.startswith("encoder.")}
+        )
+    return GraspNet(encoder, fixed=name in ENCODER_OF)
