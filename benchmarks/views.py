@@ -32,7 +32,9 @@ from pipelines.jobs.generate import ExecOptions, generate
 from pipelines.stages.views import VIEWS, view_settings
 from recongen.meshes.catalog import read_catalog
 from recongen.meshes.scene import MeshScene
-from recongen.views.labelling import object_translations, observe, random_rotations, sample_sdf_queries
+from recongen.views.depth import object_translations, random_rotations
+from recongen.views.labels import sample_sdf_queries
+from recongen.views.observe import observe
 
 
 def bumpy_sphere(path: Path) -> None:

@@ -17,7 +17,7 @@ from recongen.store.shards import write_shard
 from recongen.views.settings import ViewSettings
 
 if TYPE_CHECKING:
-    from recongen.views.labelling import DepthCrop
+    from recongen.views.depth import DepthCrop
 
 
 def view_settings(cfg: PipelineConfig, split: str = "") -> ViewSettings:
@@ -83,7 +83,8 @@ class ViewsStage(Stage):
 
     def run_shard(self, cfg: PipelineConfig, run: RunDir, task: ShardTask) -> ShardOutput:
         from recongen.meshes.repair import UnusableMesh  # Open3D, trimesh and scipy: in the workers only
-        from recongen.views.labelling import StepTimer, label_views
+        from recongen.timing import StepTimer
+        from recongen.views.labelling import label_views
 
         (mesh,) = read_catalog_shard(run.shard_path("meshes", task.spec["mesh_shard"]))
         s = view_settings(cfg, mesh.split)

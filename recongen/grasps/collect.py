@@ -17,7 +17,8 @@ from recongen.meshes.scene import MeshScene
 from recongen.robots import proximal_of
 from recongen.sensors.placements import PLACEMENTS, look_at, mesh_in_camera, to_camera, to_world
 from recongen.store.mcap_log import McapLog
-from recongen.views.labelling import ViewFrames, observe
+from recongen.views.clouds import ViewFrames
+from recongen.views.observe import observe
 from recongen.views.settings import ViewSettings
 
 MAX_REPLANS = 5

@@ -14,7 +14,7 @@ from recongen.meshes.catalog import CatalogMesh
 from recongen.meshes.scene import MeshScene
 from recongen.sensors.placements import PLACEMENTS, look_at, to_camera
 from recongen.store.records import done_shard_paths
-from recongen.views.labelling import frame_cloud
+from recongen.views.clouds import frame_cloud
 from recontrain.planning.planners import Observation
 from recontrain.planning.synthesis import ObjectFrame
 

@@ -120,7 +120,7 @@ def test_grasp_cloud_frame_is_what_the_views_stage_computes(grasp_run: RunDir) -
     """The same observe() at the recorded pose gives the recorded frame, up to the noise of a new draw."""
     from recongen.meshes.catalog import read_catalog_shard
     from recongen.meshes.scene import MeshScene
-    from recongen.views.labelling import observe
+    from recongen.views.observe import observe
     from recongen.views.settings import ViewSettings
 
     (mesh,) = read_catalog_shard(grasp_run.shard_path("meshes", 0))

@@ -14,7 +14,7 @@ from recongen.grasps.sim import GraspSim
 from recongen.meshes.scene import MeshScene
 from recongen.robots import LOWER, UPPER, proximal_of, sample_preshape
 from recongen.sensors.placements import PLACEMENTS, look_at, mesh_in_camera, to_world
-from recongen.views.labelling import observe
+from recongen.views.observe import observe
 from recongen.views.settings import ViewSettings
 
 BOX = (0.05, 0.05, 0.08)
