@@ -13,7 +13,7 @@ from rich import box
 from rich.markup import escape
 from rich.table import Table
 
-from pipelines.config.schema import iter_keys
+from pipelines.config.loader import iter_keys
 from pipelines.console import RichProgress, TrainProgress, console, out
 from pipelines.engine.rundir import RunDir
 from pipelines.engine.status import problem_shards, run_status

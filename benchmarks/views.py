@@ -24,7 +24,7 @@ import numpy as np
 import pybullet as p
 import trimesh
 
-from pipelines.config.schema import load_pipeline
+from pipelines.config.loader import load_pipeline
 from pipelines.engine.rundir import RunDir
 from pipelines.engine.seeds import shard_seed
 from pipelines.engine.stage import ShardTask

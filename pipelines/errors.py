@@ -14,6 +14,10 @@ class BadInput(Exception):
     """Usage, config, source, lock or resume problem, reported as one line."""
 
 
+class ConfigError(BadInput):
+    """A pipeline file, key or value that cannot be used; the message is one line for the user."""
+
+
 class LockHeld(BadInput):
     """Another driver holds the run (or the same slice of it)."""
 

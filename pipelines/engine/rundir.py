@@ -7,8 +7,9 @@ import tomllib
 from pathlib import Path
 from typing import Any
 
-from pipelines.config.schema import ConfigError, PipelineConfig, changed_keys, config_hash, from_dict, to_toml
-from pipelines.errors import ConfigChanged
+from pipelines.config.loader import changed_keys, config_hash, from_dict, to_toml
+from pipelines.config.schema import PipelineConfig
+from pipelines.errors import ConfigChanged, ConfigError
 from recongen.store.records import record_path, shard_path, write_bytes_atomic, write_json_atomic
 
 CONFIG_FILE = "pipeline.toml"

@@ -9,7 +9,8 @@ from typing import Any
 
 import torch
 
-from pipelines.config.schema import PipelineConfig, config_hash, volume_of, with_overrides
+from pipelines.config.loader import config_hash, with_overrides
+from pipelines.config.schema import PipelineConfig, volume_of
 from pipelines.engine.lock import RunLock
 from pipelines.engine.rundir import RunDir
 from pipelines.errors import BadInput, storage_faults

@@ -5,7 +5,8 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from pipelines.config.schema import PipelineConfig, load_pipeline
+from pipelines.config.loader import load_pipeline
+from pipelines.config.schema import PipelineConfig
 from pipelines.engine.driver import Progress, StageRun, drive_stage, parse_slice
 from pipelines.engine.executors import make_executor
 from pipelines.engine.lock import RunLock

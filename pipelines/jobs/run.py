@@ -8,7 +8,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from pipelines.config.schema import load_pipeline
+from pipelines.config.loader import load_pipeline
 from pipelines.engine.driver import Progress
 from pipelines.engine.rundir import RunDir
 from pipelines.jobs.evaluate import evaluate, report_is_current

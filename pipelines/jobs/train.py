@@ -10,7 +10,8 @@ from typing import Any
 
 import numpy as np
 
-from pipelines.config.schema import PipelineConfig, changed_keys, load_pipeline, volume_of, with_overrides
+from pipelines.config.loader import changed_keys, load_pipeline, with_overrides
+from pipelines.config.schema import PipelineConfig, volume_of
 from pipelines.engine.lock import RunLock
 from pipelines.engine.rundir import RunDir
 from pipelines.engine.status import stage_status

@@ -8,7 +8,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from pipelines.config.schema import PipelineConfig, with_overrides
+from pipelines.config.loader import with_overrides
+from pipelines.config.schema import PipelineConfig
 from pipelines.engine.driver import Progress, StageRun, drive_stage
 from pipelines.engine.executors import make_executor
 from pipelines.engine.lock import RunLock

@@ -6,7 +6,8 @@ from typing import Any
 
 import numpy as np
 
-from pipelines.config.schema import PipelineConfig, config_hash
+from pipelines.config.loader import config_hash
+from pipelines.config.schema import PipelineConfig
 from pipelines.engine.rundir import RunDir
 from pipelines.engine.stage import ShardOutput, ShardSkipped, ShardTask, Stage
 from pipelines.stages.views import plan_per_mesh, view_settings

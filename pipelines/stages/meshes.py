@@ -9,7 +9,8 @@ from typing import Any
 
 import numpy as np
 
-from pipelines.config.schema import MeshesConfig, MeshSource, PipelineConfig, build, config_hash
+from pipelines.config.loader import build, config_hash
+from pipelines.config.schema import MeshesConfig, MeshSource, PipelineConfig
 from pipelines.engine.rundir import RunDir
 from pipelines.engine.stage import ShardOutput, ShardSkipped, ShardTask, Stage
 from pipelines.errors import BadInput

@@ -11,7 +11,8 @@ from typing import Any
 
 import numpy as np
 
-from pipelines.config.schema import PipelineConfig, TrialConfig, build, config_hash, volume_of
+from pipelines.config.loader import build, config_hash
+from pipelines.config.schema import PipelineConfig, TrialConfig, volume_of
 from pipelines.engine.rundir import RunDir
 from pipelines.engine.stage import ShardOutput, ShardSkipped, ShardTask, Stage
 from pipelines.stages.grasps import graspable_mesh

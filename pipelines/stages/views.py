@@ -6,7 +6,8 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from pipelines.config.schema import PipelineConfig, config_hash, volume_of
+from pipelines.config.loader import config_hash
+from pipelines.config.schema import PipelineConfig, volume_of
 from pipelines.engine.rundir import RunDir
 from pipelines.engine.stage import ShardOutput, ShardSkipped, ShardTask, Stage
 from recongen.meshes.catalog import read_catalog_shard

@@ -2,15 +2,9 @@ from pathlib import Path
 
 import pytest
 
-from pipelines.config.schema import (
-    ConfigError,
-    PipelineConfig,
-    changed_keys,
-    config_hash,
-    iter_keys,
-    load_pipeline,
-    parse_override,
-)
+from pipelines.config.loader import changed_keys, config_hash, iter_keys, load_pipeline, parse_override
+from pipelines.config.schema import PipelineConfig
+from pipelines.errors import ConfigError
 
 PRESETS = Path(__file__).resolve().parents[3] / "pipelines"
 
@@ -70,11 +64,11 @@ def test_wrong_type_names_key_expected_type_and_value() -> None:
         load_pipeline("quickstart", ["train.local_neighbours=1001"])
     with pytest.raises(ConfigError, match=r"^views.points_per_cloud: must be positive, got 0$"):
         load_pipeline("quickstart", ["views.points_per_cloud=0"])  # named itself, not a key checked by it
-    with pytest.raises(ConfigError, match=r"train.sdf_clamp: >= 0"):
+    with pytest.raises(ConfigError, match=r"train.sdf_clamp: must be >= 0, got -0.1"):
         load_pipeline("quickstart", ["train.sdf_clamp=-0.1"])
     with pytest.raises(ConfigError, match=r"views.train_distance: \[\] or \[near, far\]"):
         load_pipeline("quickstart", ["views.train_distance=[3.0, 2.0]"])
-    with pytest.raises(ConfigError, match=r"train.val_iou_views: at least 1, got 0"):
+    with pytest.raises(ConfigError, match=r"train.val_iou_views: must be >= 1, got 0"):
         load_pipeline("quickstart", ["train.val_iou_views=0"])
     with pytest.raises(ConfigError, match=r"train.voxelcnn.ema: must be in \[0, 1\), got 1.0"):
         load_pipeline("quickstart", ["train.voxelcnn.ema=1.0"])
