@@ -18,6 +18,7 @@ from pipelines.jobs.train import check_pipeline, models_fingerprint, require_mod
 from recongen.meshes.catalog import CatalogMesh, read_catalog
 from recongen.store.records import write_bytes_atomic
 from recontrain.data.datasets import GraspsDataset
+from recontrain.evaluation.figures import calibration_figure, f1_figure, gallery_figure, slice_figure
 from recontrain.evaluation.held_out import (
     GRASP_MODELS,
     RECON_MODELS,
@@ -27,14 +28,7 @@ from recontrain.evaluation.held_out import (
     views_of_split,
 )
 from recontrain.evaluation.reconstruct import PointSDFField, load_trained, sdf_slice
-from recontrain.evaluation.report import (
-    calibration_figure,
-    f1_figure,
-    gallery_figure,
-    slice_figure,
-    write_report,
-    write_rows,
-)
+from recontrain.evaluation.report import write_report, write_rows
 from recontrain.training.distributed import pick_device
 
 WHAT = ("recon", "grasp", "all")

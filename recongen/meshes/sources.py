@@ -2,13 +2,14 @@
 
 from __future__ import annotations
 
-import xml.etree.ElementTree as ET
 from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import pybullet_data
+
+from recongen.urdf import visual_mesh
 
 MESH_SUFFIXES = (".obj", ".ply", ".stl", ".off", ".glb")
 """Readable mesh formats, in order of preference when one object has several files."""
@@ -67,56 +68,12 @@ def _matrix(m: np.ndarray) -> tuple[tuple[float, ...], ...]:
     return tuple(tuple(float(x) for x in row) for row in m)
 
 
-def rpy_matrix(roll: float, pitch: float, yaw: float) -> np.ndarray:
-    """URDF's fixed-axis roll-pitch-yaw: R = Rz(yaw) Ry(pitch) Rx(roll)."""
-    cr, sr, cp, sp, cy, sy = (
-        np.cos(roll),
-        np.sin(roll),
-        np.cos(pitch),
-        np.sin(pitch),
-        np.cos(yaw),
-        np.sin(yaw),
-    )
-    return np.array(
-        [
-            [cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr],
-            [sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr],
-            [-sp, cp * sr, cp * cr],
-        ]
-    )
-
-
-def _floats(text: str | None, default: list[float]) -> list[float]:
-    return [float(x) for x in text.split()] if text else default
-
-
-def parse_urdf_visual(urdf: Path) -> tuple[Path, np.ndarray]:
-    """The single visual mesh of a one-link URDF and its 4x4 file-to-link transform (origin and scale)."""
-    root = ET.parse(urdf).getroot()
-    meshes = root.findall("./link/visual/geometry/mesh")
-    if len(meshes) != 1:
-        raise ValueError(f"expected one visual mesh, found {len(meshes)}")
-    mesh = meshes[0]
-    visual = root.find("./link/visual")
-    origin = visual.find("origin") if visual is not None else None
-    xyz = _floats(origin.get("xyz") if origin is not None else None, [0.0, 0.0, 0.0])
-    rpy = _floats(origin.get("rpy") if origin is not None else None, [0.0, 0.0, 0.0])
-    scale = _floats(mesh.get("scale"), [1.0, 1.0, 1.0])
-    if len(scale) == 1:
-        scale = scale * 3
-    filename = mesh.get("filename", "").removeprefix("package://")
-    m = np.eye(4)
-    m[:3, :3] = rpy_matrix(*rpy) @ np.diag(scale)
-    m[:3, 3] = xyz
-    return (urdf.parent / filename).resolve(), m
-
-
 def _builtin_entry(urdf: Path, mesh_id: str) -> MeshEntry:
     try:
-        mesh_file, transform = parse_urdf_visual(urdf)
+        mesh_file, transform = visual_mesh(urdf)
         problem = "" if mesh_file.is_file() else f"mesh file {mesh_file.name} named by the URDF is missing"
-    except (ET.ParseError, ValueError, OSError) as err:
-        mesh_file, transform, problem = urdf, np.eye(4), f"unusable URDF: {err}"
+    except Exception as err:  # yourdfpy and lxml raise their own types for a malformed URDF
+        mesh_file, transform, problem = urdf, np.eye(4), f"unusable URDF: {str(err).splitlines()[0]}"
     return MeshEntry(mesh_id, "builtin", str(mesh_file), str(urdf), _matrix(transform), problem=problem)
 
 

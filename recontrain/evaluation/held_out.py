@@ -21,7 +21,8 @@ from recongen.meshes.catalog import CatalogMesh
 from recongen.store.records import done_shard_paths
 from recongen.volume import DEFAULT_VOLUME, Volume
 from recontrain.data.datasets import GraspsDataset
-from recontrain.evaluation.metrics import calibration_curve, classifier_scores, mesh_metrics
+from recontrain.evaluation.classifiers import calibration_curve, classifier_scores
+from recontrain.evaluation.metrics import mesh_metrics
 from recontrain.evaluation.reconstruct import load_trained, pointsdf_mesh, true_mesh, voxelcnn_mesh
 
 RECON_MODELS = ("pointsdf", "voxelcnn")

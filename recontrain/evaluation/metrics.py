@@ -1,6 +1,5 @@
-"""Reconstruction metrics as Occupancy Networks define them (REFERENCE.md): volumetric IoU on uniform points
-in the padded box, Chamfer-L1 and normal consistency on surface samples; and the grasp-classifier scores
-(F1 at 0.5, precision, recall, ROC-AUC, a calibration curve).
+"""Reconstruction metrics as Occupancy Networks define them (docs/reference.md#metrics): volumetric IoU on
+uniform points in the padded box, Chamfer-L1 and normal consistency on surface samples.
 
 Both meshes are normalised the same way, by the ground truth's box: centred, longest side 1.
 """
@@ -44,18 +43,6 @@ def normalising_transform(gt: trimesh.Trimesh) -> np.ndarray:
     return m
 
 
-def _surface(mesh: trimesh.Trimesh, n: int, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
-    """n points uniform on the surface by area, with their faces' unit normals."""
-    area = mesh.area_faces
-    face = rng.choice(len(area), n, p=area / area.sum())
-    uv = rng.random((n, 2))
-    flip = uv.sum(1) > 1
-    uv[flip] = 1 - uv[flip]  # fold the square onto the triangle
-    tri = mesh.triangles[face]
-    pts = tri[:, 0] + uv[:, :1] * (tri[:, 1] - tri[:, 0]) + uv[:, 1:] * (tri[:, 2] - tri[:, 0])
-    return pts, mesh.face_normals[face]
-
-
 def iou(pred: trimesh.Trimesh, gt: trimesh.Trimesh, n: int = IOU_POINTS, seed: int = 0) -> float:
     """|A and B| / |A or B| on n uniform points in [-0.55, 0.55]^3; inside by winding number, so open meshes
     (scans, broken CAD) are handled."""
@@ -70,13 +57,19 @@ def occupancy_iou(a: np.ndarray, b: np.ndarray) -> float:
     return float((a & b).sum() / union) if union else 1.0
 
 
+def _surface(mesh: trimesh.Trimesh, n: int, seed: int) -> tuple[np.ndarray, np.ndarray]:
+    """n points uniform on the surface by area (trimesh's sampler), with their faces' unit normals."""
+    points, faces = trimesh.sample.sample_surface(mesh, n, seed=seed)
+    return points, mesh.face_normals[faces]
+
+
 def surface_metrics(
     pred: trimesh.Trimesh, gt: trimesh.Trimesh, n: int = SURFACE_POINTS, seed: int = 0
 ) -> tuple[float, float, float]:
     """(accuracy, completeness, normal consistency) from n surface samples of each mesh and KD-trees.
     Both meshes are sampled with the same random numbers: identical meshes give identical samples."""
-    p, pn = _surface(pred, n, np.random.default_rng(seed))
-    g, gn = _surface(gt, n, np.random.default_rng(seed))
+    p, pn = _surface(pred, n, seed)
+    g, gn = _surface(gt, n, seed)
     d_pg, i_pg = cKDTree(g).query(p, workers=-1)
     d_gp, i_gp = cKDTree(p).query(g, workers=-1)
     normals = (np.abs((pn * gn[i_pg]).sum(1)).mean() + np.abs((gn * pn[i_gp]).sum(1)).mean()) / 2
@@ -97,63 +90,3 @@ def mesh_metrics(
         return MeshMetrics(0.0, worst, worst, worst, 0.0)
     acc, comp, normals = surface_metrics(pred, gt, seed=seed)
     return MeshMetrics(iou(pred, gt, seed=seed), (acc + comp) / 2, acc, comp, normals)
-
-
-@dataclass(frozen=True)
-class ClassifierScores:
-    f1: float
-    precision: float
-    recall: float
-    accuracy: float
-    roc_auc: float
-    positives: int
-    samples: int
-
-    def as_dict(self) -> dict[str, float]:
-        return asdict(self)
-
-
-def roc_auc(labels: np.ndarray, scores: np.ndarray) -> float:
-    """Area under the ROC curve as the Mann-Whitney statistic, ties counted half (NaN with one class)."""
-    labels = np.asarray(labels).astype(bool)
-    pos, neg = labels.sum(), (~labels).sum()
-    if pos == 0 or neg == 0:
-        return float("nan")
-    ranks = _average_ranks(np.asarray(scores, dtype=np.float64))
-    return float((ranks[labels].sum() - pos * (pos + 1) / 2) / (pos * neg))
-
-
-def _average_ranks(x: np.ndarray) -> np.ndarray:
-    order = np.argsort(x, kind="mergesort")
-    ranks = np.empty(len(x))
-    ranks[order] = np.arange(1, len(x) + 1)
-    _, inverse, counts = np.unique(x, return_inverse=True, return_counts=True)
-    sums = np.bincount(inverse, weights=ranks)
-    return (sums / counts)[inverse]  # tied scores share their mean rank
-
-
-def classifier_scores(labels: np.ndarray, probs: np.ndarray, threshold: float = 0.5) -> ClassifierScores:
-    """F1, precision and recall of `probs >= threshold` (0 where undefined, as scikit-learn's
-    zero_division=0), accuracy and ROC-AUC."""
-    y = np.asarray(labels).astype(bool)
-    pred = np.asarray(probs) >= threshold
-    tp, fp, fn = (pred & y).sum(), (pred & ~y).sum(), (~pred & y).sum()
-    precision = tp / (tp + fp) if tp + fp else 0.0
-    recall = tp / (tp + fn) if tp + fn else 0.0
-    f1 = 2 * tp / (2 * tp + fp + fn) if tp + fp + fn else 0.0
-    return ClassifierScores(
-        float(f1), float(precision), float(recall), float((pred == y).mean()) if len(y) else 0.0,
-        roc_auc(y, probs), int(y.sum()), len(y),
-    )  # fmt: skip
-
-
-def calibration_curve(labels: np.ndarray, probs: np.ndarray, bins: int = 10) -> dict[str, list[float]]:
-    """Per equal-width probability bin: the mean predicted probability, the fraction of successes and the
-    count (empty bins left out)."""
-    probs, y = np.asarray(probs, dtype=np.float64), np.asarray(labels).astype(np.float64)
-    which = np.clip((probs * bins).astype(int), 0, bins - 1)
-    count = np.bincount(which, minlength=bins)
-    keep = count > 0
-    mean_p = np.bincount(which, probs, bins)[keep] / count[keep]
-    frac = np.bincount(which, y, bins)[keep] / count[keep]
-    return {"predicted": mean_p.tolist(), "observed": frac.tolist(), "count": count[keep].tolist()}

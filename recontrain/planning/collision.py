@@ -12,7 +12,8 @@ from torch import nn
 
 from recongen.volume import DEFAULT_VOLUME, Volume
 from recontrain.models.voxelcnn import voxelize
-from recontrain.planning.synthesis import ObjectFrame, PointSdf
+from recontrain.planning.frames import ObjectFrame
+from recontrain.planning.synthesis import WorldSdf
 
 
 def learned_sdf(
@@ -22,7 +23,7 @@ def learned_sdf(
     device: torch.device,
     lattice: int = 0,
     volume: Volume = DEFAULT_VOLUME,
-) -> tuple[PointSdf, PointSdf | None]:
+) -> tuple[WorldSdf, WorldSdf | None]:
     """PointSDF's SDF of one cloud, in metres, and (lattice > 0) a cheap stand-in for it: the network sampled
     once on a lattice^3 grid over the reconstruction volume, which finds each link's nearest points where the
     network itself is then asked. Outside the volume the network never saw a label, so there the distance to
@@ -50,7 +51,7 @@ def learned_sdf(
     return sdf, _sampled(values, volume, frame, align_corners=True)
 
 
-def _sampled(grid: torch.Tensor, volume: Volume, frame: ObjectFrame, align_corners: bool) -> PointSdf:
+def _sampled(grid: torch.Tensor, volume: Volume, frame: ObjectFrame, align_corners: bool) -> WorldSdf:
     """A world-frame SDF in metres from object-frame values on a grid [R, R, R] ([x, y, z] storage) that
     spans the volume: trilinear inside, plus the distance to the volume outside."""
     grid = grid.to(torch.float64)[None, None]
@@ -66,7 +67,7 @@ def _sampled(grid: torch.Tensor, volume: Volume, frame: ObjectFrame, align_corne
     return sdf
 
 
-def partial_view_sdf(points: np.ndarray, frame: ObjectFrame) -> PointSdf:
+def partial_view_sdf(points: np.ndarray, frame: ObjectFrame) -> WorldSdf:
     """The SDF of the observed points alone, voxelised at 32^3 as VoxelCNN's input (the paper's baseline):
     signed Euclidean distance transform of the voxels, trilinear between voxel centres, in metres."""
     occ = voxelize(torch.as_tensor(points, dtype=torch.float32)[None])[0, 0].numpy() > 0

@@ -8,80 +8,12 @@ and fixed joints; link frames are the URDF's (pybullet's `worldLinkFrame`, not i
 
 from __future__ import annotations
 
-import math
-import xml.etree.ElementTree as ET
-from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 import torch
 
-MOVABLE = ("revolute", "continuous", "prismatic")
-
-
-def rpy_to_matrix(rpy: np.ndarray) -> np.ndarray:
-    """URDF roll-pitch-yaw (fixed axes x, y, z) -> 3x3."""
-    r, p, y = rpy
-    rx = np.array([[1, 0, 0], [0, math.cos(r), -math.sin(r)], [0, math.sin(r), math.cos(r)]])
-    ry = np.array([[math.cos(p), 0, math.sin(p)], [0, 1, 0], [-math.sin(p), 0, math.cos(p)]])
-    rz = np.array([[math.cos(y), -math.sin(y), 0], [math.sin(y), math.cos(y), 0], [0, 0, 1]])
-    return rz @ ry @ rx
-
-
-@dataclass(frozen=True)
-class Joint:
-    name: str
-    kind: str
-    parent: str
-    child: str
-    origin: np.ndarray
-    """4x4 from the parent link frame to the joint frame at q = 0."""
-    axis: np.ndarray
-    lower: float
-    upper: float
-
-
-def _floats(text: str | None, default: str) -> np.ndarray:
-    return np.array([float(v) for v in (text or default).split()])
-
-
-def origin_matrix(el: ET.Element) -> np.ndarray:
-    """The 4x4 of an element's URDF <origin> (identity without one)."""
-    origin = el.find("origin")
-    m = np.eye(4)
-    if origin is not None:
-        m[:3, :3] = rpy_to_matrix(_floats(origin.get("rpy"), "0 0 0"))
-        m[:3, 3] = _floats(origin.get("xyz"), "0 0 0")
-    return m
-
-
-def parse_urdf_joints(path: Path | str) -> tuple[str, list[Joint]]:
-    """The root link and the joints of a URDF, parents before children."""
-    root = ET.parse(path).getroot()
-    joints = []
-    for j in root.findall("joint"):
-        m = origin_matrix(j)
-        axis_el = j.find("axis")
-        axis = _floats(axis_el.get("xyz") if axis_el is not None else None, "1 0 0")
-        limit = j.find("limit")
-        lower = float(limit.get("lower", "-inf")) if limit is not None else -math.inf
-        upper = float(limit.get("upper", "inf")) if limit is not None else math.inf
-        if j.get("type") == "continuous":
-            lower, upper = -math.inf, math.inf
-        joints.append(Joint(j.get("name", ""), j.get("type", "fixed"), j.find("parent").get("link"),  # type: ignore[union-attr]
-                            j.find("child").get("link"), m, axis / np.linalg.norm(axis), lower, upper))  # type: ignore[union-attr]  # fmt: skip
-    children = {j.child for j in joints}
-    roots = [link.get("name") for link in root.findall("link") if link.get("name") not in children]
-    if len(roots) != 1:
-        raise ValueError(f"{path}: expected one root link, found {roots}")
-    ordered, frontier = [], [roots[0]]
-    while frontier:  # breadth first from the root, so every parent's pose is known before its children's
-        link = frontier.pop(0)
-        for j in joints:
-            if j.parent == link:
-                ordered.append(j)
-                frontier.append(j.child)
-    return str(roots[0]), ordered
+from recongen.urdf import MOVABLE, joints
 
 
 def _skew(axes: torch.Tensor) -> torch.Tensor:
@@ -95,7 +27,7 @@ class Chain:
     """The kinematic tree of one URDF."""
 
     def __init__(self, path: Path | str, dtype: torch.dtype = torch.float64):
-        self.root, self.joints = parse_urdf_joints(path)
+        self.root, self.joints = joints(path)
         self.dtype = dtype
         self.joint_names = [j.name for j in self.joints if j.kind in MOVABLE]
         self.lower = np.array([j.lower for j in self.joints if j.kind in MOVABLE])

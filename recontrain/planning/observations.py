@@ -15,8 +15,8 @@ from recongen.meshes.scene import MeshScene
 from recongen.sensors.placements import PLACEMENTS, look_at, to_camera
 from recongen.store.records import done_shard_paths
 from recongen.views.clouds import frame_cloud
+from recontrain.planning.frames import ObjectFrame
 from recontrain.planning.planners import Observation
-from recontrain.planning.synthesis import ObjectFrame
 
 
 @dataclass

@@ -17,9 +17,10 @@ from threadpoolctl import threadpool_limits
 from recontrain.evaluation.reconstruct import load_trained
 from recontrain.models.prior import TorchPrior
 from recontrain.planning.collision import learned_sdf, partial_view_sdf
+from recontrain.planning.frames import ObjectFrame
 from recontrain.planning.robot_model import ArmHand
 from recontrain.planning.seeding import prior_seeds
-from recontrain.planning.synthesis import GraspProblem, ObjectFrame, Plan, PlanSettings
+from recontrain.planning.synthesis import GraspProblem, Plan, PlanSettings
 
 METHODS = {"reconstruction": "grasp-pointsdf-fixed", "partial-view": "grasp-pointsdf-scratch"}
 """Planner -> the grasp classifier it scores with."""

@@ -7,7 +7,6 @@ with the flange's orientation.
 
 from __future__ import annotations
 
-import xml.etree.ElementTree as ET
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -16,7 +15,8 @@ import torch
 import trimesh
 
 from recongen.robots import ALLEGRO_JOINTS, FLANGE_TO_PALM, allegro_urdf, kuka_urdf
-from recontrain.planning.kinematics import Chain, origin_matrix
+from recongen.urdf import Geometry, link_geometry
+from recontrain.planning.kinematics import Chain
 
 ARM_FLANGE = "lbr_iiwa_link_7"
 
@@ -35,35 +35,27 @@ class Kinematics:
     """[B, 23, 3] a point on each joint's axis."""
 
 
-def _geometry(el: ET.Element, urdf: Path) -> trimesh.Trimesh | None:
-    g = el.find("geometry")
-    if g is None or not len(g):
-        return None
-    shape = g[0]
-    if shape.tag == "box":
-        return trimesh.creation.box([float(v) for v in shape.get("size", "0 0 0").split()])
-    if shape.tag == "sphere":
-        return trimesh.creation.icosphere(2, radius=float(shape.get("radius", "0")))
-    if shape.tag == "cylinder":
-        return trimesh.creation.cylinder(float(shape.get("radius", "0")), float(shape.get("length", "0")))
-    if shape.tag == "mesh":
-        mesh = trimesh.load(urdf.parent / shape.get("filename", ""), force="mesh")
-        scale = [float(v) for v in shape.get("scale", "1 1 1").split()]
-        return mesh.apply_scale(scale)
-    return None
+def _mesh_of(shape: Geometry) -> trimesh.Trimesh:
+    """A link's shape as a mesh in the link frame."""
+    if shape.kind == "box":
+        mesh = trimesh.creation.box(shape.size)
+    elif shape.kind == "sphere":
+        mesh = trimesh.creation.icosphere(2, radius=shape.radius)
+    elif shape.kind == "cylinder":
+        mesh = trimesh.creation.cylinder(shape.radius, shape.length)
+    else:
+        mesh = trimesh.load(shape.mesh_file, force="mesh").apply_scale(shape.scale)
+    return mesh.apply_transform(shape.origin)
 
 
 def link_surface_points(urdf: Path | str, per_link: int = 64, seed: int = 0) -> dict[str, np.ndarray]:
     """Link name -> [per_link, 3] points spread over its collision geometry (the visual one where a link has
     no collision element), in the link frame; links without geometry are left out."""
-    urdf = Path(urdf)
     out = {}
-    for link in ET.parse(urdf).getroot().findall("link"):
-        el = link.find("collision") if link.find("collision") is not None else link.find("visual")
-        mesh = _geometry(el, urdf) if el is not None else None
-        if mesh is None or mesh.area <= 0:
+    for link, shape in link_geometry(urdf).items():
+        mesh = _mesh_of(shape)
+        if mesh.area <= 0:
             continue
-        mesh = mesh.copy().apply_transform(origin_matrix(el))  # type: ignore[arg-type]
         # farthest-point subset of a dense sample: even coverage, so no face of a link is left unguarded
         dense, _ = trimesh.sample.sample_surface_even(mesh, 20 * per_link, seed=seed)
         if len(dense) < per_link:
@@ -73,7 +65,7 @@ def link_surface_points(urdf: Path | str, per_link: int = 64, seed: int = 0) -> 
         for _ in range(per_link - 1):
             pick.append(int(d.argmax()))
             d = np.minimum(d, np.linalg.norm(dense - dense[pick[-1]], axis=1))
-        out[str(link.get("name"))] = dense[pick]
+        out[link] = dense[pick]
     return out
 
 

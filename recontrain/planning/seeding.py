@@ -9,8 +9,8 @@ import torch
 from scipy.spatial.transform import Rotation
 
 from recontrain.models.prior import TorchPrior
+from recontrain.planning.frames import PROXIMAL_COLUMNS, ObjectFrame
 from recontrain.planning.robot_model import ARM_FLANGE, ArmHand
-from recontrain.planning.synthesis import PROXIMAL_COLUMNS, ObjectFrame
 
 ARM_HOME = np.array([0.0, 0.6, 0.0, -1.4, 0.0, 1.1, 0.0])
 """A reaching posture of the iiwa, the start of every IK solve."""

@@ -2,10 +2,10 @@
 grasp classifier and prior score, subject to joint limits, the table and the object as collision constraints
 for every robot link. Gradients and constraint Jacobians come from autograd.
 
-The objective is Eq. 4's hinge on the log score s = log h(q_g, o) + alpha log g(q_g): max(beta - s, 0)^2 with
-beta = -2 (REFERENCE.md writes s with the opposite sign; the hinge pushes the score up until it passes beta,
-which only holds for the log score itself). q_g is the 14-D classifier input: the palm pose in the cloud's
-object frame and the 8 proximal joints.
+The objective is Eq. 4's hinge on the log score s = log h(q_g, o) + alpha log g(q_g): max(beta - s, 0)^2
+with beta = -2; the paper writes s with the opposite sign, but the hinge pushes the score up until it passes
+beta, which only holds for the log score itself (docs/reference.md#synthesis). q_g is the 14-D classifier
+input: the palm pose in the cloud's object frame and the 8 proximal joints (`frames.classifier_input`).
 """
 
 from __future__ import annotations
@@ -18,53 +18,14 @@ import numpy as np
 import torch
 from scipy.optimize import minimize
 
-from recongen.robots import ALLEGRO_JOINTS, PROXIMAL
 from recongen.volume import DEFAULT_VOLUME, Volume
+from recontrain.planning.frames import ObjectFrame, classifier_input
 from recontrain.planning.robot_model import ArmHand
 
-PointSdf = Callable[[torch.Tensor], torch.Tensor]
+WorldSdf = Callable[[torch.Tensor], torch.Tensor]
 """[..., 3] world points (metres) -> [...] signed distance in metres, positive outside; differentiable."""
 ConfigScore = Callable[[torch.Tensor], torch.Tensor]
 """[B, 14] grasp configs -> [B] log-probability (log h for the classifier, log g for the prior)."""
-
-PROXIMAL_COLUMNS = [7 + ALLEGRO_JOINTS.index(j) for j in PROXIMAL]
-"""Where the 8 proximal Allegro joints sit in the 23-D arm-hand configuration."""
-
-
-@dataclass(frozen=True)
-class ObjectFrame:
-    """The cloud's object frame: camera axes, the cloud's box centre, scaled to the unit box."""
-
-    r_wc: np.ndarray
-    """3x3 camera-to-world rotation (columns: the camera axes in the world)."""
-    eye: np.ndarray
-    center: np.ndarray
-    scale: float
-
-    def to_object(self, points: torch.Tensor) -> torch.Tensor:
-        r = torch.as_tensor(self.r_wc, dtype=points.dtype)
-        eye, c = (torch.as_tensor(v, dtype=points.dtype) for v in (self.eye, self.center))
-        return ((points - eye) @ r - c) * self.scale
-
-
-def matrix_to_rpy(r: torch.Tensor) -> torch.Tensor:
-    """[B, 3, 3] -> [B, 3] roll, pitch, yaw with R = Rz(yaw) Ry(pitch) Rx(roll) (scipy's 'xyz' extrinsic),
-    as the grasps stage records palm orientations."""
-    roll = torch.atan2(r[:, 2, 1], r[:, 2, 2])
-    pitch = torch.asin(torch.clamp(-r[:, 2, 0], -1 + 1e-9, 1 - 1e-9))
-    yaw = torch.atan2(r[:, 1, 0], r[:, 0, 0])
-    return torch.stack([roll, pitch, yaw], -1)
-
-
-def grasp_config(
-    robot: ArmHand, q: torch.Tensor, frame: ObjectFrame, base: torch.Tensor, palm: torch.Tensor | None = None
-) -> torch.Tensor:
-    """[B, 23] arm-hand configurations -> [B, 14] classifier inputs, differentiable; `palm` [B, 4, 4] when
-    the caller's FK pass already has it."""
-    palm = robot.palm(q, base) if palm is None else palm
-    position = frame.to_object(palm[:, :3, 3])
-    rotation = torch.as_tensor(frame.r_wc, dtype=q.dtype).T @ palm[:, :3, :3]
-    return torch.cat([position, matrix_to_rpy(rotation), q[:, PROXIMAL_COLUMNS]], -1)
 
 
 def table_sdf(points: torch.Tensor, top: float = 0.0) -> torch.Tensor:
@@ -118,12 +79,12 @@ class GraspProblem:
         robot: ArmHand,
         base: np.ndarray,
         frame: ObjectFrame,
-        object_sdf: PointSdf,
+        object_sdf: WorldSdf,
         log_h: ConfigScore,
         log_g: ConfigScore,
         settings: PlanSettings = PlanSettings(),
         table_top: float = 0.0,
-        object_coarse: PointSdf | None = None,
+        object_coarse: WorldSdf | None = None,
     ):
         """`object_coarse`: a cheap stand-in for `object_sdf` (say, sampled on a grid) that picks each link's
         few candidate nearest points, where the exact SDF is then evaluated; None evaluates it everywhere."""
@@ -140,7 +101,7 @@ class GraspProblem:
         self, q: torch.Tensor, palm: torch.Tensor | None = None
     ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
         """Eq. 4's cost [B], log h and log g for [B, 23] configurations."""
-        config = grasp_config(self.robot, q, self.frame, self.base, palm)
+        config = classifier_input(self.robot, q, self.frame, self.base, palm)
         log_h, log_g = self.log_h(config), self.log_g(config)
         return torch.relu(self.s.beta - (log_h + self.s.alpha * log_g)) ** 2, log_h, log_g
 

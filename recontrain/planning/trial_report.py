@@ -3,7 +3,6 @@ per object, with planning times, penetration of the true object and path collisi
 
 from __future__ import annotations
 
-import io
 from pathlib import Path
 from typing import Any
 
@@ -12,10 +11,9 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 import numpy as np
-from matplotlib.figure import Figure
 
-from recongen.store.records import write_bytes_atomic
 from recongen.store.shards import StageReader
+from recontrain.evaluation.figures import save_figure
 
 COLUMNS = ("mesh_id", "method", "placement", "success", "accepted", "probability", "planning_seconds",
            "penetrates", "penetration_depth", "path_collides")  # fmt: skip
@@ -124,12 +122,3 @@ def _object_rate(s: dict[str, Any], mesh_id: str, placement: str) -> float:
     """An object's success rate under one placement, from the per-object-and-placement counts."""
     r = s["object_placements"].get(mesh_id, {}).get(placement, {"trials": 0})
     return r["success_rate"] if r["trials"] else 0.0
-
-
-def save_figure(fig: Figure, path: Path, dpi: int) -> None:
-    """A figure laid out and written as PNG atomically (no torn file on a full disk), then closed."""
-    fig.tight_layout()
-    image = io.BytesIO()
-    fig.savefig(image, format="png", dpi=dpi)
-    plt.close(fig)
-    write_bytes_atomic(path, image.getvalue())

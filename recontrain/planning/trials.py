@@ -19,8 +19,9 @@ from recongen.meshes.catalog import CatalogMesh
 from recongen.meshes.scene import MeshScene
 from recongen.store.mcap_log import McapLog
 from recongen.views.settings import ViewSettings
+from recontrain.planning.frames import ObjectFrame
 from recontrain.planning.planners import METHODS, Observation, Planners
-from recontrain.planning.synthesis import ObjectFrame, Plan, PlanSettings
+from recontrain.planning.synthesis import Plan, PlanSettings
 
 
 @dataclass(frozen=True)

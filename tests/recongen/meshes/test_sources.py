@@ -5,7 +5,8 @@ import pytest
 import trimesh
 
 from recongen.meshes.catalog import split_of
-from recongen.meshes.sources import SourceError, discover_builtin, discover_dir, parse_urdf_visual
+from recongen.meshes.sources import SourceError, discover_builtin, discover_dir
+from recongen.urdf import visual_mesh
 from tests.conftest import write_mesh
 
 
@@ -28,7 +29,7 @@ def test_urdf_origin_and_anisotropic_scale(tmp_path: Path) -> None:
         '<robot name="o"><link name="l"><visual><origin xyz="0.1 0 0" rpy="0 0 1.5707963267948966"/>'
         '<geometry><mesh filename="m.obj" scale="1 2 3"/></geometry></visual></link></robot>'
     )
-    mesh_file, m = parse_urdf_visual(urdf)
+    mesh_file, m = visual_mesh(urdf)
     assert mesh_file == (tmp_path / "m.obj").resolve()
     np.testing.assert_allclose(
         m @ [1, 0, 0, 1], [0.1, 1, 0, 1], atol=1e-12

@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 import sklearn.metrics as skm
 
-from recontrain.evaluation.metrics import classifier_scores
-from recontrain.evaluation.report import all_positive_f1, grasp_table
+from recontrain.evaluation.classifiers import all_positive_f1, classifier_scores
+from recontrain.evaluation.report import grasp_table
 
 
 def test_grasp_table_has_the_every_attempt_a_success_reference() -> None:

@@ -8,7 +8,7 @@ import torch
 from recongen.volume import DEFAULT_VOLUME
 from recontrain.models.pointsdf import PointSDF
 from recontrain.planning.collision import learned_sdf, partial_view_sdf
-from recontrain.planning.synthesis import ObjectFrame
+from recontrain.planning.frames import ObjectFrame
 
 FRAME = ObjectFrame(np.eye(3), np.zeros(3), np.array([0.1, 0.0, 0.2]), 5.0)  # 20 cm unit box at (0.1, 0, 0.2)
 

@@ -8,9 +8,10 @@ import pytest
 import torch
 
 from recongen.robots import KUKA_BASE
+from recontrain.planning.frames import ObjectFrame, classifier_input
 from recontrain.planning.robot_model import ArmHand
 from recontrain.planning.seeding import arm_ik
-from recontrain.planning.synthesis import GraspProblem, ObjectFrame, PlanSettings, grasp_config
+from recontrain.planning.synthesis import GraspProblem, PlanSettings
 
 
 @pytest.fixture(scope="module")
@@ -78,7 +79,7 @@ def test_gradients_match_finite_differences(robot: ArmHand) -> None:
 def test_config_is_the_palm_pose_in_the_object_frame(robot: ArmHand) -> None:
     frame = ObjectFrame(np.eye(3), np.zeros(3), np.array([0.0, 0.0, 0.5]), 2.0)
     q = torch.tensor(SEED[None])
-    config = grasp_config(robot, q, frame, torch.tensor(_base()))[0]
+    config = classifier_input(robot, q, frame, torch.tensor(_base()))[0]
     palm = robot.palm(q, torch.tensor(_base()))[0]
     assert torch.allclose(config[:3], (palm[:3, 3] - torch.tensor([0.0, 0.0, 0.5])) * 2.0)
     assert config.shape == (14,)
@@ -100,8 +101,8 @@ def test_seeds_from_the_prior_put_the_palm_at_the_sampled_config(robot: ArmHand)
     from sklearn.mixture import GaussianMixture
 
     from recontrain.models.prior import TorchPrior
+    from recontrain.planning.frames import PROXIMAL_COLUMNS
     from recontrain.planning.seeding import palm_target, prior_seeds
-    from recontrain.planning.synthesis import PROXIMAL_COLUMNS
 
     frame = ObjectFrame(np.eye(3), np.zeros(3), np.array([0.0, 0.0, 0.15]), 8.0)
     rng = np.random.default_rng(0)
