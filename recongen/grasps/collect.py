@@ -169,7 +169,7 @@ def _attempts(
                 "face": plan.face,
                 "failure": out.reason,
             }
-            log.write("/grasp/result", None, result, t_ns)
+            log.json("/grasp/result", result, t_ns)
             row = {
                 "mesh_id": mesh.mesh_id,
                 "mesh_file": mesh.mesh_file,

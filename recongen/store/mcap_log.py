@@ -1,8 +1,9 @@
-"""MCAP logs with Foxglove schemas (JSON encoding), so any shard's log opens in Foxglove."""
+"""MCAP logs in Foxglove's own protobuf schemas (foxglove-schemas-protobuf), so Foxglove shows a shard's
+clouds, depth images, transforms and events as they are; results without a Foxglove schema are JSON.
+Chunks are zstd-compressed (docs/reference.md#storage)."""
 
 from __future__ import annotations
 
-import base64
 import contextlib
 import json
 import time
@@ -11,75 +12,27 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from foxglove_schemas_protobuf.FrameTransform_pb2 import FrameTransform
+from foxglove_schemas_protobuf.Log_pb2 import Log
+from foxglove_schemas_protobuf.PackedElementField_pb2 import PackedElementField
+from foxglove_schemas_protobuf.PointCloud_pb2 import PointCloud
+from foxglove_schemas_protobuf.RawImage_pb2 import RawImage
+from google.protobuf.message import Message
+from google.protobuf.timestamp_pb2 import Timestamp
 from mcap.reader import make_reader
-from mcap.writer import Writer
+from mcap.writer import CompressionType, Writer
+from mcap_protobuf.decoder import DecoderFactory
+from mcap_protobuf.schema import register_schema
 
 from recongen import __version__
 from recongen.store.records import commit_file, partial_path
 
-_TIME = {
-    "type": "object",
-    "properties": {"sec": {"type": "integer", "minimum": 0}, "nsec": {"type": "integer", "minimum": 0}},
-}
-_VEC3 = {"type": "object", "properties": {k: {"type": "number"} for k in "xyz"}}
-_QUAT = {"type": "object", "properties": {k: {"type": "number"} for k in "xyzw"}}
-_BYTES = {"type": "string", "contentEncoding": "base64"}
-
-FOXGLOVE_SCHEMAS: dict[str, dict[str, Any]] = {
-    "foxglove.PointCloud": {
-        "timestamp": _TIME,
-        "frame_id": {"type": "string"},
-        "pose": {"type": "object", "properties": {"position": _VEC3, "orientation": _QUAT}},
-        "point_stride": {"type": "integer", "minimum": 0},
-        "fields": {
-            "type": "array",
-            "items": {
-                "type": "object",
-                "properties": {
-                    "name": {"type": "string"},
-                    "offset": {"type": "integer"},
-                    "type": {"type": "integer"},
-                },
-            },
-        },
-        "data": _BYTES,
-    },
-    "foxglove.RawImage": {
-        "timestamp": _TIME,
-        "frame_id": {"type": "string"},
-        "width": {"type": "integer"},
-        "height": {"type": "integer"},
-        "encoding": {"type": "string"},
-        "step": {"type": "integer"},
-        "data": _BYTES,
-    },
-    "foxglove.FrameTransform": {
-        "timestamp": _TIME,
-        "parent_frame_id": {"type": "string"},
-        "child_frame_id": {"type": "string"},
-        "translation": _VEC3,
-        "rotation": _QUAT,
-    },
-    "foxglove.Log": {
-        "timestamp": _TIME,
-        "level": {"type": "integer"},
-        "message": {"type": "string"},
-        "name": {"type": "string"},
-        "file": {"type": "string"},
-        "line": {"type": "integer"},
-    },
-}
-
-LOG_LEVELS = {"debug": 1, "info": 2, "warning": 3, "error": 4, "fatal": 5}
-FLOAT32 = 7  # foxglove.NumericType.FLOAT32
+LOG_LEVELS = {"debug": Log.DEBUG, "info": Log.INFO, "warning": Log.WARNING, "error": Log.ERROR,
+              "fatal": Log.FATAL}  # fmt: skip
 
 
-def _stamp(t_ns: int) -> dict[str, int]:
-    return {"sec": t_ns // 1_000_000_000, "nsec": t_ns % 1_000_000_000}
-
-
-def _b64(arr: np.ndarray) -> str:
-    return base64.b64encode(np.ascontiguousarray(arr).tobytes()).decode("ascii")
+def _stamp(t_ns: int) -> Timestamp:
+    return Timestamp(seconds=t_ns // 1_000_000_000, nanos=t_ns % 1_000_000_000)
 
 
 class McapLog:
@@ -90,7 +43,7 @@ class McapLog:
         self.path.parent.mkdir(parents=True, exist_ok=True)
         self._tmp = partial_path(self.path)
         self._file = open(self._tmp, "wb")  # noqa: SIM115 - closed by close() or abort()
-        self._writer = Writer(self._file)
+        self._writer = Writer(self._file, compression=CompressionType.ZSTD)
         try:
             self._writer.start(profile="", library=f"recon-grasp {__version__}")
         except BaseException:
@@ -99,52 +52,51 @@ class McapLog:
         self._schemas: dict[str, int] = {}
         self._channels: dict[str, int] = {}
 
-    def _channel(self, topic: str, schema: str | None) -> int:
+    def _channel(self, topic: str, message: Message | None) -> int:
         if topic not in self._channels:
-            schema_id = 0
-            if schema is not None:
-                if schema not in self._schemas:
-                    body = {"title": schema, "type": "object", "properties": FOXGLOVE_SCHEMAS[schema]}
-                    self._schemas[schema] = self._writer.register_schema(
-                        name=schema, encoding="jsonschema", data=json.dumps(body).encode()
-                    )
-                schema_id = self._schemas[schema]
+            schema_id, encoding = 0, "json"
+            if message is not None:
+                name, encoding = message.DESCRIPTOR.full_name, "protobuf"
+                if name not in self._schemas:
+                    self._schemas[name] = register_schema(self._writer, type(message))
+                schema_id = self._schemas[name]
             self._channels[topic] = self._writer.register_channel(
-                topic=topic, message_encoding="json", schema_id=schema_id
+                topic=topic, message_encoding=encoding, schema_id=schema_id
             )
         return self._channels[topic]
 
-    def write(self, topic: str, schema: str | None, message: dict[str, Any], t_ns: int | None = None) -> None:
-        t = time.time_ns() if t_ns is None else t_ns
-        data = json.dumps(message, separators=(",", ":")).encode()
-        self._writer.add_message(self._channel(topic, schema), log_time=t, data=data, publish_time=t)
+    def _add(self, topic: str, message: Message | None, data: bytes, t_ns: int) -> None:
+        self._writer.add_message(self._channel(topic, message), log_time=t_ns, data=data, publish_time=t_ns)
+
+    def write(self, topic: str, message: Message, t_ns: int | None = None) -> None:
+        """A Foxglove (protobuf) message."""
+        self._add(topic, message, message.SerializeToString(), time.time_ns() if t_ns is None else t_ns)
+
+    def json(self, topic: str, record: dict[str, Any], t_ns: int | None = None) -> None:
+        """A record with no Foxglove schema (an attempt's outcome, say), as JSON."""
+        data = json.dumps(record, separators=(",", ":")).encode()
+        self._add(topic, None, data, time.time_ns() if t_ns is None else t_ns)
 
     def point_cloud(self, topic: str, points: np.ndarray, frame_id: str, t_ns: int | None = None) -> None:
-        pts = np.asarray(points, dtype="<f4").reshape(-1, 3)
+        pts = np.ascontiguousarray(np.asarray(points, dtype="<f4").reshape(-1, 3))
         t = time.time_ns() if t_ns is None else t_ns
-        msg = {
-            "timestamp": _stamp(t),
-            "frame_id": frame_id,
-            "pose": {"position": {"x": 0, "y": 0, "z": 0}, "orientation": {"x": 0, "y": 0, "z": 0, "w": 1}},
-            "point_stride": 12,
-            "fields": [{"name": n, "offset": 4 * i, "type": FLOAT32} for i, n in enumerate("xyz")],
-            "data": _b64(pts),
-        }
-        self.write(topic, "foxglove.PointCloud", msg, t)
+        fields = [PackedElementField(name=n, offset=4 * i, type=PackedElementField.FLOAT32) for i, n in
+                  enumerate("xyz")]  # fmt: skip
+        msg = PointCloud(
+            timestamp=_stamp(t), frame_id=frame_id, point_stride=12, fields=fields, data=pts.tobytes()
+        )
+        msg.pose.orientation.w = 1.0
+        self.write(topic, msg, t)
 
     def depth_image(self, topic: str, depth: np.ndarray, frame_id: str, t_ns: int | None = None) -> None:
-        img = np.asarray(depth, dtype="<f4")
+        """Depth in metres (NaN or 0: no return) as a Kinect driver publishes it: 16UC1 millimetres, 0 where
+        there is no return. Half the bytes of 32FC1; the shards keep the exact values."""
+        mm = np.nan_to_num(np.asarray(depth, dtype=np.float64) * 1000.0, nan=0.0)
+        img = np.ascontiguousarray(np.clip(np.rint(mm), 0, 65535).astype("<u2"))
         t = time.time_ns() if t_ns is None else t_ns
-        msg = {
-            "timestamp": _stamp(t),
-            "frame_id": frame_id,
-            "width": int(img.shape[1]),
-            "height": int(img.shape[0]),
-            "encoding": "32FC1",
-            "step": int(img.shape[1]) * 4,
-            "data": _b64(img),
-        }
-        self.write(topic, "foxglove.RawImage", msg, t)
+        msg = RawImage(timestamp=_stamp(t), frame_id=frame_id, width=img.shape[1], height=img.shape[0],
+                       encoding="16UC1", step=img.shape[1] * 2, data=img.tobytes())  # fmt: skip
+        self.write(topic, msg, t)
 
     def frame_transform(
         self,
@@ -156,21 +108,18 @@ class McapLog:
         t_ns: int | None = None,
     ) -> None:
         t = time.time_ns() if t_ns is None else t_ns
-        msg = {
-            "timestamp": _stamp(t),
-            "parent_frame_id": parent,
-            "child_frame_id": child,
-            "translation": dict(zip("xyz", map(float, translation), strict=True)),
-            "rotation": dict(zip("xyzw", map(float, quat_xyzw), strict=True)),
-        }
-        self.write(topic, "foxglove.FrameTransform", msg, t)
+        msg = FrameTransform(timestamp=_stamp(t), parent_frame_id=parent, child_frame_id=child)
+        msg.translation.x, msg.translation.y, msg.translation.z = map(float, translation)
+        msg.rotation.x, msg.rotation.y, msg.rotation.z, msg.rotation.w = map(float, quat_xyzw)
+        self.write(topic, msg, t)
 
     def log(
         self, message: str, level: str = "info", name: str = "recon-grasp", t_ns: int | None = None
     ) -> None:
         t = time.time_ns() if t_ns is None else t_ns
-        msg = {"timestamp": _stamp(t), "level": LOG_LEVELS[level], "message": message, "name": name}
-        self.write("/job/events", "foxglove.Log", {**msg, "file": "", "line": 0}, t)
+        self.write(
+            "/job/events", Log(timestamp=_stamp(t), level=LOG_LEVELS[level], message=message, name=name), t
+        )
 
     def close(self) -> None:
         """Finish the file and rename it into place; on a write error (a full disk) nothing is left behind."""
@@ -198,11 +147,19 @@ class McapLog:
             self.abort()
 
 
-def read_messages(path: Path | str) -> Iterator[tuple[str, str, dict[str, Any]]]:
-    """(topic, schema name, decoded JSON message) for every message of an MCAP log."""
+def read_messages(path: Path | str) -> Iterator[tuple[str, str, Any]]:
+    """(topic, schema name, message) for every message of a log: Foxglove messages decoded by mcap's protobuf
+    decoder (objects of foxglove-schemas-protobuf's classes), JSON records as dicts."""
+    decoders = DecoderFactory()
     with open(path, "rb") as f:
         for schema, channel, message in make_reader(f).iter_messages():
-            yield channel.topic, schema.name if schema else "", json.loads(message.data)
+            if channel.message_encoding == "json":
+                yield channel.topic, "", json.loads(message.data)
+                continue
+            decode = decoders.decoder_for(channel.message_encoding, schema)
+            if decode is None:
+                raise ValueError(f"{path}: no decoder for {channel.message_encoding} on {channel.topic}")
+            yield channel.topic, schema.name if schema else "", decode(message.data)
 
 
 def summarize_mcap(path: Path | str) -> dict[str, Any]:
@@ -220,7 +177,6 @@ def summarize_mcap(path: Path | str) -> dict[str, Any]:
     return {"messages": int(summary.statistics.message_count), "topics": topics}
 
 
-def decode_point_cloud(message: dict[str, Any]) -> np.ndarray:
-    """The xyz points of a foxglove.PointCloud message written by `McapLog.point_cloud`."""
-    raw = base64.b64decode(message["data"])
-    return np.frombuffer(raw, dtype="<f4").reshape(-1, message["point_stride"] // 4)[:, :3]
+def decode_point_cloud(message: Any) -> np.ndarray:
+    """The xyz points of a foxglove.PointCloud of float32 x, y, z fields (as `McapLog.point_cloud` writes)."""
+    return np.frombuffer(message.data, dtype="<f4").reshape(-1, message.point_stride // 4)[:, :3]

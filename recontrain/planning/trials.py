@@ -82,8 +82,8 @@ def run_trials(
                 palm = planners.robot.palm(torch.as_tensor(plan.q[None]), torch.as_tensor(planners.base))[0]
                 palm_quat = Rotation.from_matrix(palm[:3, :3].numpy()).as_quat()
                 log.frame_transform("/grasp/palm", "world", "palm", palm[:3, 3].numpy(), palm_quat, t_ns)
-                log.write("/trial/result", None, {"trial": trial, "method": method, "placement": placement,
-                                                  "orientation": o, **_loggable(result)}, t_ns)  # fmt: skip
+                log.json("/trial/result", {"trial": trial, "method": method, "placement": placement,
+                                           "orientation": o, **_loggable(result)}, t_ns)  # fmt: skip
                 row = {
                     "mesh_id": mesh.mesh_id, "mesh_file": mesh.mesh_file, "points": f.points[0],
                     "extent": f.extent[0], "center": f.center[0], "scale": f.scale[0],

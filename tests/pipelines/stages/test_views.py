@@ -108,7 +108,9 @@ def test_mcap_log_holds_depth_images_clouds_and_poses(tmp_path: Path) -> None:
     assert topics["/object/cloud"]["schema"] == "foxglove.PointCloud"
     assert topics["/camera/pose"]["schema"] == "foxglove.FrameTransform"
     depth = next(m for t, _, m in read_messages(log) if t == "/camera/depth")
-    assert (depth["width"], depth["height"], depth["encoding"]) == (640, 480, "32FC1")
+    assert (depth.width, depth.height, depth.encoding) == (640, 480, "16UC1")
+    mm = np.frombuffer(depth.data, "<u2")
+    assert mm.max() > 1000 and (mm == 0).mean() > 0.5  # the object at about 1.5 m; no return elsewhere
 
 
 def test_views_stage_makes_its_meshes_first_and_waits_for_other_slices(tmp_path: Path) -> None:
