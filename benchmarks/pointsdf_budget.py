@@ -4,8 +4,9 @@ Trains PointSDF with the project's training loop (`train_network`, the run's `tr
 batch-norm re-estimation) into a scratch directory, and after every epoch scores views by the sign of the
 learned SDF at the IoU metric's uniform points (`selection.SignIoU`): that epoch's model on the validation and
 test views, and the best epoch's model (by `--select`) on the test views. That skips MISE and marching
-cubes, so it tracks the report's IoU at a fraction of the cost (0.171 against the report's 0.169 on one
-model), shows whether more epochs would reach a target, and whether the validation score picks good epochs.
+cubes, so it tracks the report's IoU at a fraction of the cost
+(docs/experiments.md, "Sign IoU as a stand-in for the report's IoU"), shows whether more epochs would
+reach a target, and whether the validation score picks good epochs.
 
     python benchmarks/pointsdf_budget.py --run runs/quickstart --epochs 12 [--select val_iou] [--points N]
 """

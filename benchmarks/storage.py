@@ -2,7 +2,7 @@
 
 Arrays shaped like a views shard (200 views: 1000-point clouds, 3072 SDF points with values, 32^3 packed
 occupancy) and a meshes shard (a 20k-face mesh), written with each candidate filter; the choice in
-recongen/shards.py (COMPRESSION) is the one this measures as the best size for its write time.
+recongen/store/shards.py (COMPRESSION) is the one this measures as the best size for its write time.
 
     python benchmarks/storage.py
 """

@@ -2,7 +2,7 @@
 view) with PointConv's density over each neighbourhood against the same encoder with density over all N points
 (the public PyTorch port's way), in one run; the same step under bfloat16 autocast where the CPU has it
 natively; the quickstart's PointSDF step (max head, 16 local neighbours, 512 SDF points) with the encoder's
-geometry cached (`recontrain/geometry_cache.py`) against recomputed every step; and the grasp net and
+geometry cached (`recontrain/data/geometry_cache.py`) against recomputed every step; and the grasp net and
 VoxelCNN.
 
 Target (issue 5): the neighbourhood version at least 3x faster.

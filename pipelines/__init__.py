@@ -1,1 +1,3 @@
-"""Orchestration for recon-grasp: typed pipeline config, run directories, shards, locks, executors, stages."""
+"""Orchestration for recon-grasp: config (the typed pipeline schema and its loader), engine (run directory,
+lock, driver, executors, workers, status), stages (what `generate` makes) and jobs (what the CLI starts);
+beside them the console and the one-line errors."""

@@ -1,3 +1,6 @@
-"""Data-generation science for recon-grasp: meshes, cameras and noise, views, SDF labels, grasps, stores."""
+"""Data-generation science for recon-grasp, one sub-package per concept: meshes (sources, repair, the
+catalog), sensors (cameras, Kinect noise, placements), views (depth, clouds, SDF labels), grasps (the
+heuristic planner and the pybullet simulator) and store (shards, records, MCAP logs); beside them the robot
+models, the URDF reader and the reconstruction volume."""
 
 __version__ = "0.1.0"

@@ -16,7 +16,8 @@ FINGER_JOINTS = {name: [f"joint_{4 * i + k}.0" for k in range(4)] for i, name in
 
 ALLEGRO_JOINTS = [j for name in FINGERS for j in FINGER_JOINTS[name]]
 PROXIMAL = [j for name in FINGERS for j in FINGER_JOINTS[name][:2]]
-"""The 8 joints of the grasp configuration: the two of each finger closest to the palm (REFERENCE.md)."""
+"""The 8 joints of the grasp configuration: the two of each finger closest to the palm
+(docs/reference.md#grasp-net)."""
 
 # Allegro joint limits (rad), from allegro_right_hand.urdf, in ALLEGRO_JOINTS order.
 _FINGER = [(-0.47, 0.47), (-0.196, 1.61), (-0.174, 1.709), (-0.227, 1.618)]

@@ -3,9 +3,8 @@ and so where the learned SDF is meaningful: meshes are extracted, slices drawn a
 
 The object frame centres the visible cloud's box and scales its longest side to 1/1.03, so the cloud fills
 about +-0.49; the unseen side lies behind it (+z, away from the camera). A sphere seen from the front, for
-one, reaches z = 0.73. The default cube is therefore moved back: on the quickstart's test views it holds 97%
-of the true volume, where the +-0.6 cube around the cloud holds 90% (the object reached past it in 84% of
-those views).
+one, reaches z = 0.73. The default cube is therefore moved back, so that it holds the unseen side too
+(docs/experiments.md, "Reconstruction volume").
 """
 
 from __future__ import annotations

@@ -225,17 +225,17 @@ class TrainConfig:
     """SDF labels drawn at random from each view every epoch (the authors: 64-256)."""
     encoder_head: Literal["flatten", "max"] = "flatten"
     """How the PointConv encoder (PointSDF's and the PointSDF grasp nets') pools its last 36 centroids:
-    'flatten' concatenates them (the authors'), 'max' takes their maximum, which learnt faster from the
-    quickstart's few hundred clouds (`recontrain/pointconv.py`)."""
+    'flatten' concatenates them in farthest-point order (the authors'), 'max' takes their maximum, which
+    does not depend on that order and so learns from fewer clouds (`recontrain/models/pointconv.py`)."""
     query_dropout: float = bounded(0.2, lo=0, hi=1, hi_open=True)
     """Dropout in PointSDF's query branch (the authors: 0.2)."""
     local_neighbours: int = bounded(0, lo=0)
     """PointSDF's query branch also sees this many distinct cloud points nearest each query, and as many
-    nearest its line of sight (0: the authors', only the embedding; `recontrain/pointsdf.py`)."""
+    nearest its line of sight (0: the authors', only the embedding; `recontrain/models/pointsdf.py`)."""
     select_by: Literal["val_loss", "val_iou"] = "val_loss"
     """PointSDF's best.pt: the epoch of the lowest validation loss (the authors), or of the highest IoU of
-    the SDF's sign on `val_iou_views` views of each validation object (`recontrain/selection.py`), which on
-    thin objects can part ways with the loss."""
+    the SDF's sign on `val_iou_views` views of each validation object (`recontrain/training/selection.py`),
+    which on thin objects can part ways with the loss."""
     sdf_clamp: float = bounded(0.0, lo=0)
     """> 0: PointSDF trains on DeepSDF's clamped L1 loss with this clamp (object-frame units; DeepSDF: 0.1)
     rather than the authors' MSE; a prediction beyond it on the wrong side still counts
@@ -251,8 +251,8 @@ class TrainConfig:
     device: str = "auto"
     """'auto' (CUDA when present), 'cpu' or 'cuda[:N]'. Under torchrun each rank takes its LOCAL_RANK GPU."""
     amp: bool = True
-    """bfloat16 mixed precision where the device has native bfloat16: CUDA, or a CPU with AVX512-BF16 or AMX
-    (PointConv steps 1.4-1.7x faster on such a CPU); ignored elsewhere."""
+    """bfloat16 mixed precision where the device has native bfloat16: CUDA, or a CPU with AVX512-BF16 or AMX,
+    where training steps run faster; ignored elsewhere, where bfloat16 would be emulated and slower."""
 
     def check(self, key: str, cfg: PipelineConfig) -> None:
         if self.local_neighbours > cfg.views.points_per_cloud:

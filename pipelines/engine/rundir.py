@@ -1,4 +1,5 @@
-"""The run directory of DESIGN.md: the frozen config, stage folders, plans, shard files and logs."""
+"""The run directory (README.md, "Run directory"): the frozen config, stage folders, plans, shard files and
+logs."""
 
 from __future__ import annotations
 

@@ -11,7 +11,7 @@ import numpy as np
 import open3d as o3d
 
 # Exact winding numbers cost O(faces) per query; libigl's fast (Barnes-Hut) version wins above about this size
-# (measured: 474 faces, exact 2.0 us vs fast 6.1 us per query; 20k faces, exact 16 us vs fast 3.0 us).
+# (docs/experiments.md, "Exact winding numbers up to 1500 faces").
 EXACT_WINDING_MAX_FACES = 1500
 
 

@@ -4,8 +4,9 @@ and lateral noise, dropout at depth discontinuities, projector shadows), i.i.d. 
 Depth images here are float arrays [V, H, W] with NaN for pixels without a return.
 
 Order, as in simkinect: lateral shift, discontinuity test, axial noise, then disparity quantisation. Nguyen's
-sigma_z was measured on a real (quantising) sensor, so quantising after it adds sqrt(step^2 / 12) on top:
-measured std / sigma_z is about 1.10 at 1 m and 1.14 at 1.5 m with every part on.
+sigma_z was measured on a real (quantising) sensor, so quantising after it adds sqrt(step^2 / 12) on top,
+and the depth's spread comes out a little above sigma_z
+(docs/experiments.md, "Kinect v1 noise: quantisation after the axial noise").
 """
 
 from __future__ import annotations
@@ -38,8 +39,8 @@ class KinectNoise:
     max_incidence_deg: float = 80.0
     """Pixels whose surface is seen at a steeper angle return no depth, as on a real sensor, whose projected
     pattern smears out there. Nguyen's angle term diverges as theta -> 90 deg (sigma_z 0.65 m at 89 deg and
-    1.5 m, 5 mm at 80 deg): with it left in, 4% of the quickstart's views held a point 15-65 cm off the
-    object, which stretched the cloud's object frame up to 6 times the object."""
+    1.5 m, 5 mm at 80 deg): left in, it throws points far off the object, and they stretch the cloud's
+    object frame (docs/experiments.md, "Kinect max_incidence_deg")."""
 
     def attrs(self) -> dict[str, float | int | bool]:
         return {f"noise_{k}": v for k, v in asdict(self).items()}

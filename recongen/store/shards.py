@@ -1,4 +1,4 @@
-"""HDF5 shard writer and readers, with the attributes of DESIGN.md and the schema of `schema.py`."""
+"""HDF5 shard writer and readers, with the attributes and columns of `schema.py`."""
 
 from __future__ import annotations
 
@@ -14,9 +14,9 @@ from recongen import __version__
 from recongen.store.records import atomic_output, done_shard_paths
 from recongen.store.schema import KNOWN_VERSIONS, REQUIRED_ATTRS, SCHEMA_VERSION, STAGE_COLUMNS, check_columns
 
-# Chosen by benchmarks/storage.py: gzip 1 + byte shuffle is within 4% of gzip 9's size on both a mesh (2.8x)
-# and a views-shaped shard (1.13x), at half gzip 9's write time; lzf is 7% larger on meshes; no shuffle, 20%.
-# Per-view float rows (noisy clouds, SDF points and values) gain only 1.11x, so they are stored raw.
+# gzip 1 with byte shuffle: close to gzip 9's size at a fraction of its write time. Per-view float rows (noisy
+# clouds, SDF points and values) barely compress, so they are stored raw. Measured by benchmarks/storage.py
+# (docs/experiments.md, "HDF5 compression choice").
 COMPRESSION: dict[str, Any] = {"compression": "gzip", "compression_opts": 1, "shuffle": True}
 
 # Rows at least this large get a chunk each, so a DataLoader reading one sample decompresses one chunk.

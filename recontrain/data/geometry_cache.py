@@ -1,8 +1,9 @@
 """The PointConv encoder's geometry of every cloud of a dataset, computed once and handed out with its items.
 
 Farthest points, neighbourhoods and kernel densities depend on a cloud alone, not on the weights, and a
-dataset's clouds stay the same from epoch to epoch: recomputing them every step took 40% of the encoder's
-forward pass on this CPU (`benchmarks/train.py` times the step both ways).
+dataset's clouds stay the same from epoch to epoch, so recomputing them every step repeats a large part of
+the encoder's forward pass for nothing (`benchmarks/train.py` times the step both ways; docs/experiments.md,
+"Encoder geometry cached per cloud").
 """
 
 from __future__ import annotations

@@ -80,7 +80,7 @@ class LayerSpec:
     k: int = 32
 
 
-# The authors' encoder (REFERENCE.md): npoint, bandwidth, mlp; all K = 32.
+# The authors' encoder (docs/reference.md#authors-code): npoint, bandwidth, mlp; all K = 32.
 POINTSDF_LAYERS = (
     LayerSpec(512, 0.05, (32, 32, 64)),
     LayerSpec(256, 0.1, (64, 64, 64)),
@@ -91,7 +91,7 @@ POINTSDF_LAYERS = (
 
 class LayerGeometry(NamedTuple):
     """What a layer derives from its input points alone, whatever its weights: computed once per cloud, it
-    can be reused every epoch (`recontrain/geometry_cache.py`)."""
+    can be reused every epoch (`recontrain/data/geometry_cache.py`)."""
 
     centroids: torch.Tensor  # [B, S] farthest-point indices into the layer's input points
     neighbours: torch.Tensor  # [B, S, K] each centroid's K nearest input points
@@ -154,12 +154,10 @@ class PointConvEncoder(nn.Module):
     """Four PointConv layers, then the last layer's 36 x 512 features to a 256-d embedding (Dense, BN, ReLU).
 
     head "flatten" is the authors': the 36 feature vectors concatenated in farthest-point order. That order
-    follows no geometry, so the Dense layer (4.7M weights) must learn which centroid is which from data. On
-    the quickstart's 591 training clouds it had not: after 144 steps PointSDF drew one blob for every cloud,
-    and after 200 its test IoU was 0.19. head "max" takes the maximum over the 36 (PointNet++'s set
-    abstraction), which no order changes: 0.23 after 200 steps, 0.27 after 300. It uses the cloud more,
-    though still weakly: the quickstart's model scored a test IoU of 0.215 with each view's own embedding
-    and 0.136 with the other views'.
+    follows no geometry, so the Dense layer (4.7M weights) must learn from data which centroid is which, and
+    a few hundred clouds do not teach it. head "max" takes the maximum over the 36 (PointNet++'s set
+    abstraction), which no order changes, so there is no order to learn
+    (docs/experiments.md, "PointSDF encoder head: flatten vs max").
     """
 
     def __init__(

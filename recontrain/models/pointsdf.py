@@ -1,8 +1,8 @@
 """PointSDF: f(o, x) = s, a cloud embedding and a query point to a signed distance in (-1, 1) (tanh).
 
-Sizes of the authors' model (REFERENCE.md): query branch Dense 512 + 256 (ReLU, dropout 0.2); decoder on
-concat(embedding, query features): Dense 512, 512, 256, the 512-d input concatenated back in, Dense 512 x 4,
-then Dense 1 and tanh; batch norm and ReLU after every hidden Dense of the decoder.
+Sizes of the authors' model (docs/reference.md#authors-code): query branch Dense 512 + 256 (ReLU, dropout
+0.2); decoder on concat(embedding, query features): Dense 512, 512, 256, the 512-d input concatenated back
+in, Dense 512 x 4, then Dense 1 and tanh; batch norm and ReLU after every hidden Dense of the decoder.
 
 `local_neighbours` > 0 adds to the query branch's input what the cloud shows around each query (see
 `LocalFeatures`); 0 is the authors' model, where a query reaches the cloud only through the embedding.
@@ -27,7 +27,7 @@ def _dense(c_in: int, c_out: int) -> nn.Sequential:
 
 def repeats(points: torch.Tensor) -> torch.Tensor:
     """[B, N] True at each copy of a point after its first: a view with fewer pixels than the cloud has
-    points draws them with replacement (the authors' exactly 1000), most quickstart views 2-3 times each."""
+    points draws them with replacement (the authors' exactly 1000), so some points appear more than once."""
     key = points.double() @ torch.tensor([1.0, math.pi, math.e], dtype=torch.float64, device=points.device)
     order = key.argsort(dim=1)  # equal points are neighbours in this order
     ranked = gather(points, order)
@@ -65,10 +65,9 @@ class LocalFeatures(nn.Module):
     the z axis (within about 6 degrees across an object of 30 cm): the points nearest the query in x, y are
     the surface the camera saw in front of or behind it, and none near means outside the silhouette.
 
-    Why: through the 256-d embedding alone the decoder learnt the mean shape long before the cloud's (one
-    blob for every test view of the quickstart). VoxelCNN has this locality for free, its grid lying on the
-    cloud. On the quickstart's views, 300 steps took PointSDF's sign IoU on the test views from 0.27 to 0.36
-    with the nearest points alone, and to 0.40 with the line of sight too.
+    Why: through the 256-d embedding alone the decoder learns the mean shape long before any cloud's.
+    VoxelCNN has this locality for free, its grid lying on the cloud
+    (docs/experiments.md, "PointSDF local features: local_neighbours").
     """
 
     def __init__(self, k: int, width: int = LOCAL_WIDTH):

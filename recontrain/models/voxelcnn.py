@@ -1,4 +1,4 @@
-"""The VoxelCNN baseline (sizes from REFERENCE.md).
+"""The VoxelCNN baseline (sizes from docs/reference.md#authors-code).
 
 A 32^3 occupancy of the cloud in, the 32^3 occupancy logits of the completed shape out.
 """

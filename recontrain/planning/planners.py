@@ -91,8 +91,7 @@ class Planners:
 @contextlib.contextmanager
 def single_threaded() -> Iterator[None]:
     """Planning is thousands of tiny tensor ops and SLSQP steps, where intra-op threads cost more than they
-    give (measured on a busy 2-core machine: a 29x64-point transform 0.05 ms on one thread, 6 ms on two; an
-    SLSQP iteration 0.26 ms with one BLAS thread, 0.85 ms with two)."""
+    give (docs/experiments.md, "Single-threaded planning")."""
     before = torch.get_num_threads()
     torch.set_num_threads(1)
     try:

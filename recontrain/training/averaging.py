@@ -13,9 +13,9 @@ class WeightAverage:
     """An exponential moving average of a network's weights (Polyak averaging), the decay ramped up as
     (1 + t) / (10 + t) over the first steps so the average does not hold on to the initial weights.
 
-    Why: over a few hundred steps the last weights of PointSDF swing from step to step, and so does the
-    sign of its SDF at thin parts: between checkpoints 100 steps apart the quickstart's test IoU went 0.30,
-    0.24, 0.40, 0.26. Batch-norm statistics are not averaged; they are re-estimated for the average.
+    Why: over a few hundred steps the last weights of PointSDF swing from step to step, and so do the sign
+    of its SDF at thin parts and its test IoU (docs/experiments.md, "EMA of the weights"). Batch-norm
+    statistics are not averaged; they are re-estimated for the average.
     """
 
     def __init__(self, net: nn.Module, decay: float):

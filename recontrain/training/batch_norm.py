@@ -23,8 +23,9 @@ def recalibrate_batch_norm(
 ) -> int:
     """Re-estimate the running statistics of the trainable batch-norm layers as plain averages over `batches`
     training batches, with the weights as they now are and dropout off. Over a few hundred steps the running
-    averages trail fast-moving weights: in one quickstart-sized run the stale statistics alone left PointSDF's
-    test meshes empty. A frozen encoder keeps its statistics. Returns the batches used."""
+    averages trail fast-moving weights, far enough to empty PointSDF's meshes
+    (docs/experiments.md, "Batch-norm recalibration after each epoch"). A frozen encoder keeps its
+    statistics. Returns the batches used."""
     norms = [m for m in net.modules() if isinstance(m, nn.modules.batchnorm._BatchNorm)]
     norms = [m for m in norms if any(p.requires_grad for p in m.parameters())]
     if not norms or batches <= 0:

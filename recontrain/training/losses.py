@@ -37,8 +37,8 @@ def loss_of(
 ) -> torch.Tensor:
     """The training loss of a batch; PointSDF's is the authors' MSE, or with `sdf_clamp` > 0 DeepSDF's clamped
     L1, |clamp(f) - clamp(s)|: the SDF's sign is what the meshes take, and under MSE the far uniform points,
-    whose labels are 10-30 times the near-surface ones, outweigh the points that decide it. In the quickstart
-    it took PointSDF's test IoU from 0.48 to 0.50."""
+    whose labels are 10-30 times the near-surface ones, outweigh the points that decide it
+    (docs/experiments.md, "sdf_clamp 0.1 in the quickstart")."""
     out = forward_of(name, net, batch).float()  # the loss in float32 under bfloat16 autocast
     if name == "pointsdf" and sdf_clamp > 0:
         label = batch["sdf"].clamp(-sdf_clamp, sdf_clamp)

@@ -6,8 +6,8 @@ import torch
 
 
 def native_bfloat16(device: torch.device) -> bool:
-    """CUDA, or a CPU whose oneDNN has bfloat16 kernels (AVX512-BF16 or AMX): there training steps of the
-    PointConv nets measured 1.4-1.7x faster under bfloat16 autocast (benchmarks/train.py); elsewhere it is
+    """CUDA, or a CPU whose oneDNN has bfloat16 kernels (AVX512-BF16 or AMX): there the PointConv nets train
+    faster under bfloat16 autocast (docs/experiments.md, "bfloat16 autocast speed-up"); elsewhere it is
     emulated and slower."""
     if device.type == "cuda":
         return True

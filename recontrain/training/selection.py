@@ -2,10 +2,9 @@
 
 The IoU metric's uniform points in the true mesh's padded box (`metrics.iou`), mapped into each view's object
 frame once; a network is then scored by `sdf <= 0` there (and inside the reconstruction volume, as a MISE mesh
-would be), without MISE or marching cubes. On thin objects the validation MSE and the IoU part ways: in one
-run the lowest-MSE epoch scored a test IoU of 0.08 where an earlier one scored 0.21, so a run may keep its
-best epoch by this score instead (`train.select_by = "val_iou"`; Occupancy Networks select by validation
-IoU).
+would be), without MISE or marching cubes. On thin objects the validation MSE and the IoU can part ways, so
+a run may keep its best epoch by this score instead (`train.select_by = "val_iou"`; Occupancy Networks
+select by validation IoU; docs/experiments.md, "select_by val_iou").
 """
 
 from __future__ import annotations
@@ -23,8 +22,8 @@ from recontrain.evaluation.metrics import IOU_BOX, normalising_transform, occupa
 from recontrain.evaluation.reconstruct import PointSDFField, true_mesh
 
 SCORE_POINTS = 10_000
-"""Uniform points per view, a tenth of the metric's: on the quickstart's test views the score moved by at
-most 0.002 against 30,000."""
+"""Uniform points per view, a tenth of the metric's, which rank epochs about as well
+(docs/experiments.md, "Sign IoU as a stand-in for the report's IoU")."""
 
 
 @dataclass
