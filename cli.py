@@ -220,7 +220,8 @@ def run_cmd(
         list[str] | None, typer.Option("--set", help="Override a key, section.key=value, as for generate.")
     ] = None,
 ) -> None:
-    """Generate, train and evaluate end to end, ending with the report; the same command resumes."""
+    """Generate, train, evaluate and try the planners end to end, ending with the report; the same command
+    resumes."""
     from pipelines.jobs.run import run_all
 
     opts = ExecOptions(workers, executor, ray_address, None, retries)
@@ -232,7 +233,10 @@ def run_cmd(
     )
     if result.report is None:
         _finish(result.generation)
+    if result.trials is not None and result.trials.failed:
+        console.print(f"[red]trials[/]: {result.trials.failed} objects failed", highlight=False)
     out.print(f"report: {result.report}", highlight=False, soft_wrap=True)
+    raise typer.Exit(1 if result.trials is not None and result.trials.failed else 0)
 
 
 @app.command("trial")
@@ -281,7 +285,9 @@ def plan_cmd(
         typer.Option(help="A point cloud of the object (.ply, .pcd) in the world frame: table top z = 0."),
     ] = None,
     camera: Annotated[str, typer.Option(help="With --cloud: the placement it was seen from.")] = "high",
-    method: Annotated[str, typer.Option(help="reconstruction, partial-view or both.")] = "both",
+    method: Annotated[
+        str, typer.Option(help="reconstruction, partial-view, heuristic, both (the learned two) or all.")
+    ] = "both",
     seed: Annotated[int, typer.Option(help="Seed of the prior samples the solver starts from.")] = 0,
 ) -> None:
     """Plan a grasp (arm and hand joints) for an observed object or a cloud; saved under plans/."""

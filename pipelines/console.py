@@ -47,11 +47,20 @@ class RichProgress:
         self._start_samples = samples
 
     def advance(self, result: ShardResult, completed: int, samples: int) -> None:
+        self._show(samples, completed)
+
+    def partial(self, samples: int) -> None:
+        """Samples of the shards in the making too: a long shard (a held-out object's trials) moves the bar's
+        count of samples before it is done."""
+        self._show(samples)
+
+    def _show(self, samples: int, completed: int | None = None) -> None:
         if self._bar is None or self._task is None:
             return
         elapsed = self._bar.tasks[0].elapsed or 0.0
         rate = f"{(samples - self._start_samples) / elapsed:.1f}" if elapsed > 0 else "-"
-        self._bar.update(self._task, completed=completed, samples=samples, rate=rate)
+        extra = {} if completed is None else {"completed": completed}
+        self._bar.update(self._task, samples=samples, rate=rate, **extra)
 
     def note(self, text: str) -> None:
         (self._bar.console if self._bar else console).print(f"[yellow]{escape(text)}", soft_wrap=True)
@@ -89,6 +98,7 @@ class TrainProgress:
 
     def epoch(self, model: str, m: dict[str, float]) -> None:
         score = f", val IoU {m['val_score']:.3f}" if "val_score" in m else ""  # train.select_by = "val_iou"
+        score += f", val ROC-AUC {m['val_auc']:.3f}" if "val_auc" in m else ""  # a grasp net
         text = (
             f"{model} epoch {m['epoch']}: train {m['train_loss']:.4f}, val {m['val_loss']:.4f}{score} "
             f"({m['seconds']:.1f} s)"

@@ -67,14 +67,15 @@ def recon_grasp_here(*args: str) -> subprocess.CompletedProcess[str]:
 
 def tiny_pipeline(folder: Path) -> list[str]:
     """Six boxes written to `folder` and the `--set` overrides of a tiny pipeline over them (3 train, rest
-    val/test): 3 views and 4 grasps per box, 128-point clouds."""
+    val/test): 3 views and 6 grasps per box (3 on each of two clouds, one per camera), 128-point clouds."""
     for i in range(6):
         write_mesh(folder / f"box{i}.obj", trimesh.creation.box((0.04 + 0.01 * i, 0.05, 0.07)))
     return [
         f'meshes.sources=[{{kind="dir", path="{folder}"}}]',
         "meshes.split={train=0.5, val=0.25, test=0.25}",
         "views.views_per_mesh=3", "views.points_per_cloud=128", "views.sdf_points=300",
-        "views.winding_grid=24", "grasps.grasps_per_mesh=4", "views.log_every=3",
+        "views.winding_grid=24", "grasps.grasps_per_mesh=6", "grasps.orientations_per_mesh=1",
+        "views.log_every=3",
     ]  # fmt: skip
 
 

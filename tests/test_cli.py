@@ -137,7 +137,8 @@ def test_run_end_to_end_writes_a_complete_report(tmp_path: Path) -> None:
     sets += [f"train.{m}.epochs=1" for m in ("pointsdf", "voxelcnn", "grasp_pointsdf_scratch",
              "grasp_pointsdf_fixed", "grasp_voxelcnn_scratch", "grasp_voxelcnn_fixed")]  # fmt: skip
     sets += [f"train.{m}.batch_size=4" for m in ("pointsdf", "voxelcnn")]
-    sets += ["trial.max_seeds=1"]  # models this small accept no plan: each plan would try every seed
+    # one seed a plan (models this small accept none: each plan would try every seed), one scene
+    sets += ["trial.max_seeds=1", "trial.objects=1", "trial.orientations=1", 'trial.placements=["high"]']
     run = tmp_path / "run"
     proc = recon_grasp("run", "--run", str(run), "--workers", "2", *_sets(sets))
     assert proc.returncode == 0, proc.stderr[-3000:]
@@ -146,11 +147,15 @@ def test_run_end_to_end_writes_a_complete_report(tmp_path: Path) -> None:
     assert f"report: {report}" in proc.stdout
     text = report.read_text()
     assert "cf. Table I" in text and "cf. Fig. 4" in text and "paper: PointSDF, Grasp DB" in text
+    assert "cf. Fig. 7" in text and "geometry-blind baseline" in text  # run ends with the trials
     metrics = json.loads((run / "report" / "metrics.json").read_text())
     recon = metrics["reconstruction"]
     assert set(recon) == {"pointsdf", "voxelcnn"} and 0 <= recon["pointsdf"]["all"]["iou"]["mean"] <= 1
-    assert set(metrics["grasps"]) == {"grasp-pointsdf-scratch", "grasp-pointsdf-fixed",
-                                      "grasp-voxelcnn-scratch", "grasp-voxelcnn-fixed"}  # fmt: skip
+    grasp_nets = {"grasp-pointsdf-scratch", "grasp-pointsdf-fixed", "grasp-voxelcnn-scratch",
+                  "grasp-voxelcnn-fixed", "grasp-blind"}  # fmt: skip
+    assert set(metrics["grasps"]) == grasp_nets
+    for s in metrics["grasps"].values():  # calibrated on the validation split, with its threshold
+        assert 0 <= s["threshold"] <= 1 and 0 <= s["ece"] <= 1 and 0 <= s["f1_at_threshold"] <= 1
     rows = (run / "report" / "reconstruction.csv").read_text().splitlines()
     assert len(rows) - 1 == 2 * metrics["run"]["test_views"] > 0  # one row per test view and model
     for figure in ("gallery.png", "sdf_slices.png", "f1.png", "calibration.png"):
@@ -196,17 +201,12 @@ def _evaluation_on_a_full_disk(run: Path) -> None:
 
 
 def _trials_and_a_cloud_plan(run: Path, recon: dict) -> None:  # type: ignore[type-arg]
-    """`trial` on the trained run: the Fig. 7 section, a shard made twice is the same, changed settings are
-    refused; and `plan --cloud` on a cloud written from a trial's observation."""
-    sets = _sets(["trial.objects=1", "trial.orientations=1", 'trial.placements=["high"]'])
-    proc = recon_grasp_here("trial", "--run", str(run), "--workers", "1", *sets)
-    assert proc.returncode == 0, proc.stderr[-3000:]
-    text = (run / "report" / "report.md").read_text()
-    assert "cf. Fig. 7" in text and "Reconstruction-Grasping" in text and "cf. Table I" in text
+    """The trials `run` ended with: the Fig. 7 section with the three planners, a shard made again is the
+    same, changed settings are refused; and `plan --cloud` on a cloud written from a trial's observation."""
     metrics = json.loads((run / "report" / "metrics.json").read_text())
     assert metrics["reconstruction"] == recon and metrics["grasps"]  # the earlier parts are kept
     trials = metrics["trials"]
-    assert set(trials) == {"reconstruction", "partial-view"}
+    assert set(trials) == {"reconstruction", "partial-view", "heuristic"}
     for method in trials.values():
         r = method["all"]
         assert r["trials"] == 1 and 0 <= r["success_rate"] <= 1 and r["planning_seconds_mean"] > 0
@@ -216,12 +216,13 @@ def _trials_and_a_cloud_plan(run: Path, recon: dict) -> None:  # type: ignore[ty
     first = arrays_of(shard)
     shard.unlink()
     (run / "trials" / "shard-00000.json").unlink()
-    assert recon_grasp_here("trial", "--run", str(run), "--workers", "0", *sets).returncode == 0
+    assert recon_grasp_here("trial", "--run", str(run), "--workers", "0").returncode == 0
     again = arrays_of(shard)
     for key in first:  # made again in this process rather than a worker's
         if key != "planning_seconds":  # the same plans and outcomes, the time aside
             floats = first[key].dtype.kind == "f"  # NaN where a trial has no such event (say, no collision)
             assert np.array_equal(first[key], again[key], equal_nan=floats), key
+    assert not list((run / "trials").glob("*.progress"))  # the progress of each trial is gone once recorded
     changed = recon_grasp_here("trial", "--run", str(run), *_sets(["trial.orientations=2"]))
     assert_one_line_error(changed, "trial.orientations")
     cloud = run / "cloud.ply"

@@ -16,6 +16,8 @@ from recongen.volume import Volume
 
 PLACEMENTS = ("high", "low")
 """The camera placements beside the robot (`recongen/sensors/placements.py`)."""
+TRIAL_PLANNERS = ("reconstruction", "partial-view", "heuristic")
+"""The planners the trials compare (`recontrain/planning/planners.py`)."""
 
 
 @dataclass(frozen=True)
@@ -196,7 +198,7 @@ class ModelTrainConfig:
     epochs: int = bounded(100, lo=0, lo_open=True)
     """Training epochs."""
     batch_size: int = bounded(16, lo=0, lo_open=True)
-    """Clouds per optimisation step."""
+    """Clouds per optimisation step (a grasp net's batch holds every attempt on each of its clouds)."""
     lr: float = bounded(1e-5, lo=0, lo_open=True)
     """Adam learning rate."""
     lr_schedule: Literal["paper", "cosine"] = "paper"
@@ -213,14 +215,17 @@ class TrainConfig:
     """PointSDF (PointConv encoder + SDF decoder)."""
     voxelcnn: ModelTrainConfig = field(default_factory=partial(ModelTrainConfig, 100, 16, 1e-4))
     """VoxelCNN baseline."""
-    grasp_pointsdf_scratch: ModelTrainConfig = field(default_factory=partial(ModelTrainConfig, 90, 128, 1e-3))
+    grasp_pointsdf_scratch: ModelTrainConfig = field(default_factory=partial(ModelTrainConfig, 90, 32, 1e-3))
     """Grasp classifier, PointConv encoder trained from scratch."""
-    grasp_pointsdf_fixed: ModelTrainConfig = field(default_factory=partial(ModelTrainConfig, 90, 128, 1e-3))
+    grasp_pointsdf_fixed: ModelTrainConfig = field(default_factory=partial(ModelTrainConfig, 90, 32, 1e-3))
     """Grasp classifier on the frozen PointSDF encoder."""
-    grasp_voxelcnn_scratch: ModelTrainConfig = field(default_factory=partial(ModelTrainConfig, 90, 128, 1e-3))
+    grasp_voxelcnn_scratch: ModelTrainConfig = field(default_factory=partial(ModelTrainConfig, 90, 32, 1e-3))
     """Grasp classifier, voxel encoder trained from scratch."""
-    grasp_voxelcnn_fixed: ModelTrainConfig = field(default_factory=partial(ModelTrainConfig, 90, 128, 1e-3))
+    grasp_voxelcnn_fixed: ModelTrainConfig = field(default_factory=partial(ModelTrainConfig, 90, 32, 1e-3))
     """Grasp classifier on the frozen VoxelCNN encoder."""
+    grasp_blind: ModelTrainConfig = field(default_factory=partial(ModelTrainConfig, 90, 32, 1e-3))
+    """The geometry-blind baseline: the grasp head on the grasp configuration and the cloud's extent alone,
+    no encoder; what the cloud adds is what the other classifiers score above it."""
     sdf_points_per_view: int = bounded(256, lo=0, lo_open=True)
     """SDF labels drawn at random from each view every epoch (the authors: 64-256)."""
     encoder_head: Literal["flatten", "max"] = "flatten"
@@ -283,8 +288,9 @@ class TrialConfig:
     """Resting yaws per object (the paper: 3); each is seen by every camera placement."""
     placements: list[str] = field(default_factory=lambda: ["high", "low"])
     """Camera placements ('high', 'low')."""
-    methods: list[str] = field(default_factory=lambda: ["reconstruction", "partial-view"])
-    """Planners: 'reconstruction' (learned SDF, Fixed net) and 'partial-view' (the cloud, Scratch net)."""
+    methods: list[str] = field(default_factory=lambda: list(TRIAL_PLANNERS))
+    """Planners: 'reconstruction' (learned SDF, Fixed net), 'partial-view' (the cloud, Scratch net) and
+    'heuristic' (the data collection's planner, the reference the learned ones must beat)."""
     max_seeds: int = bounded(5, lo=0, lo_open=True)
     """Prior seeds per plan before the best unaccepted solution is taken."""
     path_steps: int = bounded(32, lo=0, lo_open=True)
@@ -293,15 +299,10 @@ class TrialConfig:
     def check(self, key: str, cfg: PipelineConfig) -> None:
         if not self.placements or any(p not in PLACEMENTS for p in self.placements):
             raise ConfigError(f"{key}.placements: each one of 'high', 'low', got {self.placements}")
-        methods = ("reconstruction", "partial-view")
-        if (
-            not self.methods
-            or any(m not in methods for m in self.methods)
-            or len(set(self.methods)) < len(self.methods)
-        ):
-            raise ConfigError(
-                f"{key}.methods: distinct ones of 'reconstruction', 'partial-view', got {self.methods}"
-            )
+        m = self.methods
+        if not m or any(x not in TRIAL_PLANNERS for x in m) or len(set(m)) < len(m):
+            names = ", ".join(map(repr, TRIAL_PLANNERS))
+            raise ConfigError(f"{key}.methods: distinct ones of {names}, got {m}")
 
 
 @dataclass

@@ -14,18 +14,22 @@ from pipelines.config.schema import PipelineConfig
 from pipelines.engine.executors import Executor
 from pipelines.engine.rundir import RunDir
 from pipelines.engine.seeds import shard_seed
-from pipelines.engine.stage import ShardTask, Stage
+from pipelines.engine.stage import ShardTask, Stage, progress_path, read_progress
 from pipelines.engine.worker import ShardResult
 from pipelines.errors import BadInput, StorageError, storage_errno, storage_faults
 from recongen.store.records import ShardRecord, is_intact, read_record, write_record
 
 # Tasks in flight per worker: enough to hide IPC latency, few enough that Ctrl-C loses little queued work.
 IN_FLIGHT_PER_WORKER = 4
+POLL_SECONDS = 1.0  # how often the progress bar reads what shards in the making have reported
 
 
 class Progress(Protocol):
     def begin(self, stage: str, total: int, completed: int, samples: int) -> None: ...
     def advance(self, result: ShardResult, completed: int, samples: int) -> None: ...
+    def partial(self, samples: int) -> None:
+        """Samples made so far, the shards in the making's included (between `advance`s)."""
+
     def note(self, text: str) -> None: ...
     def end(self) -> None: ...
 
@@ -35,6 +39,9 @@ class NoProgress:
         pass
 
     def advance(self, result: ShardResult, completed: int, samples: int) -> None:
+        pass
+
+    def partial(self, samples: int) -> None:
         pass
 
     def note(self, text: str) -> None:
@@ -180,6 +187,9 @@ def drive_stage(
     report = StageRun(stage.name, len(indices))
     _remove_stale_partials(sd)
     _remove_stale_partials(run.root / "logs")
+    for stale in sd.glob("shard-*.progress"):  # no shard of this stage is in the making yet
+        with contextlib.suppress(OSError):
+            stale.unlink()
     attempts = _scan(run, stage.name, indices, report, progress)
     queue = deque(sorted(attempts))
     tries_here = dict.fromkeys(attempts, 0)
@@ -194,7 +204,12 @@ def drive_stage(
                 tries_here[i] += 1
                 seed = shard_seed(cfg.run.seed, stage.name, i)
                 executor.submit(ShardTask(stage.ref, str(run.root), i, seed, plan[i], attempts[i]))
-            for result in executor.wait():
+            finished = executor.wait(timeout=POLL_SECONDS)
+            if not finished:  # long shards: what those in the making have reported
+                progress.partial(report.samples + sum(read_progress(sd, i) for i in executor.in_flight()))
+            for result in finished:
+                with contextlib.suppress(OSError):
+                    progress_path(sd, result.index).unlink(missing_ok=True)
                 try:
                     _record(run, stage.name, result, attempts[result.index])
                 except OSError as err:

@@ -27,12 +27,17 @@ class Executor(ABC):
     def submit(self, task: ShardTask) -> None: ...
 
     @abstractmethod
-    def wait(self) -> list[ShardResult]:
-        """Block until at least one submitted task has finished; return every finished one."""
+    def wait(self, timeout: float | None = None) -> list[ShardResult]:
+        """Block until at least one submitted task has finished, or `timeout` seconds (then [] when none
+        has); return every finished one."""
 
     @property
     @abstractmethod
     def pending(self) -> int: ...
+
+    @abstractmethod
+    def in_flight(self) -> list[int]:
+        """Indices of the submitted shards not yet returned by `wait`."""
 
     @abstractmethod
     def shutdown(self) -> None: ...
@@ -48,12 +53,17 @@ class InlineExecutor(Executor):
     def submit(self, task: ShardTask) -> None:
         self._tasks.append(task)
 
-    def wait(self) -> list[ShardResult]:
-        return [execute_shard(self._tasks.popleft())]
+    def wait(self, timeout: float | None = None) -> list[ShardResult]:
+        return [
+            execute_shard(self._tasks.popleft())
+        ]  # in this process: each shard finishes before this returns
 
     @property
     def pending(self) -> int:
         return len(self._tasks)
+
+    def in_flight(self) -> list[int]:
+        return [t.index for t in self._tasks]
 
     def shutdown(self) -> None:
         self._tasks.clear()
@@ -78,8 +88,8 @@ class LocalExecutor(Executor):
         self._pool = self._pool or self._new_pool()
         self._futures[self._pool.submit(execute_shard, task)] = task
 
-    def wait(self) -> list[ShardResult]:
-        finished, _ = cf.wait(self._futures, return_when=cf.FIRST_COMPLETED)
+    def wait(self, timeout: float | None = None) -> list[ShardResult]:
+        finished, _ = cf.wait(self._futures, timeout=timeout, return_when=cf.FIRST_COMPLETED)
         results, broken = [], False
         for fut in finished:
             task = self._futures.pop(fut)
@@ -100,6 +110,9 @@ class LocalExecutor(Executor):
     @property
     def pending(self) -> int:
         return len(self._futures)
+
+    def in_flight(self) -> list[int]:
+        return [t.index for t in self._futures.values()]
 
     def shutdown(self) -> None:
         if self._pool is not None:
@@ -125,8 +138,8 @@ class RayExecutor(Executor):
     def submit(self, task: ShardTask) -> None:
         self._refs[self._remote.remote(task)] = task
 
-    def wait(self) -> list[ShardResult]:
-        ready, _ = self._ray.wait(list(self._refs), num_returns=1)
+    def wait(self, timeout: float | None = None) -> list[ShardResult]:
+        ready, _ = self._ray.wait(list(self._refs), num_returns=1, timeout=timeout)
         results = []
         for ref in ready:
             task = self._refs.pop(ref)
@@ -139,6 +152,9 @@ class RayExecutor(Executor):
     @property
     def pending(self) -> int:
         return len(self._refs)
+
+    def in_flight(self) -> list[int]:
+        return [t.index for t in self._refs.values()]
 
     def shutdown(self) -> None:
         for ref in self._refs:

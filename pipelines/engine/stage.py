@@ -2,12 +2,16 @@
 
 from __future__ import annotations
 
+import contextlib
 from abc import ABC, abstractmethod
+from collections.abc import Callable
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Any
 
 from pipelines.config.schema import PipelineConfig
 from pipelines.engine.rundir import RunDir
+from recongen.store.records import write_bytes_atomic
 
 
 class ShardSkipped(Exception):
@@ -27,6 +31,30 @@ class ShardTask:
     seed: int
     spec: dict[str, Any]
     attempt: int = 1
+
+
+def progress_path(stage_dir: Path, index: int) -> Path:
+    """Where a shard in the making says how far it has come, for the driver's progress bar."""
+    return stage_dir / f"shard-{index:05d}.progress"
+
+
+def progress_reporter(stage_dir: Path, index: int) -> Callable[[int], None]:
+    """A callback for a long shard's science: called with the samples made so far, it records them where the
+    driver looks while the shard runs (a tiny file, replaced whole; losing one is harmless)."""
+
+    def report(samples: int) -> None:
+        with contextlib.suppress(OSError):
+            write_bytes_atomic(progress_path(stage_dir, index), str(samples).encode())
+
+    return report
+
+
+def read_progress(stage_dir: Path, index: int) -> int:
+    """Samples a shard in the making has reported (0 before it reports, or once it is recorded)."""
+    try:
+        return int(progress_path(stage_dir, index).read_text())
+    except (OSError, ValueError):
+        return 0
 
 
 @dataclass

@@ -17,7 +17,7 @@ from pipelines.errors import BadInput, storage_faults
 from pipelines.jobs.train import check_pipeline, models_fingerprint, require_models, require_stage
 from recongen.meshes.catalog import CatalogMesh, read_catalog
 from recongen.store.records import write_bytes_atomic
-from recontrain.data.datasets import GraspsDataset
+from recontrain.data.datasets import GraspClouds
 from recontrain.evaluation.figures import calibration_figure, f1_figure, gallery_figure, slice_figure
 from recontrain.evaluation.held_out import (
     GRASP_MODELS,
@@ -88,7 +88,7 @@ def evaluate(
             info.update({k: previous["run"][k] for k in ("test_objects", "test_views", "resolution")})
         if grasp:
             splits = {mesh_id: m.split for mesh_id, m in catalog.items()}  # the catalog is read already
-            data = GraspsDataset(run.stage_dir("grasps"), splits, "test")
+            data = GraspClouds(run.stage_dir("grasps"), splits, "test")
             if not len(data):
                 raise BadInput("the grasps stage has no test-split attempts to evaluate")
             grasps = evaluate_grasps(data, run.root / "models", device)

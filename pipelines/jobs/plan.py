@@ -17,7 +17,7 @@ from recongen.robots import ALLEGRO_JOINTS, KUKA_BASE
 from recongen.sensors.placements import PLACEMENTS
 from recongen.store.records import write_json_atomic
 from recontrain.planning.observations import grasp_scenes, observation_from_cloud
-from recontrain.planning.planners import METHODS, Planners
+from recontrain.planning.planners import METHODS, PLANNERS, Planners
 from recontrain.planning.robot_model import ArmHand
 from recontrain.planning.synthesis import Plan
 from recontrain.planning.trials import penetration
@@ -30,13 +30,15 @@ def _planners(run: RunDir) -> Planners:
     require_models(run, NEEDED, "planning")
     base = np.eye(4)
     base[:3, 3] = KUKA_BASE
-    return Planners(run.root / "models", ArmHand(), base, pick_device(run.load_config().train.device))
+    cfg = run.load_config()
+    return Planners(run.root / "models", ArmHand(), base, pick_device(cfg.train.device), cfg.grasps.planner)
 
 
 def _methods(method: str) -> list[str]:
-    methods = list(METHODS) if method == "both" else [method]
-    if any(m not in METHODS for m in methods):
-        raise BadInput(f"--method {method!r}: one of {', '.join(METHODS)} or both")
+    """'both': the paper's two learned planners; 'all': those and the heuristic."""
+    methods = {"both": list(METHODS), "all": list(PLANNERS)}.get(method, [method])
+    if any(m not in PLANNERS for m in methods):
+        raise BadInput(f"--method {method!r}: one of {', '.join(PLANNERS)}, both or all")
     return methods
 
 

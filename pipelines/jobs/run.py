@@ -1,5 +1,5 @@
-"""The `run` job: generate every stage, train every model, evaluate and report, end to end; each part
-resumes where it stopped, so running the same command again finishes an interrupted run."""
+"""The `run` job: generate every stage, train every model, evaluate, try the planners, and report, end to
+end; each part resumes where it stopped, so running the same command again finishes an interrupted run."""
 
 from __future__ import annotations
 
@@ -9,11 +9,12 @@ from pathlib import Path
 from typing import Any
 
 from pipelines.config.loader import load_pipeline
-from pipelines.engine.driver import Progress
+from pipelines.engine.driver import Progress, StageRun
 from pipelines.engine.rundir import RunDir
 from pipelines.jobs.evaluate import evaluate, report_is_current
 from pipelines.jobs.generate import ExecOptions, JobResult, generate
 from pipelines.jobs.train import train
+from pipelines.jobs.trial import trial
 
 
 def default_run_dir(pipeline: str | Path | None, overrides: list[str]) -> Path:
@@ -26,6 +27,8 @@ class RunResult:
     generation: JobResult
     report: Path | None
     """report.md, when generation finished and the models were trained and evaluated."""
+    trials: StageRun | None = None
+    """The trials stage, run last (its failed objects make the run's exit 1)."""
 
 
 def run_all(
@@ -43,7 +46,8 @@ def run_all(
         return RunResult(result, None)
     train(None, root, "all", None, on_epoch, on_step)
     run = RunDir(root)
-    if report_is_current(run, run.load_config()):  # evaluated already, these models under this config
-        return RunResult(result, run.root / "report" / "report.md")
-    views = (lambda i, n: on_step("evaluate", i, n)) if on_step else None
-    return RunResult(result, evaluate(None, root, "all", None, views))
+    if not report_is_current(run, run.load_config()):  # evaluated already: these models, this config
+        views = (lambda i, n: on_step("evaluate", i, n)) if on_step else None
+        evaluate(None, root, "all", None, views)
+    tried = trial(None, root, [], opts, progress)  # the trials add their section to the report
+    return RunResult(result, tried.report or run.root / "report" / "report.md", tried.stage)

@@ -9,6 +9,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+import torch
 
 from pipelines.config.loader import changed_keys, load_pipeline, with_overrides
 from pipelines.config.schema import PipelineConfig, volume_of
@@ -18,17 +19,18 @@ from pipelines.engine.status import stage_status
 from pipelines.errors import BadInput, storage_faults
 from recongen.meshes.catalog import read_catalog
 from recongen.store.records import write_json_atomic
-from recontrain.data.datasets import GraspsDataset, ViewsDataset, split_of_meshes
+from recontrain.data.datasets import GraspClouds, GraspsDataset, ViewsDataset, split_of_meshes
 from recontrain.evaluation.held_out import views_of_split
-from recontrain.models.factory import ENCODER_OF, NETWORKS, Architecture, LayoutMismatch
+from recontrain.models.factory import ENCODER_OF, NETWORKS, Architecture, LayoutMismatch, build_network
 from recontrain.models.prior import fit_prior
-from recontrain.training.distributed import is_main
+from recontrain.training.calibration import calibrate_checkpoint
+from recontrain.training.distributed import is_main, pick_device
 from recontrain.training.loop import TrainSettings, train_network
 from recontrain.training.selection import SignIoU
 
 MODELS = (*NETWORKS, "prior")
 ORDER = ("pointsdf", "voxelcnn", "grasp-pointsdf-scratch", "grasp-pointsdf-fixed", "grasp-voxelcnn-scratch",
-         "grasp-voxelcnn-fixed", "prior")  # fmt: skip
+         "grasp-voxelcnn-fixed", "grasp-blind", "prior")  # fmt: skip
 """`all` trains in this order: a fixed grasp net needs its reconstruction model first."""
 
 
@@ -117,13 +119,13 @@ def _train_prior(run: RunDir, splits: dict[str, str], cfg: PipelineConfig) -> di
 
 def train_and_val(
     run: RunDir, splits: dict[str, str], cfg: PipelineConfig, name: str
-) -> list[ViewsDataset] | list[GraspsDataset]:
+) -> list[ViewsDataset] | list[GraspClouds]:
     """A network's training and validation sets from its stage's shards."""
     stage = run.stage_dir(_stage_of(name))
     if _stage_of(name) == "views":
         n = cfg.train.sdf_points_per_view
         return [ViewsDataset(stage, splits, s, n, cfg.run.seed) for s in ("train", "val")]
-    return [GraspsDataset(stage, splits, s) for s in ("train", "val")]
+    return [GraspClouds(stage, splits, s) for s in ("train", "val")]
 
 
 def val_scorer(run: RunDir, cfg: PipelineConfig) -> SignIoU | None:
@@ -181,4 +183,18 @@ def train(
                 results[name] = train_network(name, *sets, models / name, models, s, epoch_cb, step_cb, score)
             except LayoutMismatch as err:
                 raise BadInput(str(err)) from None
+            if name.startswith("grasp") and is_main():
+                results[name] |= _calibrated(name, models, sets[1], s)
     return results
+
+
+def _calibrated(name: str, models: Path, val_set: GraspClouds, s: TrainSettings) -> dict[str, float]:
+    """Calibrate a grasp net's best.pt on the validation split, unless it is calibrated already."""
+    best = models / name / "best.pt"
+    done = torch.load(best, map_location="cpu", weights_only=False).get("calibration")
+    if done is None:
+        device = pick_device(s.device)
+        net = build_network(name, models, s.architecture).to(device)
+        done = calibrate_checkpoint(name, best, net, val_set, device).as_dict()
+        write_json_atomic(models / name / "calibration.json", done)
+    return {f"calibration_{k}": v for k, v in done.items()}

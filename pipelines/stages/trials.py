@@ -14,10 +14,10 @@ import numpy as np
 from pipelines.config.loader import build, config_hash
 from pipelines.config.schema import PipelineConfig, TrialConfig, volume_of
 from pipelines.engine.rundir import RunDir
-from pipelines.engine.stage import ShardOutput, ShardSkipped, ShardTask, Stage
+from pipelines.engine.stage import ShardOutput, ShardSkipped, ShardTask, Stage, progress_reporter
 from pipelines.stages.grasps import graspable_mesh
 from pipelines.stages.views import plan_per_mesh, view_settings
-from recongen.grasps.settings import ObjectLoadError
+from recongen.grasps.settings import ObjectLoadError, PlannerSettings
 from recongen.meshes.catalog import read_catalog_shard
 from recongen.robots import KUKA_BASE
 from recongen.store.mcap_log import McapLog
@@ -39,20 +39,21 @@ def trial_objects(run: RunDir, objects: int) -> list[dict[str, Any]]:
 
 
 @cache
-def _planners(models: str, stamp: tuple[float, ...]) -> Any:
+def _planners(models: str, stamp: tuple[float, ...], heuristic: PlannerSettings) -> Any:
     """The run's planners, loaded once per worker process (and again if a model file changes)."""
     from recontrain.planning.planners import Planners
     from recontrain.planning.robot_model import ArmHand
 
     base = np.eye(4)
     base[:3, 3] = KUKA_BASE
-    return Planners(Path(models), ArmHand(), base)
+    return Planners(Path(models), ArmHand(), base, heuristic=heuristic)
 
 
-def planners_of(run: RunDir) -> Any:
+def planners_of(run: RunDir, cfg: PipelineConfig) -> Any:
+    """The run's planners; the heuristic one with the settings that collected its grasps."""
     models = run.root / "models"
     files = [models / n / ("prior.npz" if n == "prior" else "best.pt") for n in PLANNER_MODELS]
-    return _planners(str(models), tuple(f.stat().st_mtime for f in files))
+    return _planners(str(models), tuple(f.stat().st_mtime for f in files), cfg.grasps.planner)
 
 
 def plan_settings(cfg: PipelineConfig, trial: TrialConfig | None = None) -> Any:
@@ -86,11 +87,12 @@ class TrialsStage(Stage):
             trial.path_steps,
             plan_settings(cfg, trial),
         )
-        planners = planners_of(run)
+        planners = planners_of(run, cfg)
+        report = progress_reporter(run.stage_dir(self.name), task.index)  # each trial moves the bar
         with McapLog(run.log_path(self.name, task.index)) as log:
             sim = GraspSim(cfg.grasps.physics, "arm")
             try:
-                rows = run_trials(mesh, settings, planners, sim, task.seed, log)
+                rows = run_trials(mesh, settings, planners, sim, task.seed, log, report)
             except ObjectLoadError as err:
                 raise ShardSkipped(str(err), {"mesh_id": mesh.mesh_id}) from None
             finally:

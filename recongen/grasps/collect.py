@@ -33,6 +33,15 @@ def _simulator(physics: PhysicsSettings, mode: str) -> Any:
     return GraspSim(physics, mode)
 
 
+def never_tried(reason: str) -> bool:
+    """Whether an attempt ended before it was a grasp: a pose out of the arm's reach, or a preshape through
+    the table. The table is known, not seen: grasp synthesis keeps every link clear of it by its analytic
+    SDF, so such attempts teach a classifier nothing it needs, and recording them as failures made 27% of
+    the data trivially predictable from the palm's height (docs/experiments.md, "Grasp data: 5,000
+    attempts"). The planner draws again instead."""
+    return "unreachable" in reason or "penetrates the table" in reason
+
+
 def pose7(position: np.ndarray, rotation: np.ndarray) -> np.ndarray:
     """xyz and quaternion xyzw of a pose given by its position and 3x3 rotation."""
     return np.concatenate([position, Rotation.from_matrix(rotation).as_quat()])
@@ -143,14 +152,14 @@ def _attempts(
         for _ in range(per_combo):
             if attempt == g.attempts:
                 break
-            for _ in range(MAX_REPLANS):  # a pose the arm cannot reach was never tried: no label, plan again
+            for _ in range(MAX_REPLANS):
                 plan = plan_grasp(cloud_world, eye, g.planner, rng)
                 out = sim.attempt(plan.palm_position, plan.palm_quat, plan.joints)
-                if "unreachable" not in out.reason:
+                if not never_tried(out.reason):
                     break
             else:
                 log.log(
-                    f"{mesh.mesh_id}: {MAX_REPLANS} plans in a row out of the arm's reach",
+                    f"{mesh.mesh_id}: {MAX_REPLANS} plans in a row out of the arm's reach or into the table",
                     "warning",
                     t_ns=t_ns,
                 )

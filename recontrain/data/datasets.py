@@ -7,11 +7,12 @@ from __future__ import annotations
 
 import os
 from pathlib import Path
+from typing import Any
 
 import h5py
 import numpy as np
 import torch
-from torch.utils.data import Dataset
+from torch.utils.data import Dataset, default_collate
 
 from recongen.meshes.catalog import read_catalog
 from recongen.store.records import done_shard_paths
@@ -108,3 +109,66 @@ class GraspsDataset(_ShardRows):
     def configs(self) -> np.ndarray:
         """All configs of the split [M, 14]."""
         return self.column("config")
+
+
+class GraspClouds(GraspsDataset):
+    """The attempts of a split grouped by the cloud they were planned from: item i is one cloud with all its
+    attempts (points [P, 3], extent [3], config [A, 14], label [A]). A batch of clouds then costs one encoder
+    pass per cloud however many attempts each has (`collate`); `cloud(i)` and `column(name)` serve the
+    geometry and embedding caches and the normalisation statistics. Attempts keep the order of the rows."""
+
+    def __init__(self, stage_dir: Path | str, splits: dict[str, str], split: str):
+        super().__init__(stage_dir, splits, split)
+        keys: dict[tuple[Path, str, bytes], list[int]] = {}
+        poses: dict[Path, tuple[np.ndarray, np.ndarray]] = {}
+        for k, (path, row) in enumerate(self.rows):
+            if path not in poses:
+                f = self._file(path)
+                poses[path] = (f["placement"].asstr()[()], f["object_pose"][()])
+            placement, pose = poses[path][0][row], poses[path][1][row]
+            # one observation of the object (a resting pose, a camera): one cloud
+            keys.setdefault((path, str(placement), pose.tobytes()), []).append(k)
+        self.groups = list(keys.values())
+
+    def __len__(self) -> int:
+        return len(self.groups)
+
+    def attempts(self) -> int:
+        return len(self.rows)
+
+    def cloud(self, i: int) -> torch.Tensor:
+        path, row = self.rows[self.groups[i][0]]
+        return torch.from_numpy(self._file(path)["points"][row])
+
+    def __getitem__(self, i: int) -> dict[str, torch.Tensor]:
+        rows = [self.rows[k] for k in self.groups[i]]
+        path, first = rows[0]
+        f = self._file(path)
+        index = [r for _, r in rows]
+        return {
+            "points": torch.from_numpy(f["points"][first]),
+            "extent": torch.from_numpy(f["extent"][first]),
+            "config": torch.from_numpy(f["config"][index]),
+            "label": torch.from_numpy(f["label"][index].astype(np.float32)),
+        }
+
+    def labels(self) -> np.ndarray:
+        """Every attempt's label in item order (the order `collate` concatenates them in)."""
+        columns: dict[Path, np.ndarray] = {}
+        by_row = [columns.setdefault(p, self._file(p)["label"][()])[r] for p, r in self.rows]
+        return np.asarray(by_row, np.float32)[[k for g in self.groups for k in g]]
+
+    @staticmethod
+    def collate(items: list[dict[str, Any]]) -> dict[str, Any]:
+        """Clouds stacked [C, ...], attempts concatenated [M, ...], and `cloud` [M]: each attempt's cloud."""
+        out: dict[str, Any] = {}
+        for key in items[0]:
+            if key in ("config", "label"):
+                out[key] = torch.cat([it[key] for it in items])
+            elif key == "geometry":
+                out[key] = default_collate([it[key] for it in items])
+            else:
+                out[key] = torch.stack([it[key] for it in items])
+        counts = torch.tensor([len(it["label"]) for it in items])
+        out["cloud"] = torch.repeat_interleave(torch.arange(len(items)), counts)
+        return out

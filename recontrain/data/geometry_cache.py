@@ -50,6 +50,12 @@ class WithGeometry(Dataset):
     def __len__(self) -> int:
         return len(self.data)  # type: ignore[arg-type]
 
+    def __getattr__(self, name: str) -> Any:
+        # the wrapped dataset's columns, collate and labels (only called for what this class lacks)
+        if name == "data":
+            raise AttributeError(name)
+        return getattr(self.data, name)
+
     def __getitem__(self, i: int) -> dict[str, Any]:
         return {**self.data[i], "geometry": [LayerGeometry(*(t[i] for t in g)) for g in self.layers]}
 

@@ -15,15 +15,15 @@ import numpy as np
 import torch
 import trimesh
 from torch import nn
-from torch.utils.data import DataLoader
 
 from recongen.meshes.catalog import CatalogMesh
 from recongen.store.records import done_shard_paths
 from recongen.volume import DEFAULT_VOLUME, Volume
-from recontrain.data.datasets import GraspsDataset
+from recontrain.data.datasets import GraspClouds
 from recontrain.evaluation.classifiers import calibration_curve, classifier_scores
 from recontrain.evaluation.metrics import mesh_metrics
 from recontrain.evaluation.reconstruct import load_trained, pointsdf_mesh, true_mesh, voxelcnn_mesh
+from recontrain.training.calibration import expected_calibration_error, logits_of
 
 RECON_MODELS = ("pointsdf", "voxelcnn")
 GRASP_MODELS = (
@@ -31,7 +31,9 @@ GRASP_MODELS = (
     "grasp-pointsdf-fixed",
     "grasp-voxelcnn-scratch",
     "grasp-voxelcnn-fixed",
+    "grasp-blind",
 )
+"""The grasp classifiers the report scores; the last, the geometry-blind baseline, sees no cloud."""
 METRICS = ("iou", "chamfer_l1", "normal_consistency")
 
 
@@ -147,27 +149,25 @@ def summarise(rows: list[dict[str, Any]]) -> dict[str, dict[str, dict[str, dict[
     return out
 
 
-@torch.no_grad()
-def grasp_predictions(name: str, models_dir: Path, data: GraspsDataset, device: torch.device) -> np.ndarray:
-    """Success probabilities of one trained grasp classifier on every attempt of `data`."""
-    net = load_trained(name, models_dir, device)
-    probs = [
-        torch.sigmoid(net(b["points"].to(device), b["extent"].to(device), b["config"].to(device)))
-        .float()
-        .cpu()
-        for b in DataLoader(data, batch_size=64)
-    ]
-    return torch.cat(probs).numpy() if probs else np.zeros(0)
-
-
-def evaluate_grasps(data: GraspsDataset, models_dir: Path, device: torch.device) -> dict[str, dict[str, Any]]:
-    """model -> scores at threshold 0.5, the calibration curve, and the probabilities."""
-    labels = data.column("label").astype(bool)
+def evaluate_grasps(data: GraspClouds, models_dir: Path, device: torch.device) -> dict[str, dict[str, Any]]:
+    """model -> its scores on the test attempts, from its calibrated probabilities: F1, precision and recall
+    at 0.5 (the paper's threshold) and at the threshold chosen on the validation split, ROC-AUC, the
+    expected calibration error, the Brier score and the calibration curve."""
     out = {}
     for name in GRASP_MODELS:
-        probs = grasp_predictions(name, models_dir, data, device)
+        net = load_trained(name, models_dir, device)
+        logits, labels = logits_of(name, net, data, device)
+        probs = torch.sigmoid(net.calibrated(torch.from_numpy(logits).to(net.platt))).cpu().numpy()
+        threshold = float(net.threshold)
+        at_threshold = classifier_scores(labels, probs, threshold)
         out[name] = {
             **classifier_scores(labels, probs).as_dict(),
+            "threshold": threshold,
+            "f1_at_threshold": at_threshold.f1,
+            "precision_at_threshold": at_threshold.precision,
+            "recall_at_threshold": at_threshold.recall,
+            "ece": expected_calibration_error(probs, labels),
+            "brier": float(np.mean((probs - labels) ** 2)),
             "calibration": calibration_curve(labels, probs),
         }
     return out

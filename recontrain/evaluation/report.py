@@ -59,18 +59,27 @@ def table_i(summary: dict[str, Any]) -> str:
     return "\n".join(lines)
 
 
+GRASP_LABELS = {"grasp-blind": "geometry-blind baseline (config + extent)"}
+
+
 def grasp_table(grasps: dict[str, dict[str, Any]]) -> str:
-    lines = ["| classifier | F1 | precision | recall | accuracy | ROC-AUC | test attempts (successes) |",
-             "|---|---|---|---|---|---|---|"]  # fmt: skip
+    """One row per classifier, from its calibrated probabilities, then the reference of calling every attempt
+    a success: what F1 at 0.5 is to be read against."""
+    lines = ["| classifier | F1 at 0.5 | precision | recall | F1 at its val threshold (t) | ROC-AUC | ECE | "
+             "Brier | test attempts (successes) |", "|---|---|---|---|---|---|---|---|---|"]  # fmt: skip
     for name, s in grasps.items():
-        auc = "n/a" if math.isnan(s["roc_auc"]) else f"{s['roc_auc']:.3f}"
-        lines.append(f"| {name} | {s['f1']:.3f} | {s['precision']:.3f} | {s['recall']:.3f} | "
-                     f"{s['accuracy']:.3f} | {auc} | {s['samples']} ({s['positives']}) |")  # fmt: skip
+        auc = s["roc_auc"]  # NaN fresh, null once read back from metrics.json: one class in the test set
+        auc = "n/a" if auc is None or math.isnan(auc) else f"{auc:.3f}"
+        tuned = f"{s['f1_at_threshold']:.3f} ({s['threshold']:.2f})" if "threshold" in s else "n/a"
+        ece, brier = (f"{s[k]:.3f}" if k in s else "n/a" for k in ("ece", "brier"))
+        lines.append(f"| {GRASP_LABELS.get(name, name)} | {s['f1']:.3f} | {s['precision']:.3f} | "
+                     f"{s['recall']:.3f} | {tuned} | {auc} | {ece} | {brier} | "
+                     f"{s['samples']} ({s['positives']}) |")  # fmt: skip
     if grasps:
         s = next(iter(grasps.values()))
         rate = success_rate(s)
         lines.append(f"| reference: every attempt called a success | {all_positive_f1(s):.3f} | {rate:.3f} | "
-                     f"1.000 | {rate:.3f} | 0.500 | {s['samples']} ({s['positives']}) |")  # fmt: skip
+                     f"1.000 | | 0.500 | | | {s['samples']} ({s['positives']}) |")  # fmt: skip
     return "\n".join(lines)
 
 

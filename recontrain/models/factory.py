@@ -22,6 +22,7 @@ NETWORKS = (
     "grasp-pointsdf-fixed",
     "grasp-voxelcnn-scratch",
     "grasp-voxelcnn-fixed",
+    "grasp-blind",
 )
 
 
@@ -67,6 +68,8 @@ def build_network(name: str, models_dir: Path, arch: Architecture = AUTHORS_ARCH
         return PointSDF(PointConvEncoder(head=arch.encoder_head), arch.query_dropout, arch.local_neighbours)
     if name == "voxelcnn":
         return VoxelCNN()
+    if name == "grasp-blind":
+        return GraspNet(None)  # the grasp configuration and the cloud's extent alone
     checkpoint: dict[str, Any] = {}
     if name in ENCODER_OF:
         best = models_dir / ENCODER_OF[name] / "best.pt"

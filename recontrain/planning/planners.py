@@ -1,6 +1,7 @@
-"""The two grasp planners of the paper, assembled from a run's trained models for one observed cloud:
+"""The grasp planners, assembled from a run's trained models for one observed cloud: the paper's two,
 Reconstruction-Grasping (PointSDF-Fixed classifier, the learned PointSDF as the object's collision model) and
-Partial-View-Grasping (PointSDF-Scratch classifier, the partial cloud voxelised at 32^3)."""
+Partial-View-Grasping (PointSDF-Scratch classifier, the partial cloud voxelised at 32^3), and the heuristic
+that collected the data, as the reference."""
 
 from __future__ import annotations
 
@@ -14,16 +15,20 @@ import torch
 import torch.nn.functional as F
 from threadpoolctl import threadpool_limits
 
+from recongen.grasps.settings import PlannerSettings
 from recontrain.evaluation.reconstruct import load_trained
 from recontrain.models.prior import TorchPrior
 from recontrain.planning.collision import learned_sdf, partial_view_sdf
 from recontrain.planning.frames import ObjectFrame
+from recontrain.planning.heuristic import heuristic_plan
 from recontrain.planning.robot_model import ArmHand
 from recontrain.planning.seeding import prior_seeds
 from recontrain.planning.synthesis import GraspProblem, Plan, PlanSettings
 
 METHODS = {"reconstruction": "grasp-pointsdf-fixed", "partial-view": "grasp-pointsdf-scratch"}
-"""Planner -> the grasp classifier it scores with."""
+"""Learned planner -> the grasp classifier it scores with."""
+PLANNERS = (*METHODS, "heuristic")
+"""Every planner the trials compare: the two of the paper, and the heuristic that collected the data."""
 
 
 @dataclass
@@ -38,10 +43,17 @@ class Planners:
     """The trained models of a run, loaded once, and the robot model; `plan` for any observation."""
 
     def __init__(
-        self, models_dir: Path, robot: ArmHand, base: np.ndarray, device: torch.device | None = None
+        self,
+        models_dir: Path,
+        robot: ArmHand,
+        base: np.ndarray,
+        device: torch.device | None = None,
+        heuristic: PlannerSettings | None = None,
     ):
         self.device = device or torch.device("cpu")
         self.robot, self.base = robot, base
+        self.heuristic = heuristic or PlannerSettings()
+        """The data collection's planner settings, for the heuristic planner."""
         self.pointsdf = load_trained("pointsdf", models_dir, self.device)
         self.classifiers = {m: load_trained(n, models_dir, self.device) for m, n in METHODS.items()}
         self.prior = TorchPrior.load(models_dir / "prior" / "prior.npz")
@@ -53,12 +65,12 @@ class Planners:
         cloud = torch.as_tensor(obs.points, dtype=torch.float32, device=self.device)[None]
         extent = torch.as_tensor(obs.extent, dtype=torch.float32, device=self.device)[None]
         with torch.no_grad():
-            emb = net.encoder(cloud)  # the cloud is fixed while the configuration moves
+            emb = net.embed(cloud)  # the cloud is fixed while the configuration moves
 
         def log_h(config: torch.Tensor) -> torch.Tensor:
             c = config.to(device=self.device, dtype=torch.float32)
             logit = net.from_embedding(emb.expand(len(c), -1), extent.expand(len(c), -1), c)
-            return F.logsigmoid(logit).to(config)
+            return F.logsigmoid(net.calibrated(logit)).to(config)  # the acceptance rule reads a probability
 
         if method == "reconstruction":
             sdf, coarse = learned_sdf(
@@ -80,11 +92,16 @@ class Planners:
     def plan(
         self, method: str, obs: Observation, rng: np.random.Generator, settings: PlanSettings | None = None
     ) -> Plan:
-        """Seeds from the prior's side grasps (IK to the arm), then SLSQP from each until one is accepted."""
+        """A learned planner: seeds from the prior's side grasps, the best scored of a pool (IK to the arm),
+        then SLSQP from each until one is accepted. The heuristic: its grasp of the cloud, by the same IK."""
         settings = settings or PlanSettings()
         with single_threaded():
+            if method == "heuristic":
+                return heuristic_plan(self.robot, self.base, obs.points, obs.frame, self.heuristic, rng,
+                                      settings.margin)  # fmt: skip
             problem = self.problem(method, obs, settings)
-            seeds = prior_seeds(self.prior, self.robot, obs.frame, self.base, settings.max_seeds, rng)
+            seeds = prior_seeds(self.prior, self.robot, obs.frame, self.base, settings.max_seeds, rng,
+                                score=problem.seed_score, pool=settings.seed_pool)  # fmt: skip
             return problem.plan(seeds)
 
 

@@ -43,6 +43,8 @@ class PlanSettings:
     accept_probability: float = 0.6
     accept_cost: float = 5.0
     max_seeds: int = 5
+    seed_pool: int = 16
+    """Prior draws per seed: the seeds are the best by `GraspProblem.seed_score` of max_seeds * seed_pool."""
     max_iterations: int = 60
     candidates: int = 4
     """Points per link where the exact object SDF is evaluated, picked by the coarse stand-in."""
@@ -104,6 +106,19 @@ class GraspProblem:
         config = classifier_input(self.robot, q, self.frame, self.base, palm)
         log_h, log_g = self.log_h(config), self.log_g(config)
         return torch.relu(self.s.beta - (log_h + self.s.alpha * log_g)) ** 2, log_h, log_g
+
+    def seed_score(self, q: torch.Tensor) -> torch.Tensor:
+        """[B] score of [B, 23] candidate seeds: log h + alpha log g (what Eq. 4's hinge raises), less a
+        steep penalty per metre any link comes inside the margin of the table or, by the coarse stand-in,
+        of the object; SLSQP rarely recovers from a start deep in a constraint."""
+        k = self.robot.state(q, self.base)
+        config = classifier_input(self.robot, q, self.frame, self.base, k.palm)
+        pts = self.robot.points_of(k)
+        near = self._table(pts).flatten(1).amin(1)
+        if self.object_coarse is not None:
+            near = torch.minimum(near, self.object_coarse(pts).flatten(1).amin(1))
+        inside = torch.relu(self.s.margin - near)
+        return self.log_h(config) + self.s.alpha * self.log_g(config) - 1e4 * inside
 
     def _table(self, pts: torch.Tensor) -> torch.Tensor:
         """Table distance of link points [..., L, P, 3]; the links no joint moves count as clear."""
@@ -193,6 +208,16 @@ class GraspProblem:
                 "start_cost": float(start), "end_cost": float(evaluate(x)[0]["cost"])}  # fmt: skip
         return x, info
 
+    def _why_not(self, h: float, cost: float, near: dict[str, tuple[float, str]]) -> str:
+        """Why a solution misses the acceptance rule, in words ('' when it meets it)."""
+        why = [f"{link} {(self.s.margin - d) * 1000:.1f} mm inside the margin of the {what}"
+               for what, (d, link) in near.items() if d < self.s.margin - 1e-4]  # fmt: skip
+        if h <= self.s.accept_probability:
+            why.append(f"h {h:.2f} <= {self.s.accept_probability}")
+        if cost >= self.s.accept_cost:
+            why.append(f"cost {cost:.2f} >= {self.s.accept_cost}")
+        return "; ".join(why)
+
     def _rank(self, plan: Plan) -> tuple[bool, float, float]:
         """Collision-free first, then lower cost, then higher success probability."""
         clear = min(plan.min_object_distance, plan.min_table_distance) >= self.s.margin - 1e-4
@@ -204,14 +229,20 @@ class GraspProblem:
         t0, best, diagnostics = time.perf_counter(), None, []
         for i, seed in enumerate(seeds[: self.s.max_seeds]):
             x, info = self.solve(np.clip(seed, self.robot.lower, self.robot.upper))
-            diagnostics.append(info)
             with torch.no_grad():
-                t = {k: v[0].item() if v.dim() == 1 else v[0].min().item()
-                     for k, v in self.terms(torch.tensor(x[None], dtype=torch.float64)).items()}  # fmt: skip
-            clear = min(t["object"], t["table"]) >= self.s.margin - 1e-4
-            h = float(np.exp(t["log_h"]))
-            accepted = clear and h > self.s.accept_probability and t["cost"] < self.s.accept_cost
-            plan = Plan(x, t["cost"], h, t["log_g"], t["object"], t["table"], accepted, 0.0, i + 1)
+                t = self.terms(torch.tensor(x[None], dtype=torch.float64))
+            near = {what: (t[what][0].min().item(), self.robot.link_names[int(t[what][0].argmin())])
+                    for what in ("object", "table")}  # fmt: skip
+            h, cost = float(np.exp(t["log_h"][0].item())), t["cost"][0].item()
+            (d_object, link_object), (d_table, link_table) = near["object"], near["table"]
+            clear = min(d_object, d_table) >= self.s.margin - 1e-4
+            accepted = clear and h > self.s.accept_probability and cost < self.s.accept_cost
+            why = self._why_not(h, cost, near)
+            info |= {"probability": h, "cost": cost, "object_clearance_m": d_object,
+                     "object_nearest_link": link_object, "table_clearance_m": d_table,
+                     "table_nearest_link": link_table, "not_accepted": why}  # fmt: skip
+            diagnostics.append(info)
+            plan = Plan(x, cost, h, t["log_g"][0].item(), d_object, d_table, accepted, 0.0, i + 1)
             if best is None or accepted or self._rank(plan) > self._rank(best):
                 best = plan
             if accepted:

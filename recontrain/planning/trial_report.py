@@ -17,7 +17,8 @@ from recontrain.evaluation.figures import save_figure
 
 COLUMNS = ("mesh_id", "method", "placement", "success", "accepted", "probability", "planning_seconds",
            "penetrates", "penetration_depth", "path_collides")  # fmt: skip
-METHOD_LABELS = {"reconstruction": "Reconstruction-Grasping", "partial-view": "Partial-View-Grasping"}
+METHOD_LABELS = {"reconstruction": "Reconstruction-Grasping", "partial-view": "Partial-View-Grasping",
+                 "heuristic": "heuristic planner (the data collection's)"}  # fmt: skip
 
 
 def trial_columns(stage_dir: Path) -> dict[str, np.ndarray]:
@@ -35,7 +36,7 @@ def _rates(c: dict[str, np.ndarray], keep: np.ndarray) -> dict[str, Any]:
         "successes": int(c["success"][keep].sum()),
         "success_rate": float(c["success"][keep].mean()),
         "accepted_rate": float(c["accepted"][keep].mean()),
-        "mean_probability": float(c["probability"][keep].mean()),
+        "mean_probability": float(np.mean(c["probability"][keep])),
         "planning_seconds_mean": float(t.mean()),
         "planning_seconds_median": float(np.median(t)),
         "penetration_rate": float(c["penetrates"][keep].mean()),
@@ -71,10 +72,13 @@ def trials_table(summary: dict[str, Any]) -> str:
         for where, r in [*s["placements"].items(), ("all", s["all"])]:
             if not r["trials"]:
                 continue
+            h = r["mean_probability"]  # NaN (null in metrics.json) for the heuristic, which scores nothing
+            scored = h is not None and np.isfinite(h)
+            accepted, h = (f"{r['accepted_rate']:.0%}", f"{h:.2f}") if scored else ("-", "-")
             lines.append(
                 f"| {METHOD_LABELS.get(method, method)} | {where} | {r['trials']} | "
-                f"{r['success_rate']:.0%} ({r['successes']}) | {r['accepted_rate']:.0%} | "
-                f"{r['mean_probability']:.2f} | {r['planning_seconds_mean']:.1f} "
+                f"{r['success_rate']:.0%} ({r['successes']}) | {accepted} | "
+                f"{h} | {r['planning_seconds_mean']:.1f} "
                 f"({r['planning_seconds_median']:.1f}) | {r['penetration_rate']:.0%} | "
                 f"{r['penetration_depth_mean_mm']:.1f} | {r['path_collision_rate']:.0%} |"
             )

@@ -6,6 +6,7 @@ set in pybullet, closed and lifted 15 cm."""
 from __future__ import annotations
 
 import dataclasses
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -20,7 +21,7 @@ from recongen.meshes.scene import MeshScene
 from recongen.store.mcap_log import McapLog
 from recongen.views.settings import ViewSettings
 from recontrain.planning.frames import ObjectFrame
-from recontrain.planning.planners import METHODS, Observation, Planners
+from recontrain.planning.planners import PLANNERS, Observation, Planners
 from recontrain.planning.synthesis import Plan, PlanSettings
 
 
@@ -31,7 +32,7 @@ class TrialSettings:
     physics: PhysicsSettings = field(default_factory=PhysicsSettings)
     orientations: int = 3
     placements: tuple[str, ...] = ("high", "low")
-    methods: tuple[str, ...] = tuple(METHODS)
+    methods: tuple[str, ...] = PLANNERS
     path_steps: int = 32
     plan: PlanSettings = field(default_factory=PlanSettings)
 
@@ -45,10 +46,17 @@ def penetration(planners: Planners, q: np.ndarray, truth: MeshScene) -> float:
 
 
 def run_trials(
-    mesh: CatalogMesh, t: TrialSettings, planners: Planners, sim: Any, seed: int, log: McapLog
+    mesh: CatalogMesh,
+    t: TrialSettings,
+    planners: Planners,
+    sim: Any,
+    seed: int,
+    log: McapLog,
+    on_trial: Callable[[int], None] | None = None,
 ) -> dict[str, list[Any]]:
     """Every trial on one catalog mesh, as shard columns. `sim` is a GraspSim in arm mode; every random draw
-    comes from `seed` and the trial's place in the grid, so a shard made twice gives the same rows."""
+    comes from `seed` and the trial's place in the grid, so a shard made twice gives the same rows.
+    `on_trial(n)` is told after each trial how many are done (for the progress bar)."""
     scene = MeshScene(mesh.vertices, mesh.faces)
     physical = mesh.vertices * mesh.scale
     one_view = dataclasses.replace(t.sensor, views=1)
@@ -99,6 +107,8 @@ def run_trials(
                 for key, value in row.items():
                     rows.setdefault(key, []).append(value)
                 trial += 1
+                if on_trial:
+                    on_trial(trial)
     return rows
 
 

@@ -55,3 +55,12 @@ def sum_across(values: list[float], device: torch.device) -> list[float]:
     t = torch.tensor(values, dtype=torch.float64, device=device)
     dist.all_reduce(t)
     return t.tolist()
+
+
+def gather_across(values: list[float]) -> list[float]:
+    """Every rank's values concatenated in rank order (the values themselves when running alone)."""
+    if not dist.is_initialized():
+        return values
+    parts: list[list[float]] = [[] for _ in range(dist.get_world_size())]
+    dist.all_gather_object(parts, values)
+    return [v for part in parts for v in part]

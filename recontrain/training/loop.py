@@ -13,12 +13,14 @@ from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import torch
 from torch import nn
 from torch.utils.data import DataLoader, Dataset, DistributedSampler, Subset
 
 from recongen.store.records import write_json_atomic
-from recontrain.data.geometry_cache import with_geometry
+from recontrain.data.embedding_cache import with_cache
+from recontrain.evaluation.classifiers import roc_auc
 from recontrain.models.factory import (
     AUTHORS_ARCHITECTURE,
     Architecture,
@@ -32,7 +34,7 @@ from recontrain.training import distributed
 from recontrain.training.averaging import WeightAverage
 from recontrain.training.batch_norm import recalibrate_batch_norm
 from recontrain.training.checkpoints import metrics_lines, save_checkpoint, write_metrics
-from recontrain.training.losses import loss_of, to_device
+from recontrain.training.losses import forward_of, loss_of, to_device
 from recontrain.training.precision import autocast_for
 from recontrain.training.schedules import schedule_for
 
@@ -63,9 +65,10 @@ class TrainSettings:
 
 
 def _normalise_from(net: nn.Module, data: Dataset) -> None:
+    """A grasp net's input statistics and class weight, from its training attempts."""
     if isinstance(net, GraspNet) and hasattr(data, "column"):
-        configs, extents = data.column("config"), data.column("extent")
-        net.set_normalisation(torch.from_numpy(configs), torch.from_numpy(extents))
+        columns = (torch.from_numpy(data.column(c)) for c in ("config", "extent", "label"))
+        net.set_statistics(*columns)
 
 
 StepCallback = Callable[[int, int], None]
@@ -120,7 +123,7 @@ def train_network(
         _normalise_from(net, train_set)
         if average:
             average.net.load_state_dict(net.state_dict())
-    train_set, val_set = (with_geometry(d, net, device) for d in (train_set, val_set))
+    train_set, val_set = (with_cache(d, net, device) for d in (train_set, val_set))
     if main:
         write_json_atomic(model_dir / "settings.json", {"network": name, **asdict(s)})
         # lines of epochs a resume trains again were written after the checkpoint it resumes from
@@ -151,7 +154,7 @@ def train_network(
             opt.step()
             if average:
                 average.update(net)
-            n = len(batch["points"])
+            n = _samples(batch)
             total, count, step = total + loss.item() * n, count + n, step + 1
             if on_step and main:
                 on_step(i + 1, len(loader))
@@ -160,11 +163,14 @@ def train_network(
         # only the kept weights are evaluated: training itself normalises by batch statistics
         recalibrate_batch_norm(name, kept, _train_loader(train_set, s, epoch), device, s.bn_batches, amp)
         total, count = distributed.sum_across([total, count], device)
-        val = evaluate_loss(name, kept, val_set, s.batch_size, device, amp, s.sdf_clamp)
+        val, val_auc = validate(name, kept, val_set, s.batch_size, device, amp, s.sdf_clamp)
         metrics = {"epoch": epoch, "step": step, "train_loss": total / max(count, 1), "val_loss": val,
                    "lr": opt.param_groups[0]["lr"], "seconds": time.perf_counter() - t0}  # fmt: skip
         better = val < best
-        if score is not None and main:
+        if val_auc is not None:  # a grasp net: the epoch of the best validation ROC-AUC (early stopping)
+            metrics["val_auc"] = val_auc
+            better, best_score = val_auc > best_score, max(best_score, val_auc)
+        elif score is not None and main:
             metrics["val_score"] = value = score(kept, device)
             better, best_score = value > best_score, max(best_score, value)
         ckpt = {"model": kept.state_dict(), "architecture": asdict(s.architecture),
@@ -186,20 +192,32 @@ def train_network(
     return metrics
 
 
+def _samples(batch: dict[str, Any]) -> int:
+    """What a batch's mean loss is over: its attempts for a grasp net (clouds carry several), else items."""
+    return len(batch["label"]) if "label" in batch else len(batch["points"])
+
+
+def collate_of(data: Dataset) -> Any:
+    """The dataset's own collate (`GraspClouds.collate` batches clouds with their attempts), else torch's."""
+    return getattr(data, "collate", None)
+
+
 def _train_loader(data: Dataset, s: TrainSettings, epoch: int) -> DataLoader:
     """Shuffled batches, a new order every epoch; under DDP each rank gets an equal part of the epoch."""
     n = len(data)  # type: ignore[arg-type]
     drop_last = n > s.batch_size * distributed.world_size()  # batch norm cannot take a batch of one
+    kw = {"num_workers": s.workers, "drop_last": drop_last, "collate_fn": collate_of(data)}
     if distributed.world_size() > 1:
         sampler = DistributedSampler(data, shuffle=True, seed=s.seed, drop_last=drop_last)
         sampler.set_epoch(epoch)
-        return DataLoader(data, s.batch_size, sampler=sampler, num_workers=s.workers, drop_last=drop_last)
-    return DataLoader(data, s.batch_size, shuffle=True, num_workers=s.workers, drop_last=drop_last,
-                      generator=torch.Generator().manual_seed(s.seed + epoch))  # fmt: skip
+        return DataLoader(data, s.batch_size, sampler=sampler, **kw)
+    return DataLoader(
+        data, s.batch_size, shuffle=True, generator=torch.Generator().manual_seed(s.seed + epoch), **kw
+    )
 
 
 @torch.no_grad()
-def evaluate_loss(
+def validate(
     name: str,
     net: nn.Module,
     data: Dataset,
@@ -207,16 +225,22 @@ def evaluate_loss(
     device: torch.device,
     amp: torch.autocast | None = None,
     sdf_clamp: float = 0.0,
-) -> float:
-    """Mean loss over `data` (`loss_of`); under DDP each rank takes every world-th item and the sums are
-    combined."""
+) -> tuple[float, float | None]:
+    """Mean loss over `data` (`loss_of`), and for a grasp net the ROC-AUC of its logits; under DDP each rank
+    takes every world-th item and the sums (and the logits) are combined."""
     net.eval()
     part = Subset(data, range(distributed.rank(), len(data), distributed.world_size()))  # type: ignore[arg-type]
-    total, count = 0.0, 0
-    for batch in DataLoader(part, batch_size=batch_size):
+    total, count, logits, labels = 0.0, 0, [], []
+    for batch in DataLoader(part, batch_size=batch_size, collate_fn=collate_of(data)):
         batch = to_device(batch, device)
         with amp or contextlib.nullcontext():
-            total += loss_of(name, net, batch, sdf_clamp).float().item() * len(batch["points"])
-        count += len(batch["points"])
+            total += loss_of(name, net, batch, sdf_clamp).float().item() * _samples(batch)
+            if name.startswith("grasp"):
+                logits += forward_of(name, net, batch).float().cpu().tolist()
+                labels += batch["label"].cpu().tolist()
+        count += _samples(batch)
     total, count = distributed.sum_across([total, count], device)
-    return total / max(count, 1)
+    if not name.startswith("grasp"):
+        return total / max(count, 1), None
+    auc = roc_auc(np.array(distributed.gather_across(labels)), np.array(distributed.gather_across(logits)))
+    return total / max(count, 1), auc if np.isfinite(auc) else 0.5

@@ -16,7 +16,9 @@ def forward_of(name: str, net: nn.Module, batch: dict[str, torch.Tensor]) -> tor
         return net(batch["points"], batch["queries"], geometry)
     if name == "voxelcnn":
         return net(batch["points"])
-    return net(batch["points"], batch["extent"], batch["config"], geometry)
+    # grasp nets: clouds and the attempts on them (`GraspClouds.collate`), frozen embeddings where cached
+    return net(batch["points"], batch["extent"], batch["config"], geometry, batch.get("cloud"),
+               batch.get("embedding"))  # fmt: skip
 
 
 def to_device(batch: dict[str, Any], device: torch.device) -> dict[str, Any]:
@@ -48,4 +50,6 @@ def loss_of(
         return torch.where(beyond, 0.0, (out - label).abs()).mean()
     if name == "pointsdf":
         return F.mse_loss(out, batch["sdf"])
-    return F.binary_cross_entropy_with_logits(out, batch["occupancy" if name == "voxelcnn" else "label"])
+    if name == "voxelcnn":
+        return F.binary_cross_entropy_with_logits(out, batch["occupancy"])
+    return getattr(net, "module", net).loss(out, batch["label"])  # the classes weighed alike

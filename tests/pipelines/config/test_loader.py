@@ -108,7 +108,7 @@ def test_every_key_has_a_doc() -> None:
 def test_partial_tables_keep_their_section_defaults() -> None:
     cfg = load_pipeline("quickstart", ["train.grasp_voxelcnn_fixed.epochs=7"])
     fixed = cfg.train.grasp_voxelcnn_fixed
-    assert (fixed.epochs, fixed.batch_size) == (7, 32)  # the override, and the preset's own key
+    assert (fixed.epochs, fixed.batch_size) == (7, 16)  # the override, and the preset's own key
     assert fixed.lr == 1e-3  # a key neither sets: the section's default, not the generic one
     assert (cfg.train.voxelcnn.lr, cfg.train.voxelcnn.batch_size) == (1e-4, 16)
 

@@ -12,7 +12,8 @@ from pathlib import Path
 import pytest
 
 from pipelines.config.schema import PipelineConfig
-from pipelines.engine.driver import drive_stage, parse_slice
+from pipelines.engine import driver
+from pipelines.engine.driver import NoProgress, drive_stage, parse_slice
 from pipelines.engine.executors import LocalExecutor
 from pipelines.engine.lock import RunLock, overlaps
 from pipelines.engine.rundir import RunDir
@@ -25,7 +26,7 @@ from tests.pipelines.engine.stages_for_tests import TOY, ToyStage
 
 @pytest.fixture
 def toy(monkeypatch: pytest.MonkeyPatch) -> ToyStage:
-    for attr, value in {"shards": 12, "delay": 0.0, "skip": (), "fail_marker": ""}.items():
+    for attr, value in {"shards": 12, "delay": 0.0, "skip": (), "fail_marker": "", "row_delay": 0.0}.items():
         monkeypatch.setattr(TOY, attr, value)
     return TOY
 
@@ -240,3 +241,29 @@ def test_ray_executor_on_a_local_cluster(tmp_path: Path) -> None:
     assert result.exit_code == 0 and result.stages[0].done == 6
     workers = {read_record(RunDir(tmp_path / "run").stage_dir("meshes"), i).worker for i in range(6)}
     assert all(w and not w.endswith(f":{os.getpid()}") for w in workers), "shards ran in the driver process"
+
+
+class Recorded(NoProgress):
+    def __init__(self) -> None:
+        self.partials: list[int] = []
+        self.advances: list[int] = []
+
+    def partial(self, samples: int) -> None:
+        self.partials.append(samples)
+
+    def advance(self, result: object, completed: int, samples: int) -> None:
+        self.advances.append(samples)
+
+
+def test_a_long_shard_moves_the_bar_before_it_ends(
+    tmp_path: Path, toy: ToyStage, pool: LocalExecutor, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    monkeypatch.setattr(driver, "POLL_SECONDS", 0.05)
+    toy.shards, toy.row_delay = 3, 0.4  # shard 2 makes its 3 rows over 1.2 s
+    run, cfg = new_run(tmp_path / "run")
+    bar = Recorded()
+    drive_stage(run, toy, cfg, pool, progress=bar)
+    assert bar.advances[-1] == 1 + 2 + 3
+    assert any(0 < p < 6 and p not in bar.advances for p in bar.partials), (bar.partials, bar.advances)
+    assert bar.partials == sorted(bar.partials)  # the bar never runs back
+    assert not list(run.stage_dir("toy").glob("*.progress"))  # each shard's report goes when it is recorded

@@ -9,7 +9,7 @@ import pytest
 import torch
 from torch.utils.data import DataLoader
 
-from recontrain.data.datasets import GraspsDataset, ViewsDataset, split_of_meshes
+from recontrain.data.datasets import GraspClouds, GraspsDataset, ViewsDataset, split_of_meshes
 
 
 @pytest.fixture
@@ -56,3 +56,24 @@ def test_loaders_with_worker_processes(run: Path) -> None:
     assert grasps.configs().shape == (len(grasps), 14)
     labels = np.array([grasps[i]["label"].item() for i in range(len(grasps))])
     assert set(labels) <= {0.0, 1.0}
+
+
+def test_grasp_clouds_group_each_clouds_attempts_in_row_order(run: Path) -> None:
+    splits = split_of_meshes(run / "meshes")
+    rows, clouds = (
+        GraspsDataset(run / "grasps", splits, "train"),
+        GraspClouds(run / "grasps", splits, "train"),
+    )
+    assert clouds.attempts() == len(rows) and len(clouds) < len(rows)  # several attempts on each cloud
+    flat = [rows[k] for group in clouds.groups for k in group]
+    for i in range(len(clouds)):
+        item = clouds[i]
+        members = [rows[k] for k in clouds.groups[i]]
+        assert all(torch.equal(m["points"], item["points"]) for m in members)  # one cloud, its attempts
+        assert torch.equal(torch.stack([m["config"] for m in members]), item["config"])
+    batch = GraspClouds.collate([clouds[i] for i in range(len(clouds))])
+    assert batch["points"].shape == (len(clouds), 128, 3) and batch["config"].shape == (len(rows), 14)
+    assert torch.equal(batch["label"], torch.stack([f["label"] for f in flat]))
+    assert torch.equal(torch.from_numpy(clouds.labels()), batch["label"])  # the order evaluation reads
+    for k, f in enumerate(flat):  # each attempt points at its own cloud
+        assert torch.equal(batch["points"][batch["cloud"][k]], f["points"])

@@ -2,12 +2,14 @@
 
 from __future__ import annotations
 
+import json
+
 import numpy as np
 import pytest
 import sklearn.metrics as skm
 
 from recontrain.evaluation.classifiers import all_positive_f1, classifier_scores
-from recontrain.evaluation.report import grasp_table
+from recontrain.evaluation.report import _finite, grasp_table
 
 
 def test_grasp_table_has_the_every_attempt_a_success_reference() -> None:
@@ -20,3 +22,10 @@ def test_grasp_table_has_the_every_attempt_a_success_reference() -> None:
     assert rows[2].startswith("| grasp-voxelcnn-fixed | 0.000 |")
     assert rows[3].startswith(f"| reference: every attempt called a success | {all_positive_f1(s):.3f} |")
     assert rows[3].endswith(f"| 200 ({int(labels.sum())}) |")
+
+
+def test_grasp_table_reads_an_auc_of_one_class_back_from_json() -> None:
+    labels = np.zeros(20, bool)  # a test split with no success: no ROC-AUC
+    s = json.loads(json.dumps(_finite(classifier_scores(labels, np.full(20, 0.3)).as_dict())))
+    assert s["roc_auc"] is None
+    assert "| n/a |" in grasp_table({"grasp-blind": s}).splitlines()[2]

@@ -95,6 +95,11 @@ def test_arm_ik_reaches_a_reachable_palm_pose(robot: ArmHand) -> None:
     assert np.abs(reached[:3, 3] - target[:3, 3]).max() < 1e-3
     assert np.abs(reached[:3, :3] - target[:3, :3]).max() < 1e-2
     assert np.all(got >= robot.arm.lower) and np.all(got <= robot.arm.upper)
+    far = target.copy()
+    far[:3, 3] += [5.0, 0.0, 0.0]  # out of reach: the batch solves it as far as it goes, the rest unharmed
+    batch = arm_ik(robot, np.stack([far, target, target]), base)
+    assert batch.shape == (3, 7) and np.array_equal(batch[1], got) and np.array_equal(batch[2], got)
+    assert np.array_equal(batch[0], arm_ik(robot, far, base))
 
 
 def test_seeds_from_the_prior_put_the_palm_at_the_sampled_config(robot: ArmHand) -> None:
