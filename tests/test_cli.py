@@ -32,8 +32,9 @@ def assert_one_line_error(proc, *needles: str) -> None:  # type: ignore[no-untyp
 def test_generate_status_inspect(tmp_path: Path) -> None:
     run = tmp_path / "run"
     proc = recon_grasp(
-        "generate", "quickstart", "--run", str(run), "--stage", "meshes", *_sets(builtin_set(4))
-    )
+        "generate", "quickstart", "--run", str(run), "--stage", "meshes",
+        *_sets([*builtin_set(4), "grasps.grasps_per_mesh=4", "grasps.orientations_per_mesh=1"]),
+    )  # fmt: skip
     assert proc.returncode == 0, proc.stderr
     status = recon_grasp("status", str(run), "--json")
     counts = json.loads(status.stdout)["stages"]["meshes"]
@@ -52,8 +53,8 @@ def test_generate_status_inspect(tmp_path: Path) -> None:
     assert shard.returncode == 0 and "schema_version = 1" in shard.stdout and "vertices" in shard.stdout
     log = recon_grasp("inspect", str(run / "logs" / "meshes-00000.mcap"))
     assert log.returncode == 0 and "foxglove.PointCloud" in log.stdout and "/job/events" in log.stdout
-    again = recon_grasp("resume", str(run))
-    assert again.returncode == 0 and "4 done" in again.stderr
+    again = recon_grasp("resume", str(run))  # the rest of the generate job: views and grasps
+    assert again.returncode == 0 and "4 done" in again.stderr and "grasps: 4 done" in again.stderr
 
 
 def test_bad_key_gives_one_line_and_writes_nothing(tmp_path: Path) -> None:

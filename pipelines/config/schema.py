@@ -183,6 +183,11 @@ class GraspsConfig:
     """Resting yaws of the object per mesh; the attempts cycle through them."""
     max_size: float = bounded(0.3, lo=0, lo_open=True)
     """Meshes longer than this (m) are skipped: the Allegro cannot span them."""
+    executions: int = bounded(1, lo=1)
+    """Executions of each attempt, the first as planned, the rest with the palm nudged by `nudge`; the label
+    is success in more than half of them (a robust grasp), `successes` counts them."""
+    nudge: list[float] = field(default_factory=lambda: [0.002, 0.0175])
+    """Standard deviations of the nudge: palm position (m) and rotation about each axis (rad)."""
     physics: PhysicsSettings = field(default_factory=PhysicsSettings)
     """Simulation and execution settings."""
     planner: PlannerSettings = field(default_factory=PlannerSettings)
@@ -191,6 +196,8 @@ class GraspsConfig:
     def check(self, key: str, cfg: PipelineConfig) -> None:
         if not self.placements or any(p not in PLACEMENTS for p in self.placements):
             raise ConfigError(f"{key}.placements: each one of 'high', 'low', got {self.placements}")
+        if len(self.nudge) != 2 or min(self.nudge) < 0:
+            raise ConfigError(f"{key}.nudge: [metres, radians], both >= 0, got {self.nudge}")
 
 
 @dataclass

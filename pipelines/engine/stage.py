@@ -33,6 +33,16 @@ class ShardTask:
     attempt: int = 1
 
 
+def shard_attrs(cfg: PipelineConfig, task: ShardTask) -> dict[str, Any]:
+    """The attributes every shard carries (DESIGN's schema), and the catalog shard of a per-mesh stage's."""
+    from pipelines.config.loader import config_hash  # the loader is heavier than the schema: when writing
+
+    attrs = {"shard_index": task.index, "seed": task.seed, "pipeline_hash": config_hash(cfg)}
+    if "mesh_shard" in task.spec:
+        attrs["mesh_shard"] = task.spec["mesh_shard"]
+    return attrs
+
+
 def progress_path(stage_dir: Path, index: int) -> Path:
     """Where a shard in the making says how far it has come, for the driver's progress bar."""
     return stage_dir / f"shard-{index:05d}.progress"

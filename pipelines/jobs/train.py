@@ -5,6 +5,7 @@ from __future__ import annotations
 import contextlib
 import hashlib
 from collections.abc import Callable
+from dataclasses import asdict
 from pathlib import Path
 from typing import Any
 
@@ -195,6 +196,6 @@ def _calibrated(name: str, models: Path, val_set: GraspClouds, s: TrainSettings)
     if done is None:
         device = pick_device(s.device)
         net = build_network(name, models, s.architecture).to(device)
-        done = calibrate_checkpoint(name, best, net, val_set, device).as_dict()
+        done = asdict(calibrate_checkpoint(name, best, net, val_set, device))
         write_json_atomic(models / name / "calibration.json", done)
     return {f"calibration_{k}": v for k, v in done.items()}

@@ -6,10 +6,9 @@ from typing import Any
 
 import numpy as np
 
-from pipelines.config.loader import config_hash
 from pipelines.config.schema import PipelineConfig
 from pipelines.engine.rundir import RunDir
-from pipelines.engine.stage import ShardOutput, ShardSkipped, ShardTask, Stage
+from pipelines.engine.stage import ShardOutput, ShardSkipped, ShardTask, Stage, shard_attrs
 from pipelines.stages.views import plan_per_mesh, view_settings
 from recongen.grasps.settings import ObjectLoadError
 from recongen.meshes.catalog import CatalogMesh, read_catalog_shard
@@ -48,6 +47,8 @@ class GraspsStage(Stage):
             g.physics,
             g.planner,
             sensor,
+            g.executions,
+            (g.nudge[0], g.nudge[1]),
         )
         with McapLog(run.log_path(self.name, task.index)) as log:
             try:
@@ -62,11 +63,10 @@ class GraspsStage(Stage):
             labels = np.array(rows["label"])
             log.log(f"{mesh.mesh_id}: {labels.sum()} of {len(labels)} grasps lifted the object", t_ns=0)
         attrs = {
-            "shard_index": task.index,
-            "seed": task.seed,
-            "pipeline_hash": config_hash(cfg),
-            "mesh_shard": task.spec["mesh_shard"],
+            **shard_attrs(cfg, task),
             "mode": cfg.grasps.mode,
+            "executions": g.executions,
+            "nudge": list(g.nudge),
             "palm_pose_frame": "the cloud's object frame (camera axes, xyz in object units), quaternion xyzw",
             "config_layout": "palm x y z, roll pitch yaw (extrinsic xyz), joints 0 1 4 5 8 9 12 13",
             **cfg.grasps.physics.attrs(),

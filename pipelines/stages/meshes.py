@@ -9,10 +9,10 @@ from typing import Any
 
 import numpy as np
 
-from pipelines.config.loader import build, config_hash
+from pipelines.config.loader import build
 from pipelines.config.schema import MeshesConfig, MeshSource, PipelineConfig
 from pipelines.engine.rundir import RunDir
-from pipelines.engine.stage import ShardOutput, ShardSkipped, ShardTask, Stage
+from pipelines.engine.stage import ShardOutput, ShardSkipped, ShardTask, Stage, shard_attrs
 from pipelines.errors import BadInput
 from recongen.meshes.catalog import split_of
 from recongen.meshes.sources import MeshEntry, SourceError, discover_builtin, discover_dir
@@ -110,9 +110,7 @@ class MeshesStage(Stage):
             "faces": mesh.faces,
         }
         attrs = {
-            "shard_index": task.index,
-            "seed": task.seed,
-            "pipeline_hash": config_hash(cfg),
+            **shard_attrs(cfg, task),
             "max_faces": cfg.meshes.max_faces,
             "frame": "canonical: centred on the bounding box, longest side 1; physical = canonical * scale",
         }

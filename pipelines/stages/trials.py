@@ -11,10 +11,10 @@ from typing import Any
 
 import numpy as np
 
-from pipelines.config.loader import build, config_hash
+from pipelines.config.loader import build
 from pipelines.config.schema import PipelineConfig, TrialConfig, volume_of
 from pipelines.engine.rundir import RunDir
-from pipelines.engine.stage import ShardOutput, ShardSkipped, ShardTask, Stage, progress_reporter
+from pipelines.engine.stage import ShardOutput, ShardSkipped, ShardTask, Stage, progress_reporter, shard_attrs
 from pipelines.stages.grasps import graspable_mesh
 from pipelines.stages.views import plan_per_mesh, view_settings
 from recongen.grasps.settings import ObjectLoadError, PlannerSettings
@@ -102,10 +102,7 @@ class TrialsStage(Stage):
             success = np.array(rows["success"])
             log.log(f"{mesh.mesh_id}: {success.sum()} of {len(success)} trials lifted the object", t_ns=0)
         attrs = {
-            "shard_index": task.index,
-            "seed": task.seed,
-            "pipeline_hash": config_hash(cfg),
-            "mesh_shard": task.spec["mesh_shard"],
+            **shard_attrs(cfg, task),
             **{f"trial_{k}": str(v) for k, v in task.spec["trial"].items()},
             **cfg.grasps.physics.attrs(),
         }

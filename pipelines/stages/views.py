@@ -6,10 +6,9 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from pipelines.config.loader import config_hash
 from pipelines.config.schema import PipelineConfig, volume_of
 from pipelines.engine.rundir import RunDir
-from pipelines.engine.stage import ShardOutput, ShardSkipped, ShardTask, Stage
+from pipelines.engine.stage import ShardOutput, ShardSkipped, ShardTask, Stage, shard_attrs
 from recongen.meshes.catalog import read_catalog_shard
 from recongen.sensors.camera import CAMERAS
 from recongen.store.mcap_log import McapLog
@@ -102,10 +101,7 @@ class ViewsStage(Stage):
         columns["mesh_to_object"] = to_object @ mesh.file_to_canonical
         _log_views(run.log_path(self.name, task.index), columns, crop, s, cfg.views.log_every, mesh.mesh_id)
         attrs = {
-            "shard_index": task.index,
-            "seed": task.seed,
-            "pipeline_hash": config_hash(cfg),
-            "mesh_shard": task.spec["mesh_shard"],
+            **shard_attrs(cfg, task),
             **s.attrs(),
         }
         timer.lap("log")

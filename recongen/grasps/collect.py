@@ -36,10 +36,19 @@ def _simulator(physics: PhysicsSettings, mode: str) -> Any:
 def never_tried(reason: str) -> bool:
     """Whether an attempt ended before it was a grasp: a pose out of the arm's reach, or a preshape through
     the table. The table is known, not seen: grasp synthesis keeps every link clear of it by its analytic
-    SDF, so such attempts teach a classifier nothing it needs, and recording them as failures made 27% of
-    the data trivially predictable from the palm's height (docs/experiments.md, "Grasp data: 5,000
+    SDF, so such attempts teach a classifier nothing it needs, and recording them as failures made a quarter
+    of the data trivially predictable from the palm's height (docs/experiments.md, "Grasp data: 5,000
     attempts"). The planner draws again instead."""
     return "unreachable" in reason or "penetrates the table" in reason
+
+
+def nudged(
+    position: np.ndarray, quat: np.ndarray, nudge: tuple[float, float], rng: np.random.Generator
+) -> tuple[np.ndarray, np.ndarray]:
+    """The palm pose moved by N(0, nudge[0]) m and turned by N(0, nudge[1]) rad about each axis: the
+    perception and control error a robust grasp must survive (docs/experiments.md, "Robust grasp labels")."""
+    turn = Rotation.from_rotvec(rng.normal(0.0, nudge[1], 3)) * Rotation.from_quat(quat)
+    return position + rng.normal(0.0, nudge[0], 3), turn.as_quat()
 
 
 def pose7(position: np.ndarray, rotation: np.ndarray) -> np.ndarray:
@@ -108,6 +117,10 @@ class GraspCollection:
     physics: PhysicsSettings
     planner: PlannerSettings
     sensor: ViewSettings
+    executions: int = 1
+    """Executions of each grasp: the plan, then the rest with the palm nudged; the label is a majority."""
+    nudge: tuple[float, float] = (0.002, 0.0175)
+    """Standard deviations of the nudge: palm position (m) and rotation about each axis (rad)."""
 
 
 def collect_grasps(mesh: CatalogMesh, g: GraspCollection, seed: int, log: McapLog) -> dict[str, list[Any]]:
@@ -164,6 +177,11 @@ def _attempts(
                     t_ns=t_ns,
                 )
                 continue
+            successes = int(out.label) + sum(
+                int(sim.attempt(*nudged(plan.palm_position, plan.palm_quat, g.nudge, rng), plan.joints).label)
+                for _ in range(g.executions - 1)
+            )
+            label = 2 * successes > g.executions
             palm_rot = Rotation.from_quat(plan.palm_quat).as_matrix()
             pos_obj, rot_obj = palm_in_object_frame(
                 plan.palm_position, palm_rot, r_wc, eye, frames.center[0], float(frames.scale[0])
@@ -172,7 +190,8 @@ def _attempts(
             log.frame_transform("/grasp/palm", "world", "palm", plan.palm_position, plan.palm_quat, t_ns)
             result = {
                 "attempt": attempt,
-                "label": int(out.label),
+                "label": int(label),
+                "successes": successes,
                 "lift": out.lift,
                 "fingers": out.fingers,
                 "face": plan.face,
@@ -197,7 +216,9 @@ def _attempts(
                 "palm_world": np.concatenate([plan.palm_position, plan.palm_quat]),
                 "joints": plan.joints,
                 "config": grasp_config(pos_obj, rot_obj, plan.joints),
-                "label": int(out.label),
+                "label": int(label),
+                "executions": g.executions,
+                "successes": successes,
                 "top_grasp": plan.top,
                 "face": plan.face,
                 "lift_height": out.lift,

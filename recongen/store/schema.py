@@ -83,6 +83,8 @@ STAGE_COLUMNS: dict[str, dict[str, Column]] = {
         "joints": Column("float32", (16,)),
         "config": Column("float32", (14,)),
         "label": Column("uint8"),
+        "executions": Column("int32"),
+        "successes": Column("int32"),
         "top_grasp": Column("bool"),
         "face": Column("str"),
         "lift_height": Column("float32"),

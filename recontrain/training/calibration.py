@@ -31,9 +31,6 @@ class Calibration:
     val_ece: float
     """... and of the calibrated probabilities."""
 
-    def as_dict(self) -> dict[str, float]:
-        return asdict(self)
-
 
 def fit_platt(logits: np.ndarray, labels: np.ndarray) -> tuple[float, float]:
     """(a, b) minimising the cross-entropy of sigmoid(a * logit + b) against the labels (a convex problem,
@@ -104,6 +101,6 @@ def calibrate_checkpoint(
     net.load_state_dict(ckpt["model"])
     calibration = calibrate(name, net, val_set, device)
     ckpt["model"] = net.state_dict()
-    ckpt["calibration"] = calibration.as_dict()
+    ckpt["calibration"] = asdict(calibration)
     save_checkpoint(ckpt, path)
     return calibration

@@ -59,6 +59,7 @@ def test_records_hold_the_cloud_grasp_and_outcome(grasp_run: RunDir) -> None:
             np.testing.assert_allclose(rz @ ry @ rx, rot, atol=1e-5)
             ok = shard["lift_height"][i] > 0.05 and shard["finger_contacts"][i] >= 2
             assert bool(shard["label"][i]) == ok and (shard["failure"][i] == "") == ok
+            assert (shard["executions"][i], shard["successes"][i]) == (1, shard["label"][i])
             assert np.abs(shard["points"][i]).max() <= 0.5 / 1.03 + 1e-6
             assert shard["cloud_pixels"][i] >= 64  # views.min_cloud_points
 
@@ -98,6 +99,20 @@ def test_grasps_shards_do_not_depend_on_the_worker(tmp_path: Path) -> None:
     for i in range(2):
         a, b = (read_record(RunDir(tmp_path / n).stage_dir("grasps"), i) for n in ("a", "b"))
         assert a.sha256 == b.sha256 and a.samples == 6
+
+
+def test_robust_labels_are_the_majority_of_nudged_executions(tmp_path: Path) -> None:
+    folder = tmp_path / "objs"
+    write_mesh(folder / "box.obj", trimesh.creation.box((0.05, 0.05, 0.08)))
+    sets = [f'meshes.sources=[{{kind="dir", path="{folder}"}}]', *SMALL, "grasps.executions=3"]
+    assert generate("quickstart", tmp_path / "run", sets, "grasps", ExecOptions(workers=1)).exit_code == 0
+    with ShardFile(RunDir(tmp_path / "run").shard_path("grasps", 0)) as shard:
+        successes, labels, planned = shard["successes"], shard["label"], shard["failure"] == ""
+        assert set(shard["executions"]) == {3} and successes.min() >= 0 and successes.max() <= 3
+        np.testing.assert_array_equal(labels, successes >= 2)
+        assert np.all(successes[planned] >= 1)  # the planned execution is one of the three
+        assert np.all(successes[~planned] <= 2)
+        assert successes.sum() > 0, successes  # a box the hand lifts
 
 
 def test_a_scene_seen_by_too_few_pixels_is_not_attempted(tmp_path: Path) -> None:

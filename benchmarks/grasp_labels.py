@@ -1,0 +1,112 @@
+"""How learnable a run's grasp labels are: the success rates per split, face and object, the failure reasons,
+a gradient-boosted trees baseline on the geometry-blind inputs (config + cloud extent), and how often a
+grasp's label survives re-simulating it with the palm nudged by N(0, 2 mm) and N(0, 1 degree).
+
+The last is the ceiling any classifier works under: labels that flip under a nudge no sensor resolves are
+noise to it. Numbers: docs/experiments.md, "Grasp data: 5,000 attempts".
+
+    python benchmarks/grasp_labels.py --run runs/quickstart [--resim-meshes 12] [--resim-attempts 12]
+"""
+
+from __future__ import annotations
+
+import argparse
+from collections import Counter
+from pathlib import Path
+
+import numpy as np
+from sklearn.ensemble import HistGradientBoostingClassifier
+from sklearn.metrics import roc_auc_score
+
+from pipelines.config.loader import load_pipeline
+from pipelines.stages.views import view_settings
+from recongen.grasps import collect
+from recongen.meshes.catalog import read_catalog_shard
+from recongen.store.mcap_log import McapLog
+from recongen.store.shards import StageReader
+from recontrain.data.datasets import split_of_meshes
+
+NUDGE = (0.002, float(np.radians(1.0)))  # m, rad
+
+
+def label_statistics(run: Path) -> None:
+    splits = split_of_meshes(run / "meshes")
+    c = StageReader(run / "grasps").columns(["mesh_id", "config", "extent", "label", "top_grasp", "failure"])
+    split = np.array([splits[m] for m in c["mesh_id"]])
+    y = c["label"].astype(bool)
+    print(f"attempts {len(y)}, success {y.mean():.3f}")
+    for s in ("train", "val", "test"):
+        m = split == s
+        print(f"  {s}: {m.sum()} attempts of {len(set(c['mesh_id'][m]))} objects, success {y[m].mean():.3f}")
+    print(f"  top grasps {y[c['top_grasp']].mean():.3f}, side grasps {y[~c['top_grasp']].mean():.3f}")
+    print("  failures:", Counter(c["failure"]).most_common(6))
+    per_object: dict[str, list[bool]] = {}
+    for mesh_id, label in zip(c["mesh_id"], y, strict=True):
+        per_object.setdefault(mesh_id, []).append(bool(label))
+    rates = np.array([np.mean(v) for v in per_object.values()])
+    print(f"  per-object success quartiles {np.percentile(rates, [25, 50, 75]).round(2)}, "
+          f"all-fail {(rates == 0).mean():.2f}, all-success {(rates == 1).mean():.2f}")  # fmt: skip
+    x = np.concatenate([c["config"], c["extent"]], 1)
+    fit, val, test = split == "train", split == "val", split == "test"
+    for name, cols in (("config + extent", slice(None)), ("config", slice(0, 14))):
+        gbdt = HistGradientBoostingClassifier(max_iter=200, learning_rate=0.05, random_state=0)
+        gbdt.fit(x[fit][:, cols], y[fit])
+        auc = [roc_auc_score(y[m], gbdt.predict_proba(x[m][:, cols])[:, 1]) for m in (val, test)]
+        print(f"  GBDT on {name}: val ROC-AUC {auc[0]:.3f}, test {auc[1]:.3f}")
+
+
+def nudged_agreement(run: Path, meshes: int, attempts: int) -> None:
+    """Every attempt the grasps stage would make on the first meshes, each simulated again nudged."""
+    cfg = load_pipeline(str(run / "pipeline.toml"))
+    g = cfg.grasps
+    pairs: list[tuple[bool, bool]] = []
+    rng = np.random.default_rng(1)
+    make_sim = collect._simulator
+
+    def nudging_simulator(physics, mode):  # type: ignore[no-untyped-def]
+        sim = make_sim(physics, mode)
+        attempt = sim.attempt
+
+        def twice(position: np.ndarray, quat: np.ndarray, joints: np.ndarray):  # type: ignore[no-untyped-def]
+            first = attempt(position, quat, joints)
+            if not collect.never_tried(first.reason):
+                second = attempt(*collect.nudged(position, quat, NUDGE, rng), joints)
+                if not collect.never_tried(second.reason):
+                    pairs.append((bool(first.label), bool(second.label)))
+            return first
+
+        sim.attempt = twice
+        return sim
+
+    collect._simulator = nudging_simulator  # the stage's own attempt loop, each attempt made twice
+    per_mesh = max(1, attempts // (2 * len(g.placements))) * 2 * len(g.placements)  # 2 resting poses
+    placements = tuple(g.placements)
+    collection = collect.GraspCollection(
+        per_mesh, 2, placements, g.mode, g.physics, g.planner, view_settings(cfg)
+    )
+    log_path = run / "logs" / "grasp-labels-benchmark.mcap"
+    for i, path in enumerate(sorted((run / "meshes").glob("shard-*.h5"))[:meshes]):
+        (mesh,) = read_catalog_shard(path)
+        if mesh.scale <= g.max_size:
+            with McapLog(log_path) as log:
+                collect.collect_grasps(mesh, collection, i, log)
+    log_path.unlink(missing_ok=True)
+    p = np.array(pairs, bool)
+    print(f"nudged re-simulation ({len(p)} pairs): label agreement {(p[:, 0] == p[:, 1]).mean():.3f}, "
+          f"P(success | it succeeded) {p[p[:, 0], 1].mean():.3f}, "
+          f"P(success | it failed) {p[~p[:, 0], 1].mean():.3f}")  # fmt: skip
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--run", type=Path, required=True)
+    ap.add_argument("--resim-meshes", type=int, default=12)
+    ap.add_argument("--resim-attempts", type=int, default=12)
+    a = ap.parse_args()
+    label_statistics(a.run)
+    if a.resim_meshes:
+        nudged_agreement(a.run, a.resim_meshes, a.resim_attempts)
+
+
+if __name__ == "__main__":
+    main()
