@@ -2,4 +2,4 @@
 grasp nets and the grasp prior), data (datasets over a run's shards, the encoder's geometry cache), training
 (the loop, losses, schedules, checkpoints, DDP, best-epoch selection), evaluation (MISE, the Occupancy
 Networks metrics, the grasp classifiers' scores, the report) and planning (kinematics, grasp synthesis, the
-two planners and their trials)."""
+planners and their trials)."""

@@ -327,7 +327,7 @@ class PipelineConfig:
     evaluate: EvaluateConfig = field(default_factory=EvaluateConfig)
     """Reconstruction and grasp evaluation."""
     trial: TrialConfig = field(default_factory=TrialConfig)
-    """Simulated grasp trials of the two planners on held-out objects."""
+    """Simulated grasp trials of the planners on held-out objects."""
 
 
 def volume_of(cfg: PipelineConfig) -> Volume:

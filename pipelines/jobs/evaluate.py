@@ -144,9 +144,9 @@ FIGURES = {
     "gallery.png": "Test objects: input cloud, PointSDF (MISE), VoxelCNN and the true mesh (cf. Fig. 3)",
     "sdf_slices.png": "PointSDF's SDF on the plane y = 0 of the object frame; black: its zero level, white "
     "dashed: the true surface",
-    "f1.png": "F1 of the four grasp classifiers (cf. Fig. 4)",
+    "f1.png": "F1 of the grasp classifiers and the geometry-blind baseline (cf. Fig. 4)",
     "calibration.png": "Calibration of the grasp classifiers on the test attempts",
-    "trials.png": "Success rate of the two planners per held-out object and camera placement (cf. Fig. 7)",
+    "trials.png": "Success rate of the planners per held-out object and camera placement (cf. Fig. 7)",
 }
 
 

@@ -7,6 +7,9 @@ with the flange's orientation.
 
 from __future__ import annotations
 
+import contextlib
+import logging
+from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -48,6 +51,17 @@ def _mesh_of(shape: Geometry) -> trimesh.Trimesh:
     return mesh.apply_transform(shape.origin)
 
 
+@contextlib.contextmanager
+def _quiet_trimesh() -> Iterator[None]:
+    log = logging.getLogger("trimesh")
+    before = log.level
+    log.setLevel(logging.ERROR)
+    try:
+        yield
+    finally:
+        log.setLevel(before)
+
+
 def link_surface_points(urdf: Path | str, per_link: int = 64, seed: int = 0) -> dict[str, np.ndarray]:
     """Link name -> [per_link, 3] points spread over its collision geometry (the visual one where a link has
     no collision element), in the link frame; links without geometry are left out."""
@@ -57,7 +71,8 @@ def link_surface_points(urdf: Path | str, per_link: int = 64, seed: int = 0) -> 
         if mesh.area <= 0:
             continue
         # farthest-point subset of a dense sample: even coverage, so no face of a link is left unguarded
-        dense, _ = trimesh.sample.sample_surface_even(mesh, 20 * per_link, seed=seed)
+        with _quiet_trimesh():  # it warns when its rejection sampling keeps fewer: the points below suffice
+            dense, _ = trimesh.sample.sample_surface_even(mesh, 20 * per_link, seed=seed)
         if len(dense) < per_link:
             dense, _ = trimesh.sample.sample_surface(mesh, 20 * per_link, seed=seed)
         pick = [0]
