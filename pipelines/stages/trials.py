@@ -60,7 +60,8 @@ def plan_settings(cfg: PipelineConfig, trial: TrialConfig | None = None) -> Any:
     """The synthesis settings of the run (its reconstruction volume) and of its trial settings."""
     from recontrain.planning.synthesis import PlanSettings
 
-    return PlanSettings(max_seeds=(trial or cfg.trial).max_seeds, volume=volume_of(cfg))
+    t = trial or cfg.trial
+    return PlanSettings(max_seeds=t.max_seeds, volume=volume_of(cfg), seed_grasps=t.seed_grasps)
 
 
 class TrialsStage(Stage):

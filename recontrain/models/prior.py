@@ -46,10 +46,12 @@ class TorchPrior(torch.nn.Module):
         """log g at the best of the component means: about the density's maximum."""
         return float(self(self.means).max())
 
-    def sample(self, component: int, n: int, rng: np.random.Generator) -> np.ndarray:
-        """[n, D] configs drawn from one component."""
-        mean = self.means[component].numpy()
-        return rng.multivariate_normal(mean, self.covariances[component], size=n)
+    def sample(self, component: int | None, n: int, rng: np.random.Generator) -> np.ndarray:
+        """[n, D] configs drawn from one component, or from the mixture (None)."""
+        if component is not None:
+            return rng.multivariate_normal(self.means[component].numpy(), self.covariances[component], size=n)
+        counts = rng.multinomial(n, np.exp(self.log_weights.numpy()))
+        return np.concatenate([self.sample(k, int(c), rng) for k, c in enumerate(counts)])
 
     def forward(self, q: torch.Tensor) -> torch.Tensor:
         """q [B, D] -> log density [B]."""

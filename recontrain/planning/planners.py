@@ -92,8 +92,9 @@ class Planners:
     def plan(
         self, method: str, obs: Observation, rng: np.random.Generator, settings: PlanSettings | None = None
     ) -> Plan:
-        """A learned planner: seeds from the prior's side grasps, the best scored of a pool (IK to the arm),
-        then SLSQP from each until one is accepted. The heuristic: its grasp of the cloud, by the same IK."""
+        """A learned planner: seeds from the prior (its side grasps, or all of it: `seed_grasps`), the best
+        scored of a pool (IK to the arm), then SLSQP from each until one is accepted. The heuristic: its
+        grasp of the cloud, by the same IK."""
         settings = settings or PlanSettings()
         with single_threaded():
             if method == "heuristic":
@@ -101,7 +102,8 @@ class Planners:
                                       settings.margin)  # fmt: skip
             problem = self.problem(method, obs, settings)
             seeds = prior_seeds(self.prior, self.robot, obs.frame, self.base, settings.max_seeds, rng,
-                                score=problem.seed_score, pool=settings.seed_pool)  # fmt: skip
+                                score=problem.seed_score, pool=settings.seed_pool,
+                                component=-1 if settings.seed_grasps == "side" else None)  # fmt: skip
             return problem.plan(seeds)
 
 

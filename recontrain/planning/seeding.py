@@ -67,13 +67,15 @@ def prior_seeds(
     clearance: float = 0.05,
     score: Callable[[torch.Tensor], torch.Tensor] | None = None,
     pool: int = 1,
+    component: int | None = -1,
 ) -> list[np.ndarray]:
     """n arm-hand configurations [23] from side-grasp configs of the prior; a palm below the table plus the
     clearance is lifted to it before the IK. With `score` ([B, 23] reached configurations -> [B], higher
     better), `pool` * n configs are drawn, all solved by one batched IK, and the n best scored are kept, best
     first: the optimiser starts where the arm reaches, clear of the table, and the classifier and the prior
-    already agree, rather than wherever a draw fell."""
-    configs = prior.sample(prior.side_component, n * max(pool, 1) if score is not None else n, rng)
+    already agree, rather than wherever a draw fell. `component`: -1 the side grasps, None the mixture."""
+    side = prior.side_component if component == -1 else component
+    configs = prior.sample(side, n * max(pool, 1) if score is not None else n, rng)
     targets = np.stack([palm_target(c, frame) for c in configs])
     targets[:, 2, 3] = np.maximum(targets[:, 2, 3], table_top + clearance)
     q = np.zeros((len(configs), 23))

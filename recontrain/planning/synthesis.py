@@ -43,6 +43,8 @@ class PlanSettings:
     accept_probability: float = 0.6
     accept_cost: float = 5.0
     max_seeds: int = 5
+    seed_grasps: str = "side"
+    """'side': seeds from the prior's side-grasp component (the paper's); 'all': from the whole mixture."""
     seed_pool: int = 16
     """Prior draws per seed: the seeds are the best by `GraspProblem.seed_score` of max_seeds * seed_pool."""
     max_iterations: int = 60

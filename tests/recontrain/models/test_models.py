@@ -182,3 +182,7 @@ def test_prior_saved_by_the_train_job_loads_with_the_same_density(tmp_path: Path
     assert prior.peak() >= prior(q).max().item()  # the means are the densest of these points
     draws = prior.sample(1, 500, np.random.default_rng(0))
     assert np.allclose(draws.mean(0), gmm.means_[1], atol=0.1)
+    mixture = prior.sample(None, 2000, np.random.default_rng(0))  # both components, in their weights
+    assert len(mixture) == 2000
+    near = np.argmin(np.linalg.norm(mixture[:, None] - gmm.means_[None], axis=2), axis=1)
+    assert np.allclose(np.bincount(near, minlength=2) / 2000, gmm.weights_, atol=0.04)

@@ -125,3 +125,11 @@ def test_seeds_from_the_prior_put_the_palm_at_the_sampled_config(robot: ArmHand)
         target = palm_target(sample, frame)
         target[2, 3] = max(target[2, 3], 0.05)
         assert np.linalg.norm(palm[:3, 3] - target[:3, 3]) < 0.02  # reachable here: the IK gets there
+    # scored seeds: the best of the pool by the score, best first, drawn from the whole mixture when asked
+    height = lambda q: robot.palm(q, torch.tensor(_base()))[:, 2, 3]  # noqa: E731 - the score: palm height
+    best = prior_seeds(prior, robot, frame, _base(), 3, np.random.default_rng(2), score=height, pool=8,
+                       component=None)  # fmt: skip
+    heights = height(torch.tensor(np.stack(best))).numpy()
+    assert len(best) == 3 and np.all(np.diff(heights) <= 1e-12)
+    pool = prior_seeds(prior, robot, frame, _base(), 24, np.random.default_rng(2), component=None)
+    assert heights[0] >= height(torch.tensor(np.stack(pool))).numpy().max() - 1e-9
