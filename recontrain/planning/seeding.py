@@ -69,11 +69,12 @@ def prior_seeds(
     pool: int = 1,
     component: int | None = -1,
 ) -> list[np.ndarray]:
-    """n arm-hand configurations [23] from side-grasp configs of the prior; a palm below the table plus the
-    clearance is lifted to it before the IK. With `score` ([B, 23] reached configurations -> [B], higher
-    better), `pool` * n configs are drawn, all solved by one batched IK, and the n best scored are kept, best
-    first: the optimiser starts where the arm reaches, clear of the table, and the classifier and the prior
-    already agree, rather than wherever a draw fell. `component`: -1 the side grasps, None the mixture."""
+    """n arm-hand configurations [23] from grasp configs drawn from the prior: its side-grasp component (-1,
+    the paper's), another component, or the whole mixture (None). A palm below the table plus the clearance
+    is lifted to it before the IK. With `score` ([B, 23] reached configurations -> [B], higher better),
+    `pool` * n configs are drawn, all solved by one batched IK, and the n best scored are kept, best first:
+    the optimiser starts where the arm reaches, clear of the table, and the classifier and the prior already
+    agree, rather than wherever a draw fell."""
     side = prior.side_component if component == -1 else component
     configs = prior.sample(side, n * max(pool, 1) if score is not None else n, rng)
     targets = np.stack([palm_target(c, frame) for c in configs])
