@@ -3,7 +3,7 @@ threshold (the paper's 0.5), accuracy, ROC-AUC, and a calibration curve."""
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -19,9 +19,6 @@ class ClassifierScores:
     roc_auc: float
     positives: int
     samples: int
-
-    def as_dict(self) -> dict[str, float]:
-        return asdict(self)
 
 
 def roc_auc(labels: np.ndarray, scores: np.ndarray) -> float:

@@ -6,7 +6,7 @@ from __future__ import annotations
 
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -119,7 +119,7 @@ def evaluate_reconstruction(
             else:
                 mesh, queries = voxelcnn_mesh(net, view.points, device), 32**3
             seconds = time.perf_counter() - t0
-            m = mesh_metrics(mesh, gt, seed=seed).as_dict()
+            m = asdict(mesh_metrics(mesh, gt, seed=seed))
             results.rows.append({"mesh_id": view.mesh.mesh_id, "group": group_of(view.mesh.mesh_id),
                                  "view_index": view.view_index, "model": name, **m, "queries": queries,
                                  "seconds": seconds})  # fmt: skip
@@ -161,7 +161,7 @@ def evaluate_grasps(data: GraspClouds, models_dir: Path, device: torch.device) -
         threshold = float(net.threshold)
         at_threshold = classifier_scores(labels, probs, threshold)
         out[name] = {
-            **classifier_scores(labels, probs).as_dict(),
+            **asdict(classifier_scores(labels, probs)),
             "threshold": threshold,
             "f1_at_threshold": at_threshold.f1,
             "precision_at_threshold": at_threshold.precision,

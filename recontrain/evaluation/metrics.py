@@ -6,7 +6,7 @@ Both meshes are normalised the same way, by the ground truth's box: centred, lon
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass
+from dataclasses import dataclass
 
 import numpy as np
 import trimesh
@@ -29,9 +29,6 @@ class MeshMetrics:
     completeness: float
     """Mean distance from the truth's surface to the prediction's."""
     normal_consistency: float
-
-    def as_dict(self) -> dict[str, float]:
-        return asdict(self)
 
 
 def normalising_transform(gt: trimesh.Trimesh) -> np.ndarray:

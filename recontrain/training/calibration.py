@@ -11,6 +11,7 @@ from pathlib import Path
 import numpy as np
 import torch
 from scipy import optimize
+from sklearn import metrics
 from torch.utils.data import DataLoader, Dataset
 
 from recontrain.models.grasp_net import GraspNet
@@ -59,13 +60,12 @@ def expected_calibration_error(probs: np.ndarray, labels: np.ndarray, bins: int 
 
 
 def best_threshold(probs: np.ndarray, labels: np.ndarray) -> tuple[float, float]:
-    """(threshold, F1) of the threshold on `probs` with the highest F1; predicting success at p >= t."""
-    probs, y = np.asarray(probs, np.float64), np.asarray(labels).astype(bool)
-    order = np.argsort(-probs)
-    tp = np.cumsum(y[order])
-    f1 = 2 * tp / (np.arange(1, len(y) + 1) + y.sum())  # predicting the top k attempts successes
+    """(threshold, F1) of the threshold on `probs` with the highest F1, predicting success at p >= t;
+    scikit-learn's precision-recall curve, which keeps tied probabilities on one side of every threshold."""
+    precision, recall, thresholds = metrics.precision_recall_curve(np.asarray(labels).astype(bool), probs)
+    f1 = 2 * precision[:-1] * recall[:-1] / np.maximum(precision[:-1] + recall[:-1], 1e-12)
     k = int(np.argmax(f1))
-    return float(probs[order][k]), float(f1[k])
+    return float(thresholds[k]), float(f1[k])
 
 
 @torch.no_grad()
