@@ -192,10 +192,11 @@ def train(
 def _calibrated(name: str, models: Path, val_set: GraspClouds, s: TrainSettings) -> dict[str, float]:
     """Calibrate a grasp net's best.pt on the validation split, unless it is calibrated already."""
     best = models / name / "best.pt"
-    done = torch.load(best, map_location="cpu", weights_only=False).get("calibration")
+    ckpt = torch.load(best, map_location="cpu", weights_only=False)
+    done = ckpt.get("calibration")
     if done is None:
         device = pick_device(s.device)
         net = build_network(name, models, s.architecture).to(device)
-        done = asdict(calibrate_checkpoint(name, best, net, val_set, device))
+        done = asdict(calibrate_checkpoint(name, best, net, val_set, device, ckpt))
         write_json_atomic(models / name / "calibration.json", done)
     return {f"calibration_{k}": v for k, v in done.items()}

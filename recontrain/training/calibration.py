@@ -94,10 +94,11 @@ def calibrate(name: str, net: GraspNet, val_set: Dataset, device: torch.device) 
 
 
 def calibrate_checkpoint(
-    name: str, path: Path, net: GraspNet, val_set: Dataset, device: torch.device
+    name: str, path: Path, net: GraspNet, val_set: Dataset, device: torch.device, ckpt: dict | None = None
 ) -> Calibration:
-    """Calibrate the weights of checkpoint `path` (best.pt) and write them back with their calibration."""
-    ckpt = torch.load(path, map_location=device, weights_only=False)
+    """Calibrate the weights of checkpoint `path` (best.pt; `ckpt`, its contents when the caller has read
+    them) and write them back with their calibration."""
+    ckpt = torch.load(path, map_location=device, weights_only=False) if ckpt is None else ckpt
     net.load_state_dict(ckpt["model"])
     calibration = calibrate(name, net, val_set, device)
     ckpt["model"] = net.state_dict()
