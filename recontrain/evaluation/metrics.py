@@ -67,8 +67,10 @@ def surface_metrics(
     Both meshes are sampled with the same random numbers: identical meshes give identical samples."""
     p, pn = _surface(pred, n, seed)
     g, gn = _surface(gt, n, seed)
-    d_pg, i_pg = cKDTree(g).query(p, workers=-1)
-    d_gp, i_gp = cKDTree(p).query(g, workers=-1)
+    # unbalanced trees build in half the time on surface samples; the nearest neighbours are the same
+    tree = {"balanced_tree": False, "compact_nodes": False}
+    d_pg, i_pg = cKDTree(g, **tree).query(p, workers=-1)
+    d_gp, i_gp = cKDTree(p, **tree).query(g, workers=-1)
     normals = (np.abs((pn * gn[i_pg]).sum(1)).mean() + np.abs((gn * pn[i_gp]).sum(1)).mean()) / 2
     return float(d_pg.mean()), float(d_gp.mean()), float(normals)
 

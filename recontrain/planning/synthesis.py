@@ -47,7 +47,9 @@ class PlanSettings:
     """'side': seeds from the prior's side-grasp component (the paper's); 'all': from the whole mixture."""
     seed_pool: int = 16
     """Prior draws per seed: the seeds are the best by `GraspProblem.seed_score` of max_seeds * seed_pool."""
-    max_iterations: int = 60
+    max_iterations: int = 30
+    """SLSQP iterations per seed: at 60 a third of the seeds still stop at the cap, and no more plans are
+    accepted than at 30 (docs/experiments.md, "Planning: 30 SLSQP iterations a seed")."""
     candidates: int = 4
     """Points per link where the exact object SDF is evaluated, picked by the coarse stand-in."""
     sdf_grid: int = 16
