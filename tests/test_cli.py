@@ -8,11 +8,18 @@ import os
 from pathlib import Path
 
 import numpy as np
+import torch
 from typer.testing import CliRunner
 
 from cli import app
 from pipelines.engine.lock import RunLock
 from recongen.meshes.catalog import read_catalog
+from recongen.robots import KUKA_BASE
+from recontrain.planning.heuristic import heuristic_plan
+from recontrain.planning.observations import grasp_scenes
+from recontrain.planning.planners import Planners, single_threaded
+from recontrain.planning.robot_model import ArmHand
+from recontrain.planning.synthesis import PlanSettings
 from tests.conftest import arrays_of, builtin_set, recon_grasp, recon_grasp_here, tiny_pipeline
 from tests.faults import FaultInjector
 
@@ -178,6 +185,7 @@ def test_run_end_to_end_writes_a_complete_report(tmp_path: Path) -> None:
     assert json.loads((run / "report" / "metrics.json").read_text())["reconstruction"] == recon  # kept
     _evaluation_on_a_full_disk(run)
     _trials_and_a_cloud_plan(run, recon)
+    _heuristic_seeds(run)
 
 
 def _evaluation_on_a_full_disk(run: Path) -> None:
@@ -257,3 +265,24 @@ def _write_world_cloud(shard: Path, path: Path) -> None:
     world = (a["points"][0] / a["scale"][0] + a["center"][0]) @ Rotation.from_quat(camera[3:]).as_matrix().T
     pcd = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(world + camera[:3]))
     assert o3d.io.write_point_cloud(str(path), pcd)
+
+
+def _heuristic_seeds(run: Path) -> None:
+    """`seed_grasps = "heuristic"`: the learned planner starts from the data collection's grasps of the cloud,
+    the best by the seed score first, and plans from them."""
+    robot, base = ArmHand(), np.eye(4)
+    base[:3, 3] = KUKA_BASE
+    planners = Planners(run / "models", robot, base)
+    obs = grasp_scenes(run / "grasps", {m.mesh_id: m for m in read_catalog(run / "meshes")})[0].observation
+    settings = PlanSettings(seed_grasps="heuristic", max_seeds=2)
+    problem = planners.problem("reconstruction", obs, settings)
+    with single_threaded():
+        seeds = planners._heuristic_seeds(problem, obs, settings, np.random.default_rng(3))
+        rng = np.random.default_rng(3)  # the same draws, made here
+        args = (robot, base, obs.points, obs.frame, planners.heuristic, rng)
+        draws = [heuristic_plan(*args).q for _ in range(4)]
+        plan = planners.plan("reconstruction", obs, np.random.default_rng(3), settings)
+    assert len(seeds) == 2 and all(any(np.array_equal(s, d) for d in draws) for s in seeds)
+    scores = problem.seed_score(torch.as_tensor(np.stack(seeds)))
+    assert scores[0] >= scores[1]
+    assert 1 <= plan.seeds_tried <= 2 and plan.min_table_distance >= settings.margin - 1e-4

@@ -300,9 +300,9 @@ class TrialConfig:
     'heuristic' (the data collection's planner, the reference the learned ones must beat)."""
     max_seeds: int = bounded(5, lo=0, lo_open=True)
     """Prior seeds per plan before the best unaccepted solution is taken."""
-    seed_grasps: Literal["side", "all"] = "side"
-    """Which of the prior's grasps seed the learned planners: its side-grasp component (the paper's) or the
-    whole mixture, top grasps too."""
+    seed_grasps: Literal["side", "all", "heuristic"] = "side"
+    """What seeds the learned planners: the prior's side-grasp component (the paper's), the whole mixture
+    (top grasps too), or the data collection's heuristic grasps of the cloud."""
     path_steps: int = bounded(32, lo=0, lo_open=True)
     """Configurations checked along the straight joint-space path from the parked arm to the plan."""
 

@@ -4,6 +4,7 @@ configs load without scipy or pybullet."""
 from __future__ import annotations
 
 from dataclasses import asdict, dataclass
+from typing import Literal
 
 
 class ObjectLoadError(RuntimeError):
@@ -50,6 +51,10 @@ class PhysicsSettings:
     """Allegro joint damping; the URDF's values (3-10) make pybullet's explicit joints blow up."""
     shake: bool = False
     """After the hold, shake the palm (+-3 cm along x and y) before reading the result."""
+    collision: Literal["hull", "parts"] = "parts"
+    """The object's collision shape: its convex hull, or a compound of the convex hulls of its connected
+    parts (the random_urdfs objects are unions of a few convex blobs: the hull fills the gaps between them,
+    which the cloud shows empty; docs/experiments.md, "Object collision: the parts' hulls")."""
 
     def attrs(self) -> dict[str, float | int | bool]:
         return {f"physics_{k}": v for k, v in asdict(self).items()}

@@ -3,7 +3,9 @@ constraint or on the KUKA iiwa's flange; preshape, approach, close, lift 15 cm, 
 
 from __future__ import annotations
 
+import tempfile
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 import trimesh
@@ -26,6 +28,19 @@ from recongen.robots import (
 TABLE_HALF = (0.5, 0.5, 0.25)  # thick, so a pushed object cannot tunnel through it
 PARK = (0.0, 0.0, 1.5)  # where the hand waits between attempts, clear of everything
 KUKA_EE = 6
+
+
+def part_hulls(vertices: np.ndarray, faces: np.ndarray) -> list[trimesh.Trimesh]:
+    """The convex hulls of the mesh's connected parts that have a volume (slivers and loose faces add
+    nothing to hold)."""
+    mesh = trimesh.Trimesh(np.asarray(vertices, dtype=np.float64), np.asarray(faces), process=False)
+    hulls = []
+    for part in mesh.split(only_watertight=False):
+        if len(part.vertices) >= 4 and np.linalg.matrix_rank(part.vertices - part.vertices[0]) == 3:
+            hull = trimesh.convex.convex_hull(part.vertices)
+            if hull.volume > 0:
+                hulls.append(hull)
+    return hulls
 
 
 @dataclass
@@ -96,14 +111,24 @@ class GraspSim:
 
     # ------------------------------------------------------------------ scene
 
-    def load_object(self, vertices: np.ndarray, volume: float, yaw: float) -> tuple[np.ndarray, np.ndarray]:
-        """Place the mesh (metres, its own frame) on the table at a yaw, let it settle; returns its pose."""
+    def load_object(
+        self, vertices: np.ndarray, volume: float, yaw: float, faces: np.ndarray | None = None
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """Place the mesh (metres, its own frame) on the table at a yaw, let it settle; returns its pose.
+        With `faces` and `physics.collision = "parts"`, its collision shape is the compound of its connected
+        parts' hulls; else the hull of all its vertices."""
         c = {"physicsClientId": self.cid}
         if self.object is not None:
             p.removeBody(self.object, **c)
-        try:  # pybullet makes dynamic mesh bodies convex; give it the hull, which it cannot get wrong
+        try:  # pybullet makes dynamic mesh bodies convex; give it hulls, which it cannot get wrong
             hull = trimesh.convex.convex_hull(np.asarray(vertices, dtype=np.float64))
-            shape = p.createCollisionShape(p.GEOM_MESH, vertices=hull.vertices.tolist(), **c)
+            parts = (
+                part_hulls(vertices, faces) if faces is not None and self.physics.collision == "parts" else []
+            )
+            if len(parts) > 1:
+                shape = self._compound(parts)
+            else:
+                shape = p.createCollisionShape(p.GEOM_MESH, vertices=hull.vertices.tolist(), **c)
         except Exception as err:  # qhull and pybullet raise their own types
             raise ObjectLoadError(
                 f"pybullet cannot load the mesh: {type(err).__name__}: {err}".splitlines()[0]
@@ -124,6 +149,19 @@ class GraspSim:
         self.rest_z = pos[2]
         self._state = p.saveState(**c)
         return np.array(pos), np.array(orn)
+
+    def _compound(self, parts: list[trimesh.Trimesh]) -> int:
+        """One collision shape of several convex hulls: pybullet makes an OBJ file's objects the children of
+        a compound (its API takes one vertex list per shape only), so the hulls go through a file."""
+        lines, first = [], 1
+        for i, part in enumerate(parts):
+            lines += [f"o part{i}", *(f"v {x:.9g} {y:.9g} {z:.9g}" for x, y, z in part.vertices)]
+            lines += [f"f {a + first} {b + first} {c + first}" for a, b, c in part.faces]
+            first += len(part.vertices)
+        with tempfile.TemporaryDirectory() as tmp:
+            path = Path(tmp) / "parts.obj"
+            path.write_text("\n".join(lines) + "\n")
+            return p.createCollisionShape(p.GEOM_MESH, fileName=str(path), physicsClientId=self.cid)
 
     def remove_object(self) -> None:
         if self.object is not None:

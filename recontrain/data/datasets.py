@@ -136,6 +136,14 @@ class GraspClouds(GraspsDataset):
     def attempts(self) -> int:
         return len(self.rows)
 
+    def mesh_ids(self) -> list[str]:
+        """Each attempt's mesh, in the order batches of the clouds in turn give them."""
+        out = []
+        for group in self.groups:
+            path, row = self.rows[group[0]]
+            out += [self._file(path)["mesh_id"].asstr()[row]] * len(group)  # a cloud sees one mesh
+        return out
+
     def cloud(self, i: int) -> torch.Tensor:
         path, row = self.rows[self.groups[i][0]]
         return torch.from_numpy(self._file(path)["points"][row])

@@ -152,8 +152,11 @@ def summarise(rows: list[dict[str, Any]]) -> dict[str, dict[str, dict[str, dict[
 def evaluate_grasps(data: GraspClouds, models_dir: Path, device: torch.device) -> dict[str, dict[str, Any]]:
     """model -> its scores on the test attempts, from its calibrated probabilities: F1, precision and recall
     at 0.5 (the paper's threshold) and at the threshold chosen on the validation split, ROC-AUC, the
-    expected calibration error, the Brier score and the calibration curve."""
+    expected calibration error, the Brier score and the calibration curve; `groups`: F1 at 0.5 and ROC-AUC on
+    each collection's attempts alone."""
     out = {}
+    groups = np.array([group_of(m) for m in data.mesh_ids()])
+    kinds = sorted(set(groups.tolist()))
     for name in GRASP_MODELS:
         net = load_trained(name, models_dir, device)
         logits, labels = logits_of(name, net, data, device)
@@ -169,5 +172,6 @@ def evaluate_grasps(data: GraspClouds, models_dir: Path, device: torch.device) -
             "ece": expected_calibration_error(probs, labels),
             "brier": float(np.mean((probs - labels) ** 2)),
             "calibration": calibration_curve(labels, probs),
+            "groups": {g: asdict(classifier_scores(labels[groups == g], probs[groups == g])) for g in kinds},
         }
     return out

@@ -83,6 +83,25 @@ def grasp_table(grasps: dict[str, dict[str, Any]]) -> str:
     return "\n".join(lines)
 
 
+def grasp_group_table(grasps: dict[str, dict[str, Any]]) -> str:
+    """ROC-AUC and F1 at 0.5 of each classifier on each collection's test attempts alone ('' when the
+    scores have no collections, as a report from before them)."""
+    groups = list(dict.fromkeys(g for s in grasps.values() for g in s.get("groups", {})))
+    if not groups:
+        return ""
+    head = " | ".join(f"{g}: ROC-AUC, F1 at 0.5" for g in groups)
+    lines = [f"| classifier | {head} |", "|---|" + "---|" * len(groups)]
+    for name, s in grasps.items():
+        cells = []
+        for g in groups:
+            c = s.get("groups", {}).get(g)
+            auc = None if c is None else c["roc_auc"]
+            auc = "n/a" if auc is None or math.isnan(auc) else f"{auc:.3f}"
+            cells.append("" if c is None else f"{auc}, {c['f1']:.3f} ({c['samples']} attempts)")
+        lines.append(f"| {GRASP_LABELS.get(name, name)} | " + " | ".join(cells) + " |")
+    return "\n".join(lines)
+
+
 def write_rows(rows: list[dict[str, Any]], path: Path) -> None:
     text = io.StringIO(newline="")
     w = csv.DictWriter(text, fieldnames=list(rows[0]))
@@ -128,6 +147,8 @@ def write_report(
                   table_i(summary), "", "Per view: `reconstruction.csv`.", ""]  # fmt: skip
     if grasps:
         lines += ["## Grasp success classifiers (cf. Fig. 4)", "", grasp_table(grasps), ""]
+        if by_group := grasp_group_table(grasps):
+            lines += ["By the collection of the test object:", "", by_group, ""]
     if trials:
         lines += ["## Simulated grasp trials on held-out objects (cf. Fig. 7)", "",
                   "Each object rests on the table in a few orientations, each seen by the high and the low "

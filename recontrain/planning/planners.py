@@ -92,19 +92,34 @@ class Planners:
     def plan(
         self, method: str, obs: Observation, rng: np.random.Generator, settings: PlanSettings | None = None
     ) -> Plan:
-        """A learned planner: seeds from the prior (its side grasps, or all of it: `seed_grasps`), the best
-        scored of a pool (IK to the arm), then SLSQP from each until one is accepted. The heuristic: its
-        grasp of the cloud, by the same IK."""
+        """A learned planner: seeds from the prior (its side grasps, or all of it: `seed_grasps`) or from the
+        heuristic's grasps, the best scored of a pool (IK to the arm), then SLSQP from each until one is
+        accepted. The heuristic: its grasp of the cloud, by the same IK."""
         settings = settings or PlanSettings()
         with single_threaded():
             if method == "heuristic":
                 return heuristic_plan(self.robot, self.base, obs.points, obs.frame, self.heuristic, rng,
                                       settings.margin)  # fmt: skip
             problem = self.problem(method, obs, settings)
-            seeds = prior_seeds(self.prior, self.robot, obs.frame, self.base, settings.max_seeds, rng,
-                                score=problem.seed_score, pool=settings.seed_pool,
-                                component=-1 if settings.seed_grasps == "side" else None)  # fmt: skip
+            if settings.seed_grasps == "heuristic":
+                seeds = self._heuristic_seeds(problem, obs, settings, rng)
+            else:
+                seeds = prior_seeds(self.prior, self.robot, obs.frame, self.base, settings.max_seeds, rng,
+                                    score=problem.seed_score, pool=settings.seed_pool,
+                                    component=-1 if settings.seed_grasps == "side" else None)  # fmt: skip
             return problem.plan(seeds)
+
+    def _heuristic_seeds(
+        self, problem: GraspProblem, obs: Observation, settings: PlanSettings, rng: np.random.Generator
+    ) -> list[np.ndarray]:
+        """The data collection's grasps of the cloud (2 x max_seeds draws, each by IK to the arm), the best
+        max_seeds by the problem's seed score first: the optimiser then moves a grasp of the kind that
+        succeeds out of the learned object, rather than a prior draw toward one."""
+        args = (self.robot, self.base, obs.points, obs.frame, self.heuristic, rng, settings.margin)
+        draws = np.stack([heuristic_plan(*args).q for _ in range(2 * settings.max_seeds)])
+        with torch.no_grad():
+            values = problem.seed_score(torch.as_tensor(draws, dtype=torch.float64)).numpy()
+        return list(draws[np.argsort(-values, kind="stable")[: settings.max_seeds]])
 
 
 @contextlib.contextmanager

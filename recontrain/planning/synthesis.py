@@ -44,7 +44,8 @@ class PlanSettings:
     accept_cost: float = 5.0
     max_seeds: int = 5
     seed_grasps: str = "side"
-    """'side': seeds from the prior's side-grasp component (the paper's); 'all': from the whole mixture."""
+    """'side': seeds from the prior's side-grasp component (the paper's); 'all': from the whole mixture;
+    'heuristic': the data collection's grasps of the cloud."""
     seed_pool: int = 16
     """Prior draws per seed: the seeds are the best by `GraspProblem.seed_score` of max_seeds * seed_pool."""
     max_iterations: int = 30

@@ -64,7 +64,7 @@ def run_trials(
     rows: dict[str, list[Any]] = {}
     trial = 0
     for o, yaw in enumerate(yaws):
-        obj_pos, obj_quat = sim.load_object(physical, mesh.volume, float(yaw))
+        obj_pos, obj_quat = sim.load_object(physical, mesh.volume, float(yaw), mesh.faces)
         world = physical @ Rotation.from_quat(obj_quat).as_matrix().T + obj_pos
         truth = MeshScene(world, mesh.faces)
         for k, placement in enumerate(t.placements):

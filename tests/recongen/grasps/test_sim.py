@@ -118,3 +118,27 @@ def test_preshapes_follow_the_planner_ranges() -> None:
     mid = (LOWER + UPPER) / 2
     assert (q[:, 1] <= mid[1] + 1e-12).all()  # joint 1 in [mid - 50%, mid]
     assert proximal_of(q).shape == (500, 8)
+
+
+@pytest.mark.parametrize("collision", ["hull", "parts"])
+def test_parts_collision_leaves_the_gap_between_an_objects_parts_empty(collision: str) -> None:
+    # two 2 x 2 x 6 cm posts 4 cm apart, one mesh of two parts: the hull fills the gap, the parts do not
+    posts = [trimesh.creation.box((0.02, 0.02, 0.06)) for _ in range(2)]
+    posts[0].apply_translation((-0.03, 0, 0))
+    posts[1].apply_translation((0.03, 0, 0))
+    mesh = trimesh.util.concatenate(posts)
+    sim = GraspSim(PhysicsSettings(collision=collision), "floating")
+    try:
+        pos, _ = sim.load_object(mesh.vertices, mesh.volume, 0.0, mesh.faces)
+        c = {"physicsClientId": sim.cid}
+        probe = pb.createMultiBody(0, pb.createCollisionShape(pb.GEOM_SPHERE, radius=0.005, **c),
+                                   basePosition=pos.tolist(), **c)  # fmt: skip
+        pb.performCollisionDetection(**c)
+        gap = min(pt[8] for pt in pb.getClosestPoints(sim.object, probe, 0.05, **c))
+        assert pos[2] == pytest.approx(0.03, abs=0.003)  # standing on the table either way
+        if collision == "parts":
+            assert gap == pytest.approx(0.015, abs=0.0015)  # 2 cm to either post, less the probe radius
+        else:
+            assert gap < -0.004
+    finally:
+        sim.close()

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
+import h5py
 import numpy as np
 import pytest
 import torch
@@ -77,3 +78,9 @@ def test_grasp_clouds_group_each_clouds_attempts_in_row_order(run: Path) -> None
     assert torch.equal(torch.from_numpy(clouds.labels()), batch["label"])  # the order evaluation reads
     for k, f in enumerate(flat):  # each attempt points at its own cloud
         assert torch.equal(batch["points"][batch["cloud"][k]], f["points"])
+    order = [clouds.rows[k] for group in clouds.groups for k in group]
+    with_mesh = []
+    for path, row in order:
+        with h5py.File(path) as f:
+            with_mesh.append(f["mesh_id"].asstr()[row])
+    assert clouds.mesh_ids() == with_mesh and len(set(with_mesh)) > 1  # per attempt, as the logits come

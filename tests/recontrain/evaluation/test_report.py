@@ -10,7 +10,7 @@ import pytest
 import sklearn.metrics as skm
 
 from recontrain.evaluation.classifiers import all_positive_f1, classifier_scores
-from recontrain.evaluation.report import _finite, grasp_table
+from recontrain.evaluation.report import _finite, grasp_group_table, grasp_table
 
 
 def test_grasp_table_has_the_every_attempt_a_success_reference() -> None:
@@ -30,3 +30,17 @@ def test_grasp_table_reads_an_auc_of_one_class_back_from_json() -> None:
     s = json.loads(json.dumps(_finite(asdict(classifier_scores(labels, np.full(20, 0.3))))))
     assert s["roc_auc"] is None
     assert "| n/a |" in grasp_table({"grasp-blind": s}).splitlines()[2]
+
+
+def test_grasp_group_table_scores_each_collection_alone() -> None:
+    labels = np.array([0, 1] * 10 + [0] * 10, bool)
+    probs = np.concatenate([np.where(labels[:20], 0.9, 0.1), np.full(10, 0.2)])
+    groups = np.array(["builtin/random_urdfs"] * 20 + ["builtin/named"] * 10)
+    s = {"groups": {g: _finite(asdict(classifier_scores(labels[groups == g], probs[groups == g])))
+                    for g in ("builtin/named", "builtin/random_urdfs")}}  # fmt: skip
+    head, _, row = grasp_group_table({"grasp-blind": s}).splitlines()
+    assert head.startswith("| classifier | builtin/named: ROC-AUC, F1 at 0.5 | builtin/random_urdfs:")
+    # the named attempts are all failures: no ROC-AUC; the others are separated perfectly
+    name = "geometry-blind baseline (config + extent)"
+    assert row == f"| {name} | n/a, 0.000 (10 attempts) | 1.000, 1.000 (20 attempts) |"
+    assert grasp_group_table({"grasp-blind": {}}) == ""  # scores from before the collections
