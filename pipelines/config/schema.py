@@ -260,6 +260,10 @@ class TrainConfig:
     epoch's final weights (0: keep the running averages, as the authors do)."""
     loader_workers: int = bounded(0, lo=0)
     """DataLoader worker processes (each opens its own HDF5 handles)."""
+    geometry_cache: Literal["auto", "memory", "disk", "off"] = "auto"
+    """Where the PointConv encoder's geometry of each cloud (farthest points, neighbours, densities) is kept
+    once computed: in memory, in files beside the shards (`<stage>/geometry/`, reused by every epoch and
+    resume), or nowhere (computed every step); 'auto': memory where it fits 2 GiB, else disk."""
     device: str = "auto"
     """'auto' (CUDA when present), 'cpu' or 'cuda[:N]'. Under torchrun each rank takes its LOCAL_RANK GPU."""
     amp: bool = True

@@ -50,6 +50,10 @@ class _ShardRows(Dataset):
             self._files[path] = h5py.File(path, "r")
         return self._files[path]
 
+    def source(self, i: int) -> tuple[Path, int]:
+        """The shard and row of item i."""
+        return self.rows[i]
+
     def cloud(self, i: int) -> torch.Tensor:
         """Row i's cloud [P, 3] alone."""
         path, row = self.rows[i]
@@ -143,6 +147,9 @@ class GraspClouds(GraspsDataset):
             path, row = self.rows[group[0]]
             out += [self._file(path)["mesh_id"].asstr()[row]] * len(group)  # a cloud sees one mesh
         return out
+
+    def source(self, i: int) -> tuple[Path, int]:
+        return self.rows[self.groups[i][0]]  # the cloud's first attempt: they share one cloud
 
     def cloud(self, i: int) -> torch.Tensor:
         path, row = self.rows[self.groups[i][0]]

@@ -45,9 +45,10 @@ class WithEmbedding(Dataset):
         return getattr(self.data, name)
 
 
-def with_cache(data: Dataset, net: torch.nn.Module, device: torch.device) -> Dataset:
+def with_cache(data: Dataset, net: torch.nn.Module, device: torch.device, geometry: str = "auto") -> Dataset:
     """`data` with what stays fixed over training computed once: a frozen grasp net's cloud embeddings, or a
-    PointConv encoder's geometry of each cloud (`geometry_cache`); `data` itself where neither applies."""
+    PointConv encoder's geometry of each cloud (`geometry_cache`, where `geometry` says); `data` itself where
+    neither applies."""
     if isinstance(net, GraspNet) and net.fixed and hasattr(data, "cloud") and len(data):  # type: ignore[arg-type]
         return WithEmbedding(data, net, device)
-    return with_geometry(data, net, device)
+    return with_geometry(data, net, device, geometry)

@@ -13,6 +13,7 @@ from typing import Any
 import torch
 from torch.utils.data import Dataset
 
+from recontrain.data.geometry_store import WithStoredGeometry
 from recontrain.models.pointconv import LayerGeometry, PointConvEncoder
 
 CACHE_BYTES = 2 << 30
@@ -64,12 +65,16 @@ def _compact(g: LayerGeometry) -> LayerGeometry:
     return LayerGeometry(g.centroids.int().cpu(), g.neighbours.int().cpu(), g.density.float().cpu())
 
 
-def with_geometry(data: Dataset, net: torch.nn.Module, device: torch.device) -> Dataset:
-    """`data` with its geometry cached, where `net` has a PointConv encoder, `data` its clouds and the cache
-    fits CACHE_BYTES; else `data` itself."""
+def with_geometry(data: Dataset, net: torch.nn.Module, device: torch.device, store: str = "auto") -> Dataset:
+    """`data` with its geometry cached where `net` has a PointConv encoder and `data` its clouds: in memory
+    ("memory"; "auto" where it fits CACHE_BYTES), or in files beside the shards ("disk"; "auto" where it does
+    not: `geometry_store`); "off", or a dataset that is neither: `data` itself, the geometry computed per
+    batch."""
     encoder = getattr(net, "encoder", None)
-    if not isinstance(encoder, PointConvEncoder) or not hasattr(data, "cloud") or not len(data):  # type: ignore[arg-type]
+    usable = isinstance(encoder, PointConvEncoder) and hasattr(data, "cloud") and len(data) > 0  # type: ignore[arg-type]
+    if store == "off" or not usable:
         return data
-    if len(data) * geometry_bytes(encoder) > CACHE_BYTES:  # type: ignore[arg-type]
-        return data
-    return WithGeometry(data, encoder, device)
+    fits = len(data) * geometry_bytes(encoder) <= CACHE_BYTES  # type: ignore[arg-type]
+    if store == "memory" or (store == "auto" and fits):
+        return WithGeometry(data, encoder, device)
+    return WithStoredGeometry(data, encoder, device) if hasattr(data, "source") else data

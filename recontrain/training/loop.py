@@ -59,6 +59,9 @@ class TrainSettings:
     ema: float = 0.0
     """> 0: the decay per step of an exponential moving average of the weights, which each epoch validates
     and checkpoints as the model (`WeightAverage`); 0: the last weights."""
+    geometry: str = "auto"
+    """Where the PointConv geometry of the clouds is cached: 'auto', 'memory', 'disk' or 'off'
+    (`geometry_cache.with_geometry`)."""
     sdf_clamp: float = 0.0
     """> 0: PointSDF's loss is DeepSDF's clamped L1, |clamp(f, -d, d) - clamp(s, -d, d)| with d this, where a
     prediction beyond d on the wrong side of its label is not clamped (`loss_of`); 0: the authors' MSE."""
@@ -123,7 +126,7 @@ def train_network(
         _normalise_from(net, train_set)
         if average:
             average.net.load_state_dict(net.state_dict())
-    train_set, val_set = (with_cache(d, net, device) for d in (train_set, val_set))
+    train_set, val_set = (with_cache(d, net, device, s.geometry) for d in (train_set, val_set))
     if main:
         write_json_atomic(model_dir / "settings.json", {"network": name, **asdict(s)})
         # lines of epochs a resume trains again were written after the checkpoint it resumes from
