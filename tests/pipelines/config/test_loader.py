@@ -9,7 +9,7 @@ from pipelines.errors import ConfigError
 PRESETS = Path(__file__).resolve().parents[3] / "pipelines"
 
 
-@pytest.mark.parametrize("preset", ["quickstart.toml", "paper.toml"])
+@pytest.mark.parametrize("preset", ["quickstart.toml", "paper.toml", "builtin.toml"])
 def test_presets_load(preset: str) -> None:
     cfg = load_pipeline(PRESETS / preset)
     assert isinstance(cfg, PipelineConfig)
@@ -20,6 +20,19 @@ def test_paper_preset_has_the_paper_scale() -> None:
     cfg = load_pipeline("paper")
     assert (cfg.views.views_per_mesh, cfg.views.points_per_cloud, cfg.evaluate.resolution) == (200, 1000, 512)
     assert [s.split for s in cfg.meshes.sources] == ["auto", "test"]
+
+
+def test_builtin_preset_takes_every_builtin_mesh_at_scale() -> None:
+    cfg = load_pipeline("builtin")
+    assert [(s.path, s.limit, s.split) for s in cfg.meshes.sources] == [
+        ("random_urdfs", 0, "auto"),
+        ("named", 0, "test"),
+    ]
+    assert (cfg.views.views_per_mesh, cfg.grasps.grasps_per_mesh, cfg.train.geometry_cache) == (
+        100,
+        20,
+        "auto",
+    )
 
 
 def test_overrides_are_parsed_as_toml_and_typed() -> None:
