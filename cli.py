@@ -315,6 +315,36 @@ def plan_cmd(
         )
 
 
+@app.command("reconstruct")
+def reconstruct_cmd(
+    run: Annotated[Path, typer.Option("--run", help="Run directory with a trained PointSDF.")],
+    mesh_out: Annotated[Path, typer.Option("-o", "--out", help="The mesh to write (.ply, metres).")],
+    depth: Annotated[
+        Path | None,
+        typer.Option(help="Depth image: 16-bit .png (times --depth-scale), or float .npy/.tiff in m."),
+    ] = None,
+    intrinsics: Annotated[str | None, typer.Option(help="With --depth: fx,fy,cx,cy in pixels.")] = None,
+    depth_scale: Annotated[float, typer.Option(help="Metres per unit of an integer depth image.")] = 0.001,
+    cloud: Annotated[Path | None, typer.Option(help="Or a cloud (.ply, .pcd, .npy) of the scene.")] = None,
+    camera_pose: Annotated[
+        Path | None,
+        typer.Option(help="4x4 camera-to-world (text); the output's frame. Default: the camera's."),
+    ] = None,
+    object_index: Annotated[int, typer.Option(help="Which cluster above the table, largest first.")] = 0,
+    resolution: Annotated[int, typer.Option(help="MISE's final grid resolution.")] = 128,
+    sdf: Annotated[Path | None, typer.Option(help="Also write the SDF grid and its bounds (.npz).")] = None,
+) -> None:
+    """Reconstruct the object on the table in a depth frame or cloud with the run's PointSDF: the table plane
+    removed, the object the largest cluster above it; the mesh in metres in the input's frame."""
+    from pipelines.jobs.reconstruct import SensorInput, reconstruct
+
+    inp = SensorInput(depth, intrinsics, depth_scale, cloud, camera_pose, object_index)
+    r = _guarded(lambda: reconstruct(run, inp, mesh_out, resolution, sdf), "nothing was written")
+    out_text = f"{r['object_points']} object points (clusters above the table: {r['clusters']}); "
+    out_text += f"{r['faces']} faces -> {r['mesh']}" + (f", SDF grid -> {r['sdf']}" if r["sdf"] else "")
+    out.print(escape(out_text), highlight=False, soft_wrap=True)
+
+
 @app.command("status")
 def status_cmd(
     run: Annotated[Path, typer.Argument(help="Run directory.")],

@@ -8,13 +8,18 @@ import os
 from pathlib import Path
 
 import numpy as np
+import pytest
 import torch
+import trimesh
 from typer.testing import CliRunner
 
+import recontrain.evaluation.reconstruct as reconstruct_module
 from cli import app
 from pipelines.engine.lock import RunLock
 from recongen.meshes.catalog import read_catalog
 from recongen.robots import KUKA_BASE
+from recongen.sensors.camera import CAMERAS
+from recongen.sensors.placements import PLACEMENTS
 from recontrain.planning.heuristic import heuristic_plan
 from recontrain.planning.observations import grasp_scenes
 from recontrain.planning.planners import Planners, single_threaded
@@ -22,6 +27,7 @@ from recontrain.planning.robot_model import ArmHand
 from recontrain.planning.synthesis import PlanSettings
 from tests.conftest import arrays_of, builtin_set, recon_grasp, recon_grasp_here, tiny_pipeline
 from tests.faults import FaultInjector
+from tests.recongen.sensors.test_depth_frames import box_at, tabletop, write_png
 
 
 def _sets(items: list[str]) -> list[str]:
@@ -186,6 +192,7 @@ def test_run_end_to_end_writes_a_complete_report(tmp_path: Path) -> None:
     _evaluation_on_a_full_disk(run)
     _trials_and_a_cloud_plan(run, recon)
     _heuristic_seeds(run)
+    _reconstruct_from_a_depth_frame(run)
 
 
 def _evaluation_on_a_full_disk(run: Path) -> None:
@@ -286,3 +293,65 @@ def _heuristic_seeds(run: Path) -> None:
     scores = problem.seed_score(torch.as_tensor(np.stack(seeds)))
     assert scores[0] >= scores[1]
     assert 1 <= plan.seeds_tried <= 2 and plan.min_table_distance >= settings.margin - 1e-4
+
+
+class BallField:
+    """Stands in for PointSDF: a ball of radius 0.4 about the object frame's origin (object units)."""
+
+    def __init__(self, net: object, points: np.ndarray, device: object):
+        self.points = points
+
+    def __call__(self, queries: np.ndarray) -> np.ndarray:
+        return (np.linalg.norm(queries, axis=1) - 0.4).astype(np.float32)
+
+
+def _reconstruct_from_a_depth_frame(run: Path) -> None:
+    """`reconstruct` on a depth PNG of a box on the table: the mesh in metres in the world frame of the camera
+    pose, around the box; each bad input one line, exit 2, nothing written."""
+    eye = PLACEMENTS["high"]
+    depth, r_wc = tabletop([box_at(0.0, 0.0, (0.05, 0.05, 0.07))], eye)
+    png = write_png(depth, run / "frame.png")
+    pose = np.eye(4)
+    pose[:3, :3], pose[:3, 3] = r_wc, eye
+    np.savetxt(run / "pose.txt", pose)
+    cam = CAMERAS["kinect_v1"]
+    k = f"{cam.fx},{cam.fy},{cam.cx},{cam.cy}"
+    out = run / "recon" / "box.ply"
+    args = ["reconstruct", "--run", str(run), "--depth", str(png), "--intrinsics", k,
+            "--camera-pose", str(run / "pose.txt"), "-o", str(out), "--resolution", "32"]  # fmt: skip
+    failed = recon_grasp_here(*args)  # a one-epoch net draws no surface: said, and nothing written
+    assert_one_line_error(failed, "PointSDF found no surface")
+    assert not out.exists()
+    with pytest.MonkeyPatch.context() as mp:  # a net that draws a ball of radius 0.4 at the cloud's centre
+        mp.setattr(reconstruct_module, "PointSDFField", BallField)
+        done = recon_grasp_here(*args, "--sdf", str(run / "recon" / "box.npz"))
+    assert done.returncode == 0, done.stderr[-2000:]
+    assert f"-> {out}" in done.stdout and "clusters above the table: [" in done.stdout
+    mesh = trimesh.load(out, force="mesh")
+    # in metres in the world: centred in the box (on the part the camera sees), the ball's radius times the
+    # cloud's size
+    centre = mesh.vertices.mean(0)
+    assert np.all(np.abs(centre[:2]) < 0.025 + 0.01) and 0.0 < centre[2] < 0.07 + 0.01
+    radius = np.linalg.norm(mesh.vertices - mesh.vertices.mean(0), axis=1)
+    assert 0.4 * 1.03 * 0.05 < radius.mean() < 0.4 * 1.03 * 0.11  # the cloud's longest side: 5-11 cm
+    grid = np.load(run / "recon" / "box.npz")
+    metres = np.linalg.det(grid["object_to_output"][:3, :3]) ** (1 / 3)
+    assert grid["sdf"].shape == (33, 33, 33) and grid["sdf"].min() >= -0.4 * metres - 1e-6  # in metres
+    empty, _ = tabletop([], eye)
+    shell = np.random.default_rng(0).normal(size=(3000, 3))
+    np.save(run / "shell.npy", shell / np.linalg.norm(shell, axis=1, keepdims=True) * 0.3)
+    table_only = write_png(empty, run / "empty.png")
+    bad = run / "recon" / "bad.ply"
+    base = ["reconstruct", "--run", str(run), "-o", str(bad)]
+    for extra, message in (
+        (["--depth", str(run / "nope.png"), "--intrinsics", k], "no such file"),
+        (["--depth", str(png)], "--depth needs --intrinsics"),
+        (["--depth", str(png), "--intrinsics", "580,580,900,240"], "outside the 640 x 480"),
+        (["--depth", str(table_only), "--intrinsics", k], "no object above the table"),
+        (["--cloud", str(run / "shell.npy")], "no table plane"),
+        (["--depth", str(png), "--intrinsics", k, "--cloud", str(run / "shell.npy")], "give one of"),
+        (["--depth", str(png), "--intrinsics", k, "--object-index", "4"], "--object-index 4"),
+        (["--depth", str(png), "--intrinsics", k, "--resolution", "48"], "a power of two"),
+    ):
+        assert_one_line_error(recon_grasp_here(*base, *extra), message)
+        assert not bad.exists()

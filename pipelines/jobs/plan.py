@@ -113,13 +113,19 @@ def plan_cloud(
 
 
 def read_cloud(path: Path) -> np.ndarray:
-    """[N, 3] finite points of a point-cloud file (or a mesh's vertices); BadInput when there are none."""
+    """[N, 3] finite points of a point-cloud file (.ply, .pcd, or an [N, 3] .npy; or a mesh's vertices);
+    BadInput when there are none."""
     if not path.is_file():
         raise BadInput(f"--cloud {path}: no such file")
-    import open3d as o3d  # here: the CLI must start without it
+    if path.suffix.lower() == ".npy":
+        try:
+            points = np.load(path, allow_pickle=False).astype(np.float64).reshape(-1, 3)
+        except ValueError as err:
+            raise BadInput(f"--cloud {path}: not an [N, 3] array ({err})".splitlines()[0]) from None
+    else:
+        import open3d as o3d  # here: the CLI must start without it
 
-    pcd = o3d.io.read_point_cloud(str(path))
-    points = np.asarray(pcd.points, dtype=np.float64)
+        points = np.asarray(o3d.io.read_point_cloud(str(path)).points, dtype=np.float64)
     points = points[np.isfinite(points).all(1)]
     if len(points) < 10:
         raise BadInput(

@@ -105,13 +105,20 @@ def dense_grid(
     sdf: SdfFn, resolution: int, volume: Volume = DEFAULT_VOLUME, chunk: int = 1 << 20
 ) -> Extraction:
     """The baseline: every point of the (R+1)^3 grid evaluated."""
+    grid = sample_grid(sdf, resolution, volume, chunk)
+    return Extraction(marching_cubes(grid, 0.0, volume), grid.size, resolution)
+
+
+def sample_grid(
+    sdf: SdfFn, resolution: int, volume: Volume = DEFAULT_VOLUME, chunk: int = 1 << 20
+) -> np.ndarray:
+    """[R+1]^3 values of the SDF on the lattice spanning the volume (corners included)."""
     values = np.empty((resolution + 1) ** 3, dtype=np.float32)
     for start in range(0, len(values), chunk):  # the grid's points made chunk by chunk, never all at once
         i = np.arange(start, min(start + chunk, len(values)))
         ijk = np.stack(np.unravel_index(i, (resolution + 1,) * 3), -1)
         values[i] = sdf(_grid_points(ijk, resolution, volume))
-    grid = values.reshape((resolution + 1,) * 3)
-    return Extraction(marching_cubes(grid, 0.0, volume), len(values), resolution)
+    return values.reshape((resolution + 1,) * 3)
 
 
 def occupancy_mesh(occupancy: np.ndarray, box: float = 0.5) -> trimesh.Trimesh | None:

@@ -1,0 +1,42 @@
+"""A sensor's cloud put in the object frame and its mesh put back in metres: with the true SDF in place of the
+network, the mesh lands on the true box in the world."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from recongen.meshes.scene import MeshScene
+from recongen.sensors.camera import CAMERAS
+from recongen.sensors.depth_frames import Intrinsics, depth_to_points, segment_object
+from recongen.sensors.placements import PLACEMENTS, to_world
+from recontrain.evaluation.sensor_mesh import frame_sensor_cloud, mesh_in_output, sdf_grid
+from tests.recongen.sensors.test_depth_frames import BOX, box_at, tabletop
+
+
+def test_the_true_sdf_meshed_in_the_object_frame_lands_on_the_box_in_metres() -> None:
+    eye, camera = PLACEMENTS["high"], CAMERAS["kinect_v1"]
+    box = box_at(0.02, -0.03)
+    depth, r_wc = tabletop([box], eye)
+    k = Intrinsics(camera.fx, camera.fy, camera.cx, camera.cy)
+    points = segment_object(to_world(depth_to_points(depth, k, camera.max_depth), r_wc, eye), eye).points
+    pose = np.eye(4)
+    pose[:3, :3], pose[:3, 3] = r_wc, eye
+    frame = frame_sensor_cloud(points, pose, 1000, "random", np.random.default_rng(0))
+    assert np.abs(frame.points).max() <= 0.5  # the views stage's frame: the cloud's box in the unit cube
+    truth = MeshScene(box.vertices, box.faces)
+    metres = np.cbrt(np.linalg.det(frame.object_to_output[:3, :3]))
+
+    def true_sdf(q: np.ndarray) -> np.ndarray:  # object-frame queries -> object-frame units
+        world = q @ frame.object_to_output[:3, :3].T + frame.object_to_output[:3, 3]
+        return truth.signed_distance(world) / metres
+
+    mesh = mesh_in_output(true_sdf, frame, 64)
+    assert mesh is not None
+    assert np.abs(truth.distance(mesh.vertices)).max() < 0.004  # on the box, in metres, within a grid cell
+    lo, hi = mesh.bounds
+    assert np.allclose(lo, box.bounds[0], atol=0.004) and np.allclose(hi, box.bounds[1], atol=0.004)
+    assert np.isclose(mesh.volume, np.prod(BOX), rtol=0.1)
+    grid = sdf_grid(true_sdf, frame, 32)
+    assert grid["sdf"].shape == (33, 33, 33)
+    corner = frame.object_to_output[:3, :3] @ grid["lo"] + frame.object_to_output[:3, 3]
+    assert np.isclose(grid["sdf"][0, 0, 0], truth.signed_distance(corner[None])[0], atol=1e-5)  # metres
