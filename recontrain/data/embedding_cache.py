@@ -10,17 +10,18 @@ import torch
 from torch.utils.data import Dataset
 
 from recontrain.data.geometry_cache import with_geometry
+from recontrain.data.wrapping import DatasetWrapper
 from recontrain.models.grasp_net import GraspNet
 
 CHUNK = 32  # clouds per embedding pass
 
 
-class WithEmbedding(Dataset):
+class WithEmbedding(DatasetWrapper):
     """`data`'s items (which must have a `cloud(i)`), each with the key "embedding": the frozen encoder's
     embedding [E] of its cloud."""
 
     def __init__(self, data: Dataset, net: GraspNet, device: torch.device):
-        self.data = data
+        super().__init__(data)
         n = len(data)  # type: ignore[arg-type]
         was = net.training
         net.eval()
@@ -32,17 +33,8 @@ class WithEmbedding(Dataset):
         net.train(was)
         self.embeddings = torch.cat(parts) if parts else torch.zeros(0, net.embedding_size)
 
-    def __len__(self) -> int:
-        return len(self.data)  # type: ignore[arg-type]
-
     def __getitem__(self, i: int) -> dict[str, Any]:
         return {**self.data[i], "embedding": self.embeddings[i]}
-
-    def __getattr__(self, name: str) -> Any:
-        # the wrapped dataset's columns, collate and labels (only called for what this class lacks)
-        if name == "data":
-            raise AttributeError(name)
-        return getattr(self.data, name)
 
 
 def with_cache(data: Dataset, net: torch.nn.Module, device: torch.device, geometry: str = "auto") -> Dataset:

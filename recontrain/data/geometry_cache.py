@@ -14,6 +14,7 @@ import torch
 from torch.utils.data import Dataset
 
 from recontrain.data.geometry_store import WithStoredGeometry
+from recontrain.data.wrapping import DatasetWrapper
 from recontrain.models.pointconv import LayerGeometry, PointConvEncoder
 
 CACHE_BYTES = 2 << 30
@@ -26,12 +27,12 @@ def geometry_bytes(encoder: PointConvEncoder) -> int:
     return sum(layer.spec.npoint * (4 + 8 * layer.spec.k) for layer in encoder.layers)
 
 
-class WithGeometry(Dataset):
+class WithGeometry(DatasetWrapper):
     """`data`'s items (which must have a `cloud(i)`), each with the key "geometry": the encoder's
     `LayerGeometry` of its cloud, one per layer."""
 
     def __init__(self, data: Dataset, encoder: PointConvEncoder, device: torch.device):
-        self.data = data
+        super().__init__(data)
         n = len(data)  # type: ignore[arg-type]
         parts: list[list[LayerGeometry]] = []
         for a in range(0, n, CHUNK):
@@ -39,23 +40,6 @@ class WithGeometry(Dataset):
             parts.append([_compact(g) for g in encoder.geometry(clouds)])
         by_layer = zip(*parts, strict=True)  # chunks' geometry, layer by layer
         self.layers = [LayerGeometry(*(torch.cat(t) for t in zip(*layer, strict=True))) for layer in by_layer]
-
-    @property
-    def epoch(self) -> int:
-        return self.data.epoch  # type: ignore[attr-defined, no-any-return]
-
-    @epoch.setter
-    def epoch(self, value: int) -> None:
-        self.data.epoch = value  # type: ignore[attr-defined]
-
-    def __len__(self) -> int:
-        return len(self.data)  # type: ignore[arg-type]
-
-    def __getattr__(self, name: str) -> Any:
-        # the wrapped dataset's columns, collate and labels (only called for what this class lacks)
-        if name == "data":
-            raise AttributeError(name)
-        return getattr(self.data, name)
 
     def __getitem__(self, i: int) -> dict[str, Any]:
         return {**self.data[i], "geometry": [LayerGeometry(*(t[i] for t in g)) for g in self.layers]}

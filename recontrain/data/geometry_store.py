@@ -22,6 +22,7 @@ import torch
 from torch.utils.data import Dataset
 
 from recongen.store.records import atomic_output, read_record
+from recontrain.data.wrapping import DatasetWrapper
 from recontrain.models.pointconv import LayerGeometry, PointConvEncoder
 
 GEOMETRY_DIR = "geometry"
@@ -82,34 +83,17 @@ def _indices(t: torch.Tensor) -> np.ndarray:
     return a.astype(np.uint16) if a.size and a.max() < 2**16 else a.astype(np.int32)
 
 
-class WithStoredGeometry(Dataset):
+class WithStoredGeometry(DatasetWrapper):
     """`data`'s items, each with the key "geometry" read from its shard's geometry file (computed first where
     missing). `data` must name each item's shard and row: `source(i) -> (shard path, row)`."""
 
     def __init__(self, data: Dataset, encoder: PointConvEncoder, device: torch.device):
-        self.data = data
+        super().__init__(data)
         self.layers = len(encoder.layers)
         shards = dict.fromkeys(data.source(i)[0] for i in range(len(data)))  # type: ignore[arg-type, attr-defined]
         self.files = {shard: ensure_geometry(shard, encoder, device) for shard in shards}
         self._open: dict[Path, h5py.File] = {}
         self._pid = -1
-
-    @property
-    def epoch(self) -> int:
-        return self.data.epoch  # type: ignore[attr-defined, no-any-return]
-
-    @epoch.setter
-    def epoch(self, value: int) -> None:
-        self.data.epoch = value  # type: ignore[attr-defined]
-
-    def __len__(self) -> int:
-        return len(self.data)  # type: ignore[arg-type]
-
-    def __getattr__(self, name: str) -> Any:
-        # the wrapped dataset's columns, collate and labels (only called for what this class lacks)
-        if name == "data":
-            raise AttributeError(name)
-        return getattr(self.data, name)
 
     def _file(self, shard: Path) -> h5py.File:
         if self._pid != os.getpid():  # a new worker process: handles from the parent are not ours
