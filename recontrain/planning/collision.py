@@ -26,20 +26,27 @@ def learned_sdf(
 ) -> tuple[WorldSdf, WorldSdf | None]:
     """PointSDF's SDF of one cloud, in metres, and (lattice > 0) a cheap stand-in for it: the network sampled
     once on a lattice^3 grid over the reconstruction volume, which finds each link's nearest points where the
-    network itself is then asked. Outside the volume the network never saw a label, so there the distance to
-    the volume stands in (a lower bound wherever the object lies inside it)."""
+    network itself is then asked. Outside the volume the network never saw a label, so a point there is
+    answered from its projection onto the volume (`beyond_volume`)."""
     net.eval()
     cloud = torch.as_tensor(points, dtype=torch.float32, device=device)[None]
     with torch.no_grad():
         embedding = net.encoder(cloud)
+    center = torch.as_tensor(volume.center, dtype=torch.float64)
 
     def sdf(world: torch.Tensor) -> torch.Tensor:
         p = frame.to_object(world)
-        value = volume.distance(p)
-        near = value == 0  # only points in the volume go through the network: most of the arm is far away
+        outside = volume.distance(p)
+        value = outside.clone()
+        # the network only for points within a half-side of the volume: most of the arm is farther, and there
+        # the distance to the volume is as good a bound
+        near = outside < volume.half
         if near.any():
-            q = p[near].reshape(1, -1, 3).to(device=device, dtype=torch.float32)
-            value = value.masked_scatter(near, net.decode(embedding, cloud, q)[0].to(world))
+            c = center.to(p)
+            on_cube = c + (p[near] - c).clamp(-volume.half, volume.half)
+            q = on_cube.reshape(1, -1, 3).to(device=device, dtype=torch.float32)
+            inner = net.decode(embedding, cloud, q)[0].to(world)
+            value = value.masked_scatter(near, beyond_volume(inner, outside[near]))
         return value / frame.scale
 
     if not lattice:
@@ -51,9 +58,20 @@ def learned_sdf(
     return sdf, _sampled(values, volume, frame, align_corners=True)
 
 
+def beyond_volume(inner: torch.Tensor, outside: torch.Tensor) -> torch.Tensor:
+    """The SDF at points `outside` (>= 0) the cube, from its values `inner` at their projections onto the
+    cube. For an object inside the (convex) cube, the projection makes an obtuse angle with every object
+    point, so the true distance is at least sqrt(outside^2 + inner^2): a lower bound equal to `inner` on the
+    cube. The distance to the cube alone would put a false surface on its faces, which held the hand
+    centimetres off the object (docs/experiments.md, "Learned SDF beyond the volume")."""
+    # clamped away from 0: torch.where would carry the unused branch's NaN gradient of sqrt(0)
+    lifted = torch.sqrt((outside**2 + inner.clamp(min=0) ** 2).clamp(min=1e-18))
+    return torch.where(inner > 0, lifted, inner + outside)
+
+
 def _sampled(grid: torch.Tensor, volume: Volume, frame: ObjectFrame, align_corners: bool) -> WorldSdf:
     """A world-frame SDF in metres from object-frame values on a grid [R, R, R] ([x, y, z] storage) that
-    spans the volume: trilinear inside, plus the distance to the volume outside."""
+    spans the volume: trilinear inside, outside from the value on the volume's face (`beyond_volume`)."""
     grid = grid.to(torch.float64)[None, None]
     center = torch.as_tensor(volume.center, dtype=torch.float64)
 
@@ -62,7 +80,7 @@ def _sampled(grid: torch.Tensor, volume: Volume, frame: ObjectFrame, align_corne
         # grid_sample's (x, y, z) index the last three axes from the back: [x, y, z] storage is (D, H, W)
         g = ((p - center.to(p)) / volume.half).flip(-1).reshape(1, 1, 1, -1, 3).to(grid)
         value = F.grid_sample(grid, g, mode="bilinear", padding_mode="border", align_corners=align_corners)
-        return (value.reshape(p.shape[:-1]).to(world) + volume.distance(p)) / frame.scale
+        return beyond_volume(value.reshape(p.shape[:-1]).to(world), volume.distance(p)) / frame.scale
 
     return sdf
 

@@ -7,7 +7,7 @@ import torch
 
 from recongen.volume import DEFAULT_VOLUME
 from recontrain.models.pointsdf import PointSDF
-from recontrain.planning.collision import learned_sdf, partial_view_sdf
+from recontrain.planning.collision import beyond_volume, learned_sdf, partial_view_sdf
 from recontrain.planning.frames import ObjectFrame
 
 FRAME = ObjectFrame(np.eye(3), np.zeros(3), np.array([0.1, 0.0, 0.2]), 5.0)  # 20 cm unit box at (0.1, 0, 0.2)
@@ -27,7 +27,7 @@ def test_partial_view_sdf_of_a_sphere_shell() -> None:
     assert grad[0, 0] > 0  # moving away from the shell increases the distance
 
 
-def test_learned_sdf_is_the_network_inside_and_the_volume_outside() -> None:
+def test_learned_sdf_is_the_network_inside_and_from_the_volume_face_outside() -> None:
     torch.manual_seed(0)
     net = PointSDF().eval()
     cloud = np.random.default_rng(1).uniform(-0.5, 0.5, (1000, 3)).astype(np.float32)
@@ -41,6 +41,29 @@ def test_learned_sdf_is_the_network_inside_and_the_volume_outside() -> None:
     past = np.array([[DEFAULT_VOLUME.hi[0] + 1.0, 0.0, DEFAULT_VOLUME.center[2]]])  # 1.0 past the volume
     outside = torch.tensor(past / FRAME.scale + FRAME.center)
     assert torch.isclose(sdf(outside)[0], torch.tensor(1.0 / FRAME.scale, dtype=torch.float64))
+    face = np.array([[DEFAULT_VOLUME.hi[0], 0.1, DEFAULT_VOLUME.center[2]]])
+    with torch.no_grad():
+        on_face = net(torch.from_numpy(cloud)[None], torch.tensor(face, dtype=torch.float32)[None])[0, 0]
+    just_past = torch.tensor((face + np.array([0.1, 0.0, 0.0])) / FRAME.scale + FRAME.center)
+    expected = beyond_volume(on_face.double()[None], torch.tensor([0.1], dtype=torch.float64))[0]
+    assert torch.isclose(sdf(just_past)[0], expected / FRAME.scale, atol=1e-6)
+
+
+def test_beyond_the_volume_is_a_lower_bound_with_no_surface_on_the_face() -> None:
+    center, half = torch.tensor(DEFAULT_VOLUME.center, dtype=torch.float64), DEFAULT_VOLUME.half
+    sphere = lambda p: torch.linalg.norm(p - center, dim=-1) - 0.4  # noqa: E731  # inside the cube
+    p = center + torch.as_tensor(np.random.default_rng(2).uniform(-3 * half, 3 * half, (4000, 3)))
+    outside = DEFAULT_VOLUME.distance(p)
+    p = p[outside > 0]
+    projected = center + (p - center).clamp(-half, half)
+    bound = beyond_volume(sphere(projected), DEFAULT_VOLUME.distance(p))
+    assert torch.all(bound <= sphere(p) + 1e-9)  # never says clear where the object is nearer
+    assert torch.all(bound >= sphere(projected) - 1e-9)  # and never less than on the face: no false surface
+    assert torch.allclose(beyond_volume(sphere(projected), torch.zeros(len(p), dtype=torch.float64)),
+                          sphere(projected))  # fmt: skip
+    inner = torch.tensor([0.0, 0.3], dtype=torch.float64, requires_grad=True)
+    (grad,) = torch.autograd.grad(beyond_volume(inner, torch.zeros(2, dtype=torch.float64)).sum(), inner)
+    assert torch.isfinite(grad).all()  # no NaN from the square root where the value is 0
 
 
 def test_the_lattice_stand_in_is_the_network_at_its_nodes_and_trilinear_between() -> None:
