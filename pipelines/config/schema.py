@@ -244,6 +244,10 @@ class TrainConfig:
     local_neighbours: int = bounded(0, lo=0)
     """PointSDF's query branch also sees this many distinct cloud points nearest each query, and as many
     nearest its line of sight (0: the authors', only the embedding; `recontrain/models/pointsdf.py`)."""
+    hand_probes: int = bounded(0, lo=0)
+    """The grasp nets with an encoder also see the cloud from the hand: the distance from each point of a
+    hand_probes^3 lattice over +-8 cm about the palm to the nearest cloud point (0: the authors' nets, the
+    embedding and the configuration alone; `recontrain/models/grasp_net.py`). The blind net never does."""
     select_by: Literal["val_loss", "val_iou"] = "val_loss"
     """PointSDF's best.pt: the epoch of the lowest validation loss (the authors), or of the highest IoU of
     the SDF's sign on `val_iou_views` views of each validation object (`recontrain/training/selection.py`),

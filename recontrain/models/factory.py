@@ -40,6 +40,9 @@ class Architecture:
     """Dropout in PointSDF's query branch (the authors: 0.2)."""
     local_neighbours: int = 0
     """Cloud points nearest each query that PointSDF's query branch sees (0: the authors', none)."""
+    hand_probes: int = 0
+    """Side of the palm-frame probe lattice of the grasp nets with an encoder (0: the authors', none;
+    `GraspNet`)."""
 
 
 AUTHORS_ARCHITECTURE = Architecture()
@@ -53,7 +56,9 @@ def layout_of(name: str, arch: Architecture) -> tuple[Any, ...]:
     """The parts of `arch` that shape network `name` (a fixed net's encoder comes from its checkpoint)."""
     if name == "pointsdf":
         return arch.encoder_head, arch.query_dropout, arch.local_neighbours
-    return (arch.encoder_head,) if name == "grasp-pointsdf-scratch" else ()
+    if name == "grasp-pointsdf-scratch":
+        return arch.encoder_head, arch.hand_probes
+    return (arch.hand_probes,) if name.startswith("grasp-") and name != "grasp-blind" else ()
 
 
 def architecture_of(checkpoint: dict[str, Any]) -> Architecture:
@@ -70,6 +75,7 @@ def build_network(name: str, models_dir: Path, arch: Architecture = AUTHORS_ARCH
         return VoxelCNN()
     if name == "grasp-blind":
         return GraspNet(None)  # the grasp configuration and the cloud's extent alone
+    probes = arch.hand_probes  # the grasp net's own, not its encoder's checkpoint's
     checkpoint: dict[str, Any] = {}
     if name in ENCODER_OF:
         best = models_dir / ENCODER_OF[name] / "best.pt"
@@ -83,4 +89,4 @@ def build_network(name: str, models_dir: Path, arch: Architecture = AUTHORS_ARCH
         encoder.load_state_dict(
             {k[len("encoder.") :]: v for k, v in state.items() if k.startswith("encoder.")}
         )
-    return GraspNet(encoder, fixed=name in ENCODER_OF)
+    return GraspNet(encoder, fixed=name in ENCODER_OF, probes=probes)

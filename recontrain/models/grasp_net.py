@@ -4,6 +4,12 @@
 a trained encoder; `scratch` trains it with the grasp loss; without an encoder the net sees the grasp
 configuration and the cloud's extent alone: the geometry-blind baseline that shows what the cloud adds.
 
+With `probes` > 0 (not the authors'), a third branch sees the cloud from the hand: the distance from each
+point of a probes^3 lattice fixed to the palm to its nearest cloud point (`probe_distances`) -> 64 -> 32,
+into the head beside the other two. The embedding says what the object is; whether this palm pose puts the
+fingers round it is a question of where its points lie in the palm's frame, which a global embedding and a
+14-D pose leave the head to work out from a few thousand attempts (docs/experiments.md, "Hand-frame probes").
+
 The net carries what training learnt about its data beside its weights, as buffers: the input statistics,
 the positive-class weight of its loss, and the Platt scaling and decision threshold fitted on the
 validation split after training (`calibrate`), so a loaded model's probabilities mean what they say.
@@ -20,6 +26,40 @@ from torch import nn
 from recontrain.models.pointconv import LayerGeometry
 
 CONFIG_SIZE = 14
+PROBE_HALF = 0.08
+"""Metres: the probe lattice spans the cube +-PROBE_HALF about the palm, about the Allegro hand's reach."""
+PROBE_FAR = 0.1
+"""Metres: probe distances are clipped here; a probe farther from every point only says 'nothing near'."""
+
+
+def rpy_matrix(rpy: torch.Tensor) -> torch.Tensor:
+    """[..., 3] roll, pitch, yaw -> [..., 3, 3] R = Rz(yaw) Ry(pitch) Rx(roll), as configs record palm
+    orientations (`planning.frames.matrix_to_rpy` inverts it); differentiable."""
+    (cr, cp, cy), (sr, sp, sy) = rpy.cos().unbind(-1), rpy.sin().unbind(-1)
+    rows = [
+        [cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr],
+        [sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr],
+        [-sp, cp * sr, cp * cr],
+    ]
+    return torch.stack([torch.stack(r, -1) for r in rows], -2)
+
+
+def probe_lattice(side: int) -> torch.Tensor:
+    """[side^3, 3] palm-frame probe points (metres), a regular lattice over +-PROBE_HALF."""
+    axis = torch.linspace(-PROBE_HALF, PROBE_HALF, side)
+    return torch.stack(torch.meshgrid(axis, axis, axis, indexing="ij"), -1).reshape(-1, 3)
+
+
+def probe_distances(
+    points: torch.Tensor, extent: torch.Tensor, config: torch.Tensor, probes: torch.Tensor
+) -> torch.Tensor:
+    """Metres from each palm-frame probe [K, 3] of each attempt to its cloud's nearest point: clouds [M, N, 3]
+    and extents [M, 3], one per attempt, configs [M, 14] -> [M, K]; differentiable in the config. The object
+    frame scales the cloud's longest extent (metres) to 1/1.03, which gives each cloud's scale."""
+    scale = 1.0 / (1.03 * extent.amax(-1))  # object-frame units per metre
+    rotation = rpy_matrix(config[:, 3:6])  # palm axes in the object frame
+    at = config[:, None, :3] + (probes.to(config) @ rotation.transpose(1, 2)) * scale[:, None, None]
+    return torch.cdist(at, points.to(config)).amin(-1) / scale[:, None]
 
 
 def _fc(c_in: int, c_out: int) -> nn.Sequential:
@@ -27,7 +67,7 @@ def _fc(c_in: int, c_out: int) -> nn.Sequential:
 
 
 class GraspNet(nn.Module):
-    def __init__(self, encoder: nn.Module | None, fixed: bool = False):
+    def __init__(self, encoder: nn.Module | None, fixed: bool = False, probes: int = 0):
         super().__init__()
         self.encoder, self.fixed = encoder, fixed and encoder is not None
         if self.fixed:
@@ -36,7 +76,11 @@ class GraspNet(nn.Module):
         e = 0 if encoder is None else encoder.embedding_size
         self.cloud = nn.Sequential(_fc(e + 3, 128), _fc(128, 64))
         self.config = nn.Sequential(_fc(CONFIG_SIZE, 14), _fc(14, 8))
-        self.head = nn.Sequential(_fc(64 + 8, 64), _fc(64, 32), nn.Linear(32, 1))
+        # not saved: the lattice follows from the layout, and checkpoints from before probes still load
+        lattice = probe_lattice(probes) if probes else torch.zeros(0, 3)
+        self.register_buffer("probes", lattice, persistent=False)
+        self.hand = nn.Sequential(_fc(probes**3, 64), _fc(64, 32)) if probes else None
+        self.head = nn.Sequential(_fc(64 + 8 + (32 if probes else 0), 64), _fc(64, 32), nn.Linear(32, 1))
         self.register_buffer("config_mean", torch.zeros(CONFIG_SIZE))
         self.register_buffer("config_std", torch.ones(CONFIG_SIZE))
         self.register_buffer("extent_mean", torch.zeros(3))
@@ -90,18 +134,29 @@ class GraspNet(nn.Module):
         PointConv encoder's `LayerGeometry` of the clouds, or None; `embedding` [C, E]: the clouds' frozen
         embeddings, computed once (`data.embedding_cache`), in place of the encoder."""
         emb = self.embed(points, geometry) if embedding is None else embedding
-        return self.from_embedding(emb, extent, config, cloud)
+        return self.from_embedding(emb, extent, config, cloud, points)
 
     def from_embedding(
-        self, emb: torch.Tensor, extent: torch.Tensor, config: torch.Tensor, cloud: torch.Tensor | None = None
+        self,
+        emb: torch.Tensor,
+        extent: torch.Tensor,
+        config: torch.Tensor,
+        cloud: torch.Tensor | None = None,
+        points: torch.Tensor | None = None,
     ) -> torch.Tensor:
-        """Logits from clouds' embeddings [C, E], computed once when many configs are scored on one cloud."""
-        if cloud is not None:
-            emb, extent = emb[cloud], extent[cloud]
-        extent = (extent - self.extent_mean) / self.extent_std
-        config = (config - self.config_mean) / self.config_std
-        h = torch.cat([self.cloud(torch.cat([emb, extent], -1)), self.config(config)], -1)
-        return self.head(h)[:, 0]
+        """Logits from clouds' embeddings [C, E], computed once when many configs are scored on one cloud;
+        the clouds' points [C, N, 3] too where the net has hand probes."""
+        if cloud is None:
+            cloud = torch.arange(len(config), device=config.device)
+        size = (extent[cloud] - self.extent_mean) / self.extent_std
+        parts = [self.cloud(torch.cat([emb[cloud], size], -1)),
+                 self.config((config - self.config_mean) / self.config_std)]  # fmt: skip
+        if self.hand is not None:
+            if points is None:
+                raise ValueError("a grasp net with hand probes needs the clouds' points")
+            near = probe_distances(points[cloud], extent[cloud], config, self.probes)
+            parts.append(self.hand(near.clamp(max=PROBE_FAR).to(emb.dtype) / (PROBE_FAR / 2) - 1))
+        return self.head(torch.cat(parts, -1))[:, 0]
 
     def calibrated(self, logits: torch.Tensor) -> torch.Tensor:
         """The Platt-scaled logit: its sigmoid is the probability of success."""

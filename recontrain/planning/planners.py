@@ -69,7 +69,8 @@ class Planners:
 
         def log_h(config: torch.Tensor) -> torch.Tensor:
             c = config.to(device=self.device, dtype=torch.float32)
-            logit = net.from_embedding(emb.expand(len(c), -1), extent.expand(len(c), -1), c)
+            one = torch.zeros(len(c), dtype=torch.long, device=self.device)  # every config on the one cloud
+            logit = net.from_embedding(emb, extent, c, one, cloud)
             return F.logsigmoid(net.calibrated(logit)).to(config)  # the acceptance rule reads a probability
 
         if method == "reconstruction":

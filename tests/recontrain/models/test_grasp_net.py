@@ -1,14 +1,17 @@
-"""The grasp classifier: the classes weighed alike in its loss; the geometry-blind baseline sees no cloud."""
+"""The grasp classifier: the classes weighed alike in its loss; the geometry-blind baseline sees no cloud; the
+hand probes see the cloud from the palm, in metres."""
 
 from __future__ import annotations
 
 from pathlib import Path
 
+import numpy as np
 import pytest
 import torch
+from scipy.spatial.transform import Rotation
 
-from recontrain.models.factory import build_network
-from recontrain.models.grasp_net import GraspNet
+from recontrain.models.factory import Architecture, build_network
+from recontrain.models.grasp_net import GraspNet, probe_distances, probe_lattice, rpy_matrix
 
 
 def test_balanced_loss_weighs_the_classes_alike() -> None:
@@ -31,3 +34,49 @@ def test_the_geometry_blind_baseline_sees_no_cloud(tmp_path: Path) -> None:
     b = net(torch.rand(5, 100, 3) * 3, extent, config)  # other clouds of the same size
     assert torch.equal(a, b)
     assert not torch.equal(a, net(torch.rand(5, 100, 3), extent * 2, config))  # the size it does see
+
+
+def test_probe_distances_are_metres_from_palm_fixed_points_to_the_cloud() -> None:
+    rng = np.random.default_rng(0)
+    metres = rng.uniform(-0.05, 0.05, (300, 3)) * [1.0, 0.6, 0.4]  # a cloud 10 cm long
+    extent = np.ptp(metres, 0)
+    scale = 1 / (1.03 * extent.max())  # the views stage's object frame
+    cloud = (metres - (metres.max(0) + metres.min(0)) / 2) * scale
+    rpy, palm = np.array([0.3, -0.7, 2.0]), np.array([0.1, -0.2, 0.05])  # object-frame units
+    config = np.concatenate([palm, rpy, np.zeros(8)])
+    probes = probe_lattice(3).double()
+    got = probe_distances(torch.tensor(cloud)[None], torch.tensor(extent)[None], torch.tensor(config)[None],
+                          probes)[0].numpy()  # fmt: skip
+    at = palm + probes.numpy() @ Rotation.from_euler("xyz", rpy).as_matrix().T * scale  # [K, 3]
+    want = np.linalg.norm(at[:, None] - cloud[None], axis=-1).min(1) / scale
+    assert np.allclose(got, want, atol=1e-9)
+    assert np.allclose(rpy_matrix(torch.tensor(rpy)).numpy(), Rotation.from_euler("xyz", rpy).as_matrix())
+    twice = probe_distances(torch.tensor(cloud)[None], torch.tensor(2 * extent)[None],
+                            torch.tensor(config)[None], probes)[0].numpy()  # fmt: skip
+    assert not np.allclose(twice, got)  # the extent sets the scale: the same cloud of a larger object
+
+
+def test_a_net_with_hand_probes_scores_the_palm_pose_against_the_cloud(tmp_path: Path) -> None:
+    torch.manual_seed(0)
+    net = build_network("grasp-pointsdf-scratch", tmp_path, Architecture(encoder_head="max", hand_probes=3))
+    assert isinstance(net, GraspNet) and net.hand is not None and len(net.probes) == 27
+    net.eval()
+    points, extent = torch.rand(2, 1000, 3) - 0.5, torch.full((2, 3), 0.1)
+    config = torch.zeros(4, 14, requires_grad=True)
+    cloud = torch.tensor([0, 0, 1, 1])
+    logits = net(points, extent, config, cloud=cloud)
+    emb = net.embed(points)
+    assert torch.allclose(net.from_embedding(emb, extent, config, cloud, points), logits)
+    (grad,) = torch.autograd.grad(logits.sum(), config)
+    assert grad[:, :6].abs().sum() > 0  # the palm pose moves the probes: the planner gets its gradient
+    moved = points.clone()
+    moved[1] += 0.3  # the second cloud moved off the palm: its attempts' scores change, the first's do not
+    again = net(moved, extent, config, cloud=cloud)
+    assert not torch.allclose(again[2:], logits[2:]) and torch.allclose(again[:2], logits[:2], atol=1e-6)
+    with pytest.raises(ValueError, match="points"):
+        net.from_embedding(emb, extent, config, cloud)
+
+
+def test_the_blind_baseline_gets_no_hand_probes(tmp_path: Path) -> None:
+    net = build_network("grasp-blind", tmp_path, Architecture(hand_probes=5))
+    assert isinstance(net, GraspNet) and net.hand is None and len(net.probes) == 0
