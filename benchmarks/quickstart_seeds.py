@@ -68,7 +68,8 @@ def figures(metrics: dict[str, Any]) -> dict[str, float]:
             out[f"{model} ROC-AUC ({group})"] = c["roc_auc"]
     for method, t in (metrics.get("trials") or {}).items():
         out[f"{method} trial success"] = t["all"]["success_rate"]
-        out[f"{method} plans accepted"] = t["all"]["accepted_rate"]
+        if method != "heuristic":  # the heuristic planner has no acceptance rule
+            out[f"{method} plans accepted"] = t["all"]["accepted_rate"]
         out[f"{method} median s a plan"] = t["all"]["planning_seconds_median"]
         out[f"{method} plans penetrating the true object"] = t["all"]["penetration_rate"]
     return out

@@ -284,7 +284,7 @@ def _heuristic_seeds(run: Path) -> None:
     settings = PlanSettings(seed_grasps="heuristic", max_seeds=2)
     problem = planners.problem("reconstruction", obs, settings)
     with single_threaded():
-        seeds = planners._heuristic_seeds(problem, obs, settings, np.random.default_rng(3))
+        seeds = planners.heuristic_seeds(problem, obs, settings, np.random.default_rng(3))
         rng = np.random.default_rng(3)  # the same draws, made here
         args = (robot, base, obs.points, obs.frame, planners.heuristic, rng)
         draws = [heuristic_plan(*args).q for _ in range(4)]

@@ -79,8 +79,6 @@ def reconstruct(
     run_root: str | Path, inp: SensorInput, out: Path, resolution: int = 128, sdf_out: Path | None = None
 ) -> dict[str, Any]:
     """Segment, frame, mesh by MISE, write `out` (.ply, metres) and, with `sdf_out`, the SDF grid (.npz)."""
-    import torch
-
     from recontrain.evaluation.reconstruct import PointSDFField, load_trained
     from recontrain.evaluation.sensor_mesh import frame_sensor_cloud, mesh_in_output, sdf_grid
     from recontrain.training.distributed import pick_device
@@ -100,11 +98,10 @@ def reconstruct(
     device = pick_device(cfg.train.device)
     net = load_trained("pointsdf", run.root / "models", device)
     field = PointSDFField(net, frame.points, device)
-    with torch.no_grad():
-        mesh = mesh_in_output(field, frame, resolution, volume_of(cfg))
-        grid = sdf_grid(field, frame, resolution, volume_of(cfg)) if sdf_out is not None else None
+    mesh = mesh_in_output(field, frame, resolution, volume_of(cfg))  # the field queries without autograd
     if mesh is None:
         raise BadInput("PointSDF found no surface for this object's cloud: nothing was written")
+    grid = sdf_grid(field, frame, resolution, volume_of(cfg)) if sdf_out is not None else None
     with storage_faults(out.parent):
         out.parent.mkdir(parents=True, exist_ok=True)
         with atomic_output(out) as tmp:

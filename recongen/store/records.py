@@ -41,6 +41,14 @@ def shard_path(stage_dir: Path, index: int) -> Path:
     return stage_dir / f"shard-{index:05d}.h5"
 
 
+def shard_index(path: Path) -> int:
+    """The index of a shard from its file name (`shard_path`'s inverse)."""
+    name = path.stem
+    if not name.startswith("shard-") or not name[6:].isdigit():
+        raise ValueError(f"{path} is not a shard file (shard-NNNNN.h5)")
+    return int(name[6:])
+
+
 def record_path(stage_dir: Path, index: int) -> Path:
     return stage_dir / f"shard-{index:05d}.json"
 

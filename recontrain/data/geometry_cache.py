@@ -13,13 +13,12 @@ from typing import Any
 import torch
 from torch.utils.data import Dataset
 
-from recontrain.data.geometry_store import WithStoredGeometry
+from recontrain.data.geometry_store import WithStoredGeometry, cloud_geometry
 from recontrain.data.wrapping import DatasetWrapper
 from recontrain.models.pointconv import LayerGeometry, PointConvEncoder
 
 CACHE_BYTES = 2 << 30
 """A dataset whose geometry would take more memory than this is left to compute it per batch."""
-CHUNK = 64  # clouds per batched geometry pass
 
 
 def geometry_bytes(encoder: PointConvEncoder) -> int:
@@ -33,20 +32,10 @@ class WithGeometry(DatasetWrapper):
 
     def __init__(self, data: Dataset, encoder: PointConvEncoder, device: torch.device):
         super().__init__(data)
-        n = len(data)  # type: ignore[arg-type]
-        parts: list[list[LayerGeometry]] = []
-        for a in range(0, n, CHUNK):
-            clouds = torch.stack([data.cloud(i) for i in range(a, min(n, a + CHUNK))]).to(device)  # type: ignore[attr-defined]
-            parts.append([_compact(g) for g in encoder.geometry(clouds)])
-        by_layer = zip(*parts, strict=True)  # chunks' geometry, layer by layer
-        self.layers = [LayerGeometry(*(torch.cat(t) for t in zip(*layer, strict=True))) for layer in by_layer]
+        self.layers = cloud_geometry(encoder, len(data), data.cloud, device)  # type: ignore[arg-type, attr-defined]
 
     def __getitem__(self, i: int) -> dict[str, Any]:
         return {**self.data[i], "geometry": [LayerGeometry(*(t[i] for t in g)) for g in self.layers]}
-
-
-def _compact(g: LayerGeometry) -> LayerGeometry:
-    return LayerGeometry(g.centroids.int().cpu(), g.neighbours.int().cpu(), g.density.float().cpu())
 
 
 def with_geometry(data: Dataset, net: torch.nn.Module, device: torch.device, store: str = "auto") -> Dataset:

@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import hashlib
 import os
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -21,7 +22,7 @@ import numpy as np
 import torch
 from torch.utils.data import Dataset
 
-from recongen.store.records import atomic_output, read_record
+from recongen.store.records import atomic_output, read_record, shard_index
 from recontrain.data.wrapping import DatasetWrapper
 from recontrain.models.pointconv import LayerGeometry, PointConvEncoder
 
@@ -43,7 +44,7 @@ def geometry_path(shard: Path, encoder: PointConvEncoder) -> Path:
 
 
 def _shard_sha(shard: Path) -> str:
-    record = read_record(shard.parent, int(shard.stem.split("-")[1]))
+    record = read_record(shard.parent, shard_index(shard))
     if record is None or record.sha256 is None:
         raise ValueError(f"{shard} has no completion record: only done shards have their geometry stored")
     return record.sha256
@@ -61,20 +62,33 @@ def ensure_geometry(shard: Path, encoder: PointConvEncoder, device: torch.device
             pass
     with h5py.File(shard, "r") as f:
         clouds = f["points"][()]
-    layers: list[list[LayerGeometry]] = []
-    with torch.no_grad():
-        for a in range(0, len(clouds), CHUNK):
-            batch = torch.from_numpy(clouds[a : a + CHUNK]).to(device)
-            layers.append(encoder.geometry(batch))
+    layers = cloud_geometry(encoder, len(clouds), lambda i: torch.from_numpy(clouds[i]), device)
     out.parent.mkdir(parents=True, exist_ok=True)
     with atomic_output(out) as tmp, h5py.File(tmp, "w") as f:
         f.attrs["shard_sha256"] = sha
-        for j, parts in enumerate(zip(*layers, strict=True)):
+        for j, layer in enumerate(layers):
             g = f.create_group(f"layer{j}")
-            g["centroids"] = _indices(torch.cat([p.centroids for p in parts]))
-            g["neighbours"] = _indices(torch.cat([p.neighbours for p in parts]))
-            g["density"] = torch.cat([p.density for p in parts]).float().cpu().numpy()
+            g["centroids"], g["neighbours"] = _indices(layer.centroids), _indices(layer.neighbours)
+            g["density"] = layer.density.numpy()
     return out
+
+
+def cloud_geometry(
+    encoder: PointConvEncoder, n: int, cloud: Callable[[int], torch.Tensor], device: torch.device
+) -> list[LayerGeometry]:
+    """The encoder's geometry of clouds 0..n-1 (`cloud(i)` -> [N, 3]), in batches of CHUNK, one
+    `LayerGeometry` per layer with every cloud's rows: int32 indices and float32 densities, on the CPU."""
+    parts: list[list[LayerGeometry]] = []
+    with torch.no_grad():
+        for a in range(0, n, CHUNK):
+            batch = torch.stack([cloud(i) for i in range(a, min(n, a + CHUNK))]).to(device)
+            parts.append([_compact(g) for g in encoder.geometry(batch)])
+    by_layer = zip(*parts, strict=True)  # chunks' geometry, layer by layer
+    return [LayerGeometry(*(torch.cat(t) for t in zip(*layer, strict=True))) for layer in by_layer]
+
+
+def _compact(g: LayerGeometry) -> LayerGeometry:
+    return LayerGeometry(g.centroids.int().cpu(), g.neighbours.int().cpu(), g.density.float().cpu())
 
 
 def _indices(t: torch.Tensor) -> np.ndarray:

@@ -103,14 +103,14 @@ class Planners:
                                       settings.margin)  # fmt: skip
             problem = self.problem(method, obs, settings)
             if settings.seed_grasps == "heuristic":
-                seeds = self._heuristic_seeds(problem, obs, settings, rng)
+                seeds = self.heuristic_seeds(problem, obs, settings, rng)
             else:
                 seeds = prior_seeds(self.prior, self.robot, obs.frame, self.base, settings.max_seeds, rng,
                                     score=problem.seed_score, pool=settings.seed_pool,
                                     component=-1 if settings.seed_grasps == "side" else None)  # fmt: skip
             return problem.plan(seeds)
 
-    def _heuristic_seeds(
+    def heuristic_seeds(
         self, problem: GraspProblem, obs: Observation, settings: PlanSettings, rng: np.random.Generator
     ) -> list[np.ndarray]:
         """The data collection's grasps of the cloud (2 x max_seeds draws, each by IK to the arm), the best
