@@ -345,6 +345,43 @@ def reconstruct_cmd(
     out.print(escape(out_text), highlight=False, soft_wrap=True)
 
 
+YCB_DIR = Path("data/ycb")  # where paper.toml's ycb source looks
+
+
+@app.command("fetch")
+def fetch_cmd(
+    dataset: Annotated[str, typer.Argument(help="ycb (the Grasp Database is not publicly hosted).")],
+    objects: Annotated[
+        str | None, typer.Option(help="Comma-separated object names (default: every one the archive lists).")
+    ] = None,
+    to: Annotated[Path, typer.Option(help="Folder to unpack into (the dir source's path).")] = YCB_DIR,
+    base_url: Annotated[str | None, typer.Option(help="The archive's base URL (default: the YCB host).")] = (
+        None
+    ),
+    registry: Annotated[
+        Path | None, typer.Option(help="Known sha256 per archive: 'archive sha256' lines, checked first.")
+    ] = None,
+) -> None:
+    """Download a public data set's meshes (YCB's google_16k archives) into the layout the dir source reads:
+    cached, checked by sha256, resumed where a cut-off download stopped (docs/datasets.md)."""
+    from pipelines.jobs.fetch import fetch
+    from recongen.meshes.fetch import FetchError
+
+    names = [n.strip() for n in objects.split(",") if n.strip()] if objects else None
+
+    def say(name: str, i: int, n: int) -> None:
+        out.print(escape(f"[{i + 1}/{n}] {name}"), highlight=False)
+
+    try:
+        got = _guarded(
+            lambda: fetch(dataset, to, names, base_url, registry, say), "fetched archives are kept"
+        )
+    except FetchError as err:
+        _fail(str(err), EXIT_FAILED_SHARDS)
+    new = sum(f.unpacked for f in got)  # type: ignore[attr-defined]
+    out.print(escape(f"{len(got)} objects in {to} ({new} unpacked now)"), highlight=False)
+
+
 @app.command("status")
 def status_cmd(
     run: Annotated[Path, typer.Argument(help="Run directory.")],

@@ -5,11 +5,14 @@ from __future__ import annotations
 import shutil
 import subprocess
 import sys
+from collections.abc import Iterator
 from pathlib import Path
 
 import numpy as np
 import pytest
 import trimesh
+
+from tests.http_host import Host, serving
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -106,3 +109,10 @@ def arrays_of(path: Path) -> dict[str, np.ndarray]:
 
     with ShardFile(path) as shard:
         return {k: shard[k] for k in shard.keys()}  # noqa: SIM118 - ShardFile is not a dict
+
+
+@pytest.fixture
+def ycb_host() -> Iterator[tuple[Host, str]]:
+    """A local stand-in for the YCB archive host (`tests/http_host.py`) and its base URL."""
+    with serving() as served:
+        yield served

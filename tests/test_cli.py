@@ -17,6 +17,7 @@ import recontrain.evaluation.reconstruct as reconstruct_module
 from cli import app
 from pipelines.engine.lock import RunLock
 from recongen.meshes.catalog import read_catalog
+from recongen.meshes.fetch import ycb_archive
 from recongen.robots import KUKA_BASE
 from recongen.sensors.camera import CAMERAS
 from recongen.sensors.placements import PLACEMENTS
@@ -27,6 +28,7 @@ from recontrain.planning.robot_model import ArmHand
 from recontrain.planning.synthesis import PlanSettings
 from tests.conftest import arrays_of, builtin_set, recon_grasp, recon_grasp_here, tiny_pipeline
 from tests.faults import FaultInjector
+from tests.http_host import Host, ycb_tgz
 from tests.recongen.sensors.test_depth_frames import box_at, tabletop, write_png
 
 
@@ -355,3 +357,18 @@ def _reconstruct_from_a_depth_frame(run: Path) -> None:
     ):
         assert_one_line_error(recon_grasp_here(*base, *extra), message)
         assert not bad.exists()
+
+
+def test_fetch_unpacks_ycb_from_an_archive_and_refuses_bad_names(
+    ycb_host: tuple[Host, str], tmp_path: Path
+) -> None:
+    state, base = ycb_host
+    state.files[f"/data/google/{ycb_archive('025_mug')}"] = ycb_tgz("025_mug")
+    to = tmp_path / "ycb"
+    proc = recon_grasp("fetch", "ycb", "--objects", "025_mug", "--base-url", base, "--to", str(to))
+    assert proc.returncode == 0, proc.stderr
+    assert (to / "025_mug" / "google_16k" / "textured.obj").is_file()
+    missing = recon_grasp("fetch", "ycb", "--objects", "999_nothing", "--base-url", base, "--to", str(to))
+    assert_one_line_error(missing, "999_nothing", "404")
+    assert_one_line_error(recon_grasp("fetch", "grasp-database"), "not publicly hosted")
+    assert_one_line_error(recon_grasp("fetch", "shapenet"), "unknown data set")
