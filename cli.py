@@ -285,24 +285,37 @@ def plan_cmd(
         typer.Option(help="A point cloud of the object (.ply, .pcd) in the world frame: table top z = 0."),
     ] = None,
     camera: Annotated[str, typer.Option(help="With --cloud: the placement it was seen from.")] = "high",
+    depth: Annotated[
+        Path | None,
+        typer.Option(help="Or a depth image of the tabletop (as reconstruct takes it), with --camera-pose."),
+    ] = None,
+    intrinsics: Annotated[str | None, typer.Option(help="With --depth: fx,fy,cx,cy in pixels.")] = None,
+    depth_scale: Annotated[float, typer.Option(help="Metres per unit of an integer depth image.")] = 0.001,
+    camera_pose: Annotated[
+        Path | None,
+        typer.Option(help="With --depth: 4x4 camera-to-world (text), the world the robot's (table z = 0)."),
+    ] = None,
+    object_index: Annotated[int, typer.Option(help="Which cluster above the table, largest first.")] = 0,
     method: Annotated[
         str, typer.Option(help="reconstruction, partial-view, heuristic, both (the learned two) or all.")
     ] = "both",
     seed: Annotated[int, typer.Option(help="Seed of the prior samples the solver starts from.")] = 0,
 ) -> None:
-    """Plan a grasp (arm and hand joints) for an observed object or a cloud; saved under plans/."""
-    from pipelines.jobs.plan import plan, plan_cloud
+    """Plan a grasp (arm and hand joints) for an observed object, a cloud or a depth frame; saved under
+    plans/."""
+    from pipelines.jobs.plan import plan, plan_cloud, plan_sensor
+    from pipelines.jobs.reconstruct import SensorInput
 
-    if (trial_object is None) == (cloud is None):
-        _fail("give one of --trial-object MESH_ID or --cloud FILE")
-    results = _guarded(
-        lambda: (
-            plan(run, trial_object, method, seed)
-            if trial_object is not None
-            else plan_cloud(run, cloud, camera, method, seed)
-        ),  # type: ignore[arg-type]
-        "nothing was saved for this plan",
-    )
+    if sum(x is not None for x in (trial_object, cloud, depth)) != 1:
+        _fail("give one of --trial-object MESH_ID, --cloud FILE or --depth FILE")
+    if trial_object is not None:
+        job = lambda: plan(run, trial_object, method, seed)  # noqa: E731
+    elif cloud is not None:
+        job = lambda: plan_cloud(run, cloud, camera, method, seed)  # noqa: E731
+    else:
+        inp = SensorInput(depth, intrinsics, depth_scale, None, camera_pose, object_index)
+        job = lambda: plan_sensor(run, inp, method, seed)  # noqa: E731
+    results = _guarded(job, "nothing was saved for this plan")
     for r in results:
         truth = r.get("penetrates_true_object")  # known only for a simulated object
         touches = "" if truth is None else f", penetrates the true object: {truth}"
@@ -313,6 +326,24 @@ def plan_cmd(
             highlight=False,
             soft_wrap=True,
         )
+
+
+@app.command("frame")
+def frame_cmd(
+    run: Annotated[Path, typer.Option("--run", help="Run directory (its meshes and camera model).")],
+    mesh_id: Annotated[str, typer.Option("--object", help="Mesh id of the object, e.g. builtin/named/mug.")],
+    png_out: Annotated[Path, typer.Option("-o", "--out", help="The depth image to write (16-bit .png, mm).")],
+    camera: Annotated[str, typer.Option(help="The camera placement: high or low.")] = "high",
+    yaw: Annotated[float, typer.Option(help="The object's turn about the vertical (radians).")] = 0.0,
+    seed: Annotated[int, typer.Option(help="Seed of the depth noise.")] = 0,
+) -> None:
+    """A depth frame of one of the run's objects resting on the table, by the run's camera model and noise,
+    with its camera pose beside it (FILE.pose.txt): to try reconstruct and plan --depth without a sensor."""
+    from pipelines.jobs.frame import sample_frame
+
+    r = _guarded(lambda: sample_frame(run, mesh_id, png_out, camera, yaw, seed), "nothing was written")
+    out.print(escape(f"{r['pixels']} depth pixels -> {r['png']}; camera pose -> {r['pose']}; "
+                     f"--intrinsics {r['intrinsics']}"), highlight=False, soft_wrap=True)  # fmt: skip
 
 
 @app.command("reconstruct")

@@ -20,6 +20,7 @@ from recongen.meshes.catalog import read_catalog
 from recongen.meshes.fetch import ycb_archive
 from recongen.robots import KUKA_BASE
 from recongen.sensors.camera import CAMERAS
+from recongen.sensors.depth_frames import read_depth
 from recongen.sensors.placements import PLACEMENTS
 from recontrain.planning.heuristic import heuristic_plan
 from recontrain.planning.observations import grasp_scenes
@@ -339,6 +340,22 @@ def _reconstruct_from_a_depth_frame(run: Path) -> None:
     grid = np.load(run / "recon" / "box.npz")
     metres = np.linalg.det(grid["object_to_output"][:3, :3]) ** (1 / 3)
     assert grid["sdf"].shape == (33, 33, 33) and grid["sdf"].min() >= -0.4 * metres - 1e-6  # in metres
+    pose_args = ["--camera-pose", str(run / "pose.txt"), "--method", "partial-view"]
+    planned = recon_grasp_here("plan", "--run", str(run), "--depth", str(png), "--intrinsics", k, *pose_args)
+    assert planned.returncode == 0, planned.stderr[-2000:]
+    saved = json.loads((run / "plans" / "frame-partial-view.json").read_text())
+    assert saved["object"]["object_index"] == 0 and saved["object"]["object_points"] >= 100
+    assert len(saved["arm_joints"]) == 7 and saved["min_table_distance_m"] >= 0.005 - 1e-4
+    no_pose = recon_grasp_here("plan", "--run", str(run), "--depth", str(png), "--intrinsics", k)
+    assert_one_line_error(no_pose, "--camera-pose is needed")
+    test_id = sorted(m.mesh_id for m in read_catalog(run / "meshes") if m.split == "test")[0]
+    framed = recon_grasp_here("frame", "--run", str(run), "--object", test_id, "-o", str(run / "framed.png"))
+    assert framed.returncode == 0 and f"--intrinsics {k}" in framed.stdout, framed.stderr[-2000:]
+    seen = read_depth(run / "framed.png")
+    assert np.isfinite(seen).mean() > 0.5 and np.allclose(np.loadtxt(run / "framed.pose.txt"), pose)
+    assert_one_line_error(recon_grasp_here("frame", "--run", str(run), "--object", "nope", "-o",
+                                           str(run / "nope.png")), "no mesh 'nope'")  # fmt: skip
+    assert not (run / "nope.png").exists()
     empty, _ = tabletop([], eye)
     shell = np.random.default_rng(0).normal(size=(3000, 3))
     np.save(run / "shell.npy", shell / np.linalg.norm(shell, axis=1, keepdims=True) * 0.3)

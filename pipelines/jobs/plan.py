@@ -16,7 +16,7 @@ from recongen.meshes.catalog import read_catalog
 from recongen.robots import ALLEGRO_JOINTS, KUKA_BASE
 from recongen.sensors.placements import PLACEMENTS
 from recongen.store.records import write_json_atomic
-from recontrain.planning.observations import grasp_scenes, observation_from_cloud
+from recontrain.planning.observations import grasp_scenes, observation_from_cloud, observation_from_sensor
 from recontrain.planning.planners import METHODS, PLANNERS, Planners
 from recontrain.planning.robot_model import ArmHand
 from recontrain.planning.synthesis import Plan
@@ -109,6 +109,36 @@ def plan_cloud(
         p = planners.plan(m, obs, np.random.default_rng((cfg.run.seed, seed)), plan_settings(cfg))
         record = {"cloud": str(cloud), "camera": camera, "points": len(world), **_record(p, m)}
         results.append(_save(run, Path(cloud).stem, record))
+    return results
+
+
+def plan_sensor(run_root: str | Path, inp: Any, method: str = "both", seed: int = 0) -> list[dict[str, Any]]:
+    """Plan for the object on the table in a user's depth frame (or scene cloud) `inp` (a `SensorInput`),
+    found as `reconstruct` finds it; the camera pose puts it in the robot's world (table top z = 0, the arm's
+    base at KUKA_BASE). Saved as plans/<file stem>-<method>.json with the object cluster planned for."""
+    from pipelines.jobs.reconstruct import object_points
+    from recongen.sensors.camera import CAMERAS
+
+    run = RunDir(run_root)
+    if not run.exists():
+        raise BadInput(f"{run.root} is not a recon-grasp run (no pipeline.toml)")
+    if inp.camera_pose is None:
+        raise BadInput(
+            "--camera-pose is needed: the camera's pose in the robot's world puts the object there"
+        )
+    cfg = run.load_config()
+    methods = _methods(method)
+    points, pose, found = object_points(inp, CAMERAS[cfg.views.camera].max_depth, cfg.views.min_cloud_points)
+    rng = np.random.default_rng((cfg.run.seed, seed))
+    obs = observation_from_sensor(points, pose[:3, :3], pose[:3, 3], cfg.views.points_per_cloud,
+                                  cfg.views.cloud_sampling, rng)  # fmt: skip
+    planners = _planners(run)
+    source = inp.depth if inp.depth is not None else inp.cloud
+    results = []
+    for m in methods:
+        p = planners.plan(m, obs, np.random.default_rng((cfg.run.seed, seed)), plan_settings(cfg))
+        record = {"input": str(source), "camera_pose": pose.tolist(), "object": found, **_record(p, m)}
+        results.append(_save(run, Path(source).stem, record))
     return results
 
 

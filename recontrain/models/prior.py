@@ -49,7 +49,9 @@ class TorchPrior(torch.nn.Module):
     def sample(self, component: int | None, n: int, rng: np.random.Generator) -> np.ndarray:
         """[n, D] configs drawn from one component, or from the mixture (None)."""
         if component is not None:
-            return rng.multivariate_normal(self.means[component].numpy(), self.covariances[component], size=n)
+            # the fitted covariances are PSD to float32 rounding, which numpy's 1e-8 check calls a fault
+            mean, cov = self.means[component].numpy(), self.covariances[component]
+            return rng.multivariate_normal(mean, cov, size=n, check_valid="ignore")
         counts = rng.multinomial(n, np.exp(self.log_weights.numpy()))
         return np.concatenate([self.sample(k, int(c), rng) for k, c in enumerate(counts)])
 

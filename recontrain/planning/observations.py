@@ -50,16 +50,22 @@ def grasp_scenes(
     return out
 
 
-def observation_from_cloud(
-    world: np.ndarray, camera: str, count: int, how: str, rng: np.random.Generator
+def observation_from_sensor(
+    world: np.ndarray, r_wc: np.ndarray, eye: np.ndarray, count: int, how: str, rng: np.random.Generator
 ) -> Observation:
-    """A user's cloud of the object (world frame: the table top at z = 0, the arm at -x) as seen from the
-    `camera` placement: drawn to the run's cloud size and put in its object frame (camera axes)."""
-    if camera not in PLACEMENTS:
-        raise ValueError(f"unknown camera placement {camera!r}; one of {', '.join(PLACEMENTS)}")
-    eye = PLACEMENTS[camera]
-    r_wc = look_at(eye)
+    """A cloud of the object (world frame: the table top at z = 0, the arm at -x) seen by a camera at `eye`
+    with OpenCV axes `r_wc` (camera to world): drawn to the run's cloud size and put in its object frame."""
     points, center, extent, scale = frame_cloud(to_camera(world, r_wc, eye), count, how, rng)
     return Observation(
         points.astype(np.float32), extent.astype(np.float32), ObjectFrame(r_wc, eye, center, scale)
     )
+
+
+def observation_from_cloud(
+    world: np.ndarray, camera: str, count: int, how: str, rng: np.random.Generator
+) -> Observation:
+    """A user's cloud of the object (world frame) as seen from the `camera` placement."""
+    if camera not in PLACEMENTS:
+        raise ValueError(f"unknown camera placement {camera!r}; one of {', '.join(PLACEMENTS)}")
+    eye = PLACEMENTS[camera]
+    return observation_from_sensor(world, look_at(eye), eye, count, how, rng)

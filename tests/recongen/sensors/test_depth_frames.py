@@ -8,42 +8,23 @@ from pathlib import Path
 import numpy as np
 import pytest
 import trimesh
-from PIL import Image
 
-from recongen.meshes.scene import MeshScene
 from recongen.sensors.camera import CAMERAS, Camera
 from recongen.sensors.depth_frames import FrameError, Intrinsics, depth_to_points, read_depth, segment_object
-from recongen.sensors.kinect_noise import KinectNoise, apply_noise
-from recongen.sensors.placements import PLACEMENTS, look_at, to_camera, to_world
+from recongen.sensors.placements import PLACEMENTS, to_world
+from recongen.sensors.tabletop import render_tabletop, write_depth_png
 
 CAMERA = CAMERAS["kinect_v1"]
 BOX = (0.06, 0.04, 0.10)
 
 
 def tabletop(objects: list[trimesh.Trimesh], eye: np.ndarray, camera: Camera = CAMERA, seed: int = 0):  # type: ignore[no-untyped-def]
-    """Depth [H, W] (m, NaN without a return) of the objects on a 1 m table top at z = 0, seen from `eye`
-    with Kinect v1 noise, and the camera's rotation to the world."""
-    table = trimesh.creation.box((1.0, 1.0, 0.02))
-    table.apply_translation((0, 0, -0.01))
-    world = trimesh.util.concatenate([*objects, table])
-    r_wc = look_at(eye)
-    rows, cols = np.mgrid[0 : camera.height, 0 : camera.width]
-    rays = camera.rays(rows, cols)
-    t, normals = MeshScene(to_camera(world.vertices, r_wc, eye), world.faces).cast(np.zeros_like(rays), rays)
-    depth = np.where(np.isfinite(t), t, np.nan)
-    cos = np.abs((normals * rays).sum(-1)) / np.linalg.norm(rays, axis=-1)
-    theta = np.arccos(np.clip(cos, 0, 1))
-    noisy = apply_noise(
-        depth[None], theta[None], camera, "kinect_v1", KinectNoise(), np.random.default_rng(seed)
-    )
-    return noisy[0], r_wc
+    """Depth [H, W] of the objects on the table seen from `eye` with Kinect v1 noise, and the camera's
+    rotation to the world."""
+    return render_tabletop(objects, eye, camera, "kinect_v1", np.random.default_rng(seed))
 
 
-def write_png(depth: np.ndarray, path: Path) -> Path:
-    """Millimetres as a 16-bit PNG, 0 where there is no return (as a Kinect or RealSense writes it)."""
-    mm = np.where(np.isfinite(depth), np.rint(depth * 1000), 0).astype(np.uint16)
-    Image.fromarray(mm).save(path)
-    return path
+write_png = write_depth_png
 
 
 def box_at(x: float, y: float, size: tuple[float, float, float] = BOX) -> trimesh.Trimesh:
