@@ -4,6 +4,7 @@ network, the mesh lands on the true box in the world."""
 from __future__ import annotations
 
 import numpy as np
+import trimesh
 
 from recongen.meshes.scene import MeshScene
 from recongen.sensors.camera import CAMERAS
@@ -11,19 +12,24 @@ from recongen.sensors.depth_frames import Intrinsics, depth_to_points, segment_o
 from recongen.sensors.placements import PLACEMENTS, to_world
 from recontrain.evaluation.metrics import mesh_metrics
 from recontrain.evaluation.mise import mise
-from recontrain.evaluation.sensor_mesh import frame_sensor_cloud, mesh_in_output, sdf_grid
+from recontrain.evaluation.sensor_mesh import SensorFrame, frame_sensor_cloud, mesh_in_output, sdf_grid
 from tests.recongen.sensors.test_depth_frames import BOX, box_at, tabletop
 
 
-def test_the_true_sdf_meshed_in_the_object_frame_lands_on_the_box_in_metres() -> None:
+def framed(box: trimesh.Trimesh) -> SensorFrame:
+    """The box on the table seen by the high Kinect: segmented from the frame and framed as a view."""
     eye, camera = PLACEMENTS["high"], CAMERAS["kinect_v1"]
-    box = box_at(0.02, -0.03)
     depth, r_wc = tabletop([box], eye)
     k = Intrinsics(camera.fx, camera.fy, camera.cx, camera.cy)
     points = segment_object(to_world(depth_to_points(depth, k, camera.max_depth), r_wc, eye), eye).points
     pose = np.eye(4)
     pose[:3, :3], pose[:3, 3] = r_wc, eye
-    frame = frame_sensor_cloud(points, pose, 1000, "random", np.random.default_rng(0))
+    return frame_sensor_cloud(points, pose, 1000, "random", np.random.default_rng(0))
+
+
+def test_the_true_sdf_meshed_in_the_object_frame_lands_on_the_box_in_metres() -> None:
+    box = box_at(0.02, -0.03)
+    frame = framed(box)
     assert np.abs(frame.points).max() <= 0.5  # the views stage's frame: the cloud's box in the unit cube
     truth = MeshScene(box.vertices, box.faces)
     metres = np.cbrt(np.linalg.det(frame.object_to_output[:3, :3]))
@@ -47,14 +53,8 @@ def test_the_true_sdf_meshed_in_the_object_frame_lands_on_the_box_in_metres() ->
 def test_the_mesh_written_scores_the_iou_the_evaluation_gives_that_view() -> None:
     """reconstruct's mesh (metres, world) against the true mesh in the world scores the IoU that the
     evaluation's route (the mesh and the truth in the view's object frame) gives the same field."""
-    eye, camera = PLACEMENTS["high"], CAMERAS["kinect_v1"]
     box = box_at(0.0, 0.01, (0.05, 0.08, 0.06))
-    depth, r_wc = tabletop([box], eye)
-    k = Intrinsics(camera.fx, camera.fy, camera.cx, camera.cy)
-    points = segment_object(to_world(depth_to_points(depth, k, camera.max_depth), r_wc, eye), eye).points
-    pose = np.eye(4)
-    pose[:3, :3], pose[:3, 3] = r_wc, eye
-    frame = frame_sensor_cloud(points, pose, 1000, "random", np.random.default_rng(0))
+    frame = framed(box)
 
     def ball(q: np.ndarray) -> np.ndarray:  # a field that overlaps the box in part: an IoU far from 0 and 1
         return np.linalg.norm(q - [0.0, 0.0, 0.15], axis=1) - 0.45
