@@ -47,6 +47,10 @@ Slice = Annotated[
     str | None, typer.Option(help="Make only shards i with i % N == I, for I/N (e.g. one Slurm array task).")
 ]
 Retries = Annotated[int, typer.Option(help="Extra attempts for a failed shard within this invocation.")]
+# a depth frame's options, as reconstruct and plan --depth take them
+Intrinsics = Annotated[str | None, typer.Option(help="With --depth: fx,fy,cx,cy in pixels.")]
+DepthScale = Annotated[float, typer.Option(help="Metres per unit of an integer depth image.")]
+ObjectIndex = Annotated[int, typer.Option(help="Which cluster above the table, largest first.")]
 
 
 def _fail(message: str, code: int = EXIT_BAD_INPUT) -> NoReturn:
@@ -289,13 +293,13 @@ def plan_cmd(
         Path | None,
         typer.Option(help="Or a depth image of the tabletop (as reconstruct takes it), with --camera-pose."),
     ] = None,
-    intrinsics: Annotated[str | None, typer.Option(help="With --depth: fx,fy,cx,cy in pixels.")] = None,
-    depth_scale: Annotated[float, typer.Option(help="Metres per unit of an integer depth image.")] = 0.001,
+    intrinsics: Intrinsics = None,
+    depth_scale: DepthScale = 0.001,
     camera_pose: Annotated[
         Path | None,
         typer.Option(help="With --depth: 4x4 camera-to-world (text), the world the robot's (table z = 0)."),
     ] = None,
-    object_index: Annotated[int, typer.Option(help="Which cluster above the table, largest first.")] = 0,
+    object_index: ObjectIndex = 0,
     method: Annotated[
         str, typer.Option(help="reconstruction, partial-view, heuristic, both (the learned two) or all.")
     ] = "both",
@@ -354,14 +358,14 @@ def reconstruct_cmd(
         Path | None,
         typer.Option(help="Depth image: 16-bit .png (times --depth-scale), or float .npy/.tiff in m."),
     ] = None,
-    intrinsics: Annotated[str | None, typer.Option(help="With --depth: fx,fy,cx,cy in pixels.")] = None,
-    depth_scale: Annotated[float, typer.Option(help="Metres per unit of an integer depth image.")] = 0.001,
+    intrinsics: Intrinsics = None,
+    depth_scale: DepthScale = 0.001,
     cloud: Annotated[Path | None, typer.Option(help="Or a cloud (.ply, .pcd, .npy) of the scene.")] = None,
     camera_pose: Annotated[
         Path | None,
         typer.Option(help="4x4 camera-to-world (text); the output's frame. Default: the camera's."),
     ] = None,
-    object_index: Annotated[int, typer.Option(help="Which cluster above the table, largest first.")] = 0,
+    object_index: ObjectIndex = 0,
     resolution: Annotated[int, typer.Option(help="MISE's final grid resolution.")] = 128,
     sdf: Annotated[Path | None, typer.Option(help="Also write the SDF grid and its bounds (.npz).")] = None,
 ) -> None:

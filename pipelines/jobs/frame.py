@@ -31,13 +31,11 @@ def sample_frame(
     from recongen.sensors.tabletop import render_tabletop, resting, write_depth_png
 
     run = RunDir(run_root)
-    if not run.exists():
-        raise BadInput(f"{run.root} is not a recon-grasp run (no pipeline.toml)")
+    cfg = run.load_config()  # refuses a folder that is not a run
     if out.suffix.lower() != ".png":
         raise BadInput(f"-o {out}: a .png file (16-bit, millimetres)")
     if placement not in PLACEMENTS:
         raise BadInput(f"--camera {placement!r}: one of {', '.join(PLACEMENTS)}")
-    cfg = run.load_config()
     catalog = {m.mesh_id: m for m in read_catalog(run.stage_dir("meshes"))}
     mesh = catalog.get(mesh_id)
     if mesh is None:

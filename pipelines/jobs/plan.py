@@ -4,7 +4,7 @@ saved under plans/."""
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -22,6 +22,9 @@ from recontrain.planning.robot_model import ArmHand
 from recontrain.planning.synthesis import Plan
 from recontrain.planning.trials import penetration
 from recontrain.training.distributed import pick_device
+
+if TYPE_CHECKING:  # the reconstruct job imports this module
+    from pipelines.jobs.reconstruct import SensorInput
 
 NEEDED = ("pointsdf", "grasp-pointsdf-fixed", "grasp-pointsdf-scratch", "prior")
 
@@ -112,7 +115,9 @@ def plan_cloud(
     return results
 
 
-def plan_sensor(run_root: str | Path, inp: Any, method: str = "both", seed: int = 0) -> list[dict[str, Any]]:
+def plan_sensor(
+    run_root: str | Path, inp: SensorInput, method: str = "both", seed: int = 0
+) -> list[dict[str, Any]]:
     """Plan for the object on the table in a user's depth frame (or scene cloud) `inp` (a `SensorInput`),
     found as `reconstruct` finds it; the camera pose puts it in the robot's world (table top z = 0, the arm's
     base at KUKA_BASE). Saved as plans/<file stem>-<method>.json with the object cluster planned for."""
@@ -120,13 +125,11 @@ def plan_sensor(run_root: str | Path, inp: Any, method: str = "both", seed: int 
     from recongen.sensors.camera import CAMERAS
 
     run = RunDir(run_root)
-    if not run.exists():
-        raise BadInput(f"{run.root} is not a recon-grasp run (no pipeline.toml)")
+    cfg = run.load_config()  # refuses a folder that is not a run
     if inp.camera_pose is None:
         raise BadInput(
             "--camera-pose is needed: the camera's pose in the robot's world puts the object there"
         )
-    cfg = run.load_config()
     methods = _methods(method)
     points, pose, found = object_points(inp, CAMERAS[cfg.views.camera].max_depth, cfg.views.min_cloud_points)
     rng = np.random.default_rng((cfg.run.seed, seed))

@@ -19,6 +19,8 @@ from typing import Any
 import pooch
 import requests
 
+from recongen.store.records import atomic_output
+
 YCB_BASE_URL = "http://ycb-benchmarks.s3-website-us-east-1.amazonaws.com/data/"
 REGISTRY = "registry.txt"
 """In the cache: one `archive sha256` line per archive fetched, written on first download (the YCB host
@@ -44,33 +46,21 @@ class ResumingDownloader:
     an interrupted run, asks the server for the rest with an HTTP Range request (a server that ignores it
     sends the whole file again, which then replaces the part)."""
 
-    def __init__(self, part: Path, timeout: float = 60.0, on_bytes: Callable[[int, int], None] | None = None):
-        self.part, self.timeout, self.on_bytes = part, timeout, on_bytes
+    def __init__(self, part: Path, timeout: float = 60.0):
+        self.part, self.timeout = part, timeout
 
-    def __call__(self, url: str, output_file: Any, pooch_obj: Any, check_only: bool = False) -> bool | None:
-        if check_only:
-            with requests.head(url, timeout=self.timeout, allow_redirects=True) as r:
-                return r.status_code == 200
+    def __call__(self, url: str, output_file: Any, pooch_obj: Any) -> None:
         have = self.part.stat().st_size if self.part.exists() else 0
         headers = {"Range": f"bytes={have}-"} if have else {}
         with requests.get(url, headers=headers, stream=True, timeout=self.timeout) as r:
-            if r.status_code == 416:  # the part already holds the whole file
-                pass
-            elif r.status_code == 404:
+            if r.status_code == 404:
                 raise NotOnServer(f"{url}: not on the server (HTTP 404)")
-            else:
+            if r.status_code != 416:  # 416: the part already holds the whole file
                 r.raise_for_status()
-                resumed = r.status_code == 206
-                total = int(r.headers.get("Content-Length", 0)) + (have if resumed else 0)
-                with self.part.open("ab" if resumed else "wb") as f:
-                    done = have if resumed else 0
+                with self.part.open("ab" if r.status_code == 206 else "wb") as f:
                     for block in r.iter_content(CHUNK):
                         f.write(block)
-                        done += len(block)
-                        if self.on_bytes:
-                            self.on_bytes(done, total)
         shutil.move(self.part, output_file)  # pooch checks the hash of the whole file before keeping it
-        return None
 
 
 @dataclass
@@ -148,10 +138,7 @@ def fetch_ycb(
                 if attempt == retries:
                     raise FetchError(f"{archive}: download failed ({_first_line(err)}); run the same "
                                      "command again to resume it") from None  # fmt: skip
-        sha = pooch.file_hash(str(path))
-        if want and sha != want:  # a cached archive changed on disk since it was checked
-            path.unlink()
-            raise FetchError(f"{archive}: the cached archive's sha256 is not {want}: removed, fetch again")
+        sha = want or pooch.file_hash(str(path))  # pooch has checked a known hash, of a cached file too
         if archive not in known:
             known[archive] = sha
             _write_registry(cache / REGISTRY, known)
@@ -164,9 +151,8 @@ def _first_line(err: BaseException) -> str:
 
 
 def _write_registry(path: Path, entries: dict[str, str]) -> None:
-    tmp = path.with_suffix(".tmp")
-    tmp.write_text("".join(f"{k} {v}\n" for k, v in sorted(entries.items())))
-    tmp.replace(path)
+    with atomic_output(path) as tmp:
+        tmp.write_text("".join(f"{k} {v}\n" for k, v in sorted(entries.items())))
 
 
 MESH_FILES = ("textured.obj", "nontextured.ply", "nontextured.stl")
