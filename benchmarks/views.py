@@ -4,13 +4,18 @@ Meshes: one built-in mesh (random_urdfs/000, like most of the built-in set) and 
 For each, 200 views at 640 x 480 with kinect_v1 noise and 3072 SDF points, through the stage's own shard code.
 
 - ours:  VIEWS.run_shard (ray casts, noise, clouds, SDF labels, occupancy, MCAP log, HDF5 write).
-- bare:  the ray cast of the same rays and the signed-distance queries of the same points, nothing else.
+- bare:  the ray cast of the same rays and the signed distances of the same points the plain way (Open3D's
+         distance and libigl's winding number for each point), nothing else.
 - naive: pybullet's TinyRenderer depth image, a per-pixel Python simkinect-style window filter, and
          trimesh.proximity.signed_distance for the SDF labels (timed on a few views: it is slow).
 
-Targets (issue 3): >= 20 labelled views/s, >= 30x naive, within 3x of the bare kernels.
+Each of ours and bare is timed `--repeats` times and the median kept: this 2-core VM's timings of one
+run swing by a third.
 
-    python benchmarks/views.py [--naive-views 2]
+Targets (issue 20): within 1.5x of the bare kernels and >= 30x naive on both meshes, and >= 100 labelled
+views/s on the built-in one.
+
+    python benchmarks/views.py [--naive-views 2] [--repeats 5]
 """
 
 from __future__ import annotations
@@ -124,6 +129,7 @@ def naive_views(mesh, s, n: int, folder: Path, rng) -> float:  # type: ignore[no
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--naive-views", type=int, default=2)
+    ap.add_argument("--repeats", type=int, default=5)
     args = ap.parse_args()
     with tempfile.TemporaryDirectory() as tmp:
         folder = Path(tmp) / "meshes"
@@ -144,14 +150,18 @@ def main() -> None:
             mesh = meshes[spec["mesh_id"]]
             task = ShardTask(VIEWS.ref, str(run_root), i, shard_seed(0, "views", i), spec)
             VIEWS.run_shard(cfg, run, task)  # warm-up: imports, thread pools
-            start = time.perf_counter()
-            out = VIEWS.run_shard(cfg, run, task)
-            ours = time.perf_counter() - start
-            bare = bare_kernels(mesh, s, rng)
+            runs = []
+            for _ in range(args.repeats):
+                start = time.perf_counter()
+                out = VIEWS.run_shard(cfg, run, task)
+                runs.append(time.perf_counter() - start)
+            ours = float(np.median(runs))
+            bare = float(np.median([bare_kernels(mesh, s, rng) for _ in range(args.repeats)]))
             naive = naive_views(mesh, s, args.naive_views, Path(tmp), rng)
             rate = s.views / ours
             print(f"{mesh.mesh_id} ({len(mesh.faces)} faces), {s.views} views, {s.sdf_points} SDF points:")
-            print(f"  ours   {ours:6.2f} s  {rate:7.1f} labelled views/s")
+            spread = f"(runs {min(runs):.2f}-{max(runs):.2f} s)"
+            print(f"  ours   {ours:6.2f} s  {rate:7.1f} labelled views/s  {spread}")
             print(f"  bare   {bare:6.2f} s  (ray cast + SDF queries only)  ours/bare = {ours / bare:.2f}x")
             print(
                 f"  naive  {naive:6.2f} s per view  {1 / naive:7.3f} views/s  "
@@ -159,8 +169,10 @@ def main() -> None:
             )
             steps = ", ".join(f"{k} {v:.2f}" for k, v in out.details["step_seconds"].items())
             print(f"  steps (s): {steps}")
-            ok = rate >= 20 and rate * naive >= 30 and ours / bare <= 3
-            print(f"  targets (>= 20 views/s, >= 30x naive, <= 3x bare): {'PASS' if ok else 'FAIL'}")
+            fast_enough = rate >= 100 or not spec["mesh_id"].startswith("builtin/")
+            ok = fast_enough and rate * naive >= 30 and ours / bare <= 1.5
+            rule = ">= 100 views/s, " if spec["mesh_id"].startswith("builtin/") else ""
+            print(f"  targets ({rule}>= 30x naive, <= 1.5x bare): {'PASS' if ok else 'FAIL'}")
 
 
 if __name__ == "__main__":

@@ -11,7 +11,7 @@ from collections import deque
 from typing import Any
 
 from pipelines.engine.stage import ShardTask
-from pipelines.engine.worker import ShardResult, die_with_parent, execute_shard
+from pipelines.engine.worker import ShardResult, execute_shard, init_worker
 from pipelines.errors import BadInput
 
 
@@ -81,7 +81,8 @@ class LocalExecutor(Executor):
         return cf.ProcessPoolExecutor(
             max_workers=self.workers,
             mp_context=multiprocessing.get_context("spawn"),
-            initializer=die_with_parent,
+            initializer=init_worker,
+            initargs=(max(1, (os.cpu_count() or 1) // self.workers),),
         )
 
     def submit(self, task: ShardTask) -> None:

@@ -20,6 +20,8 @@ from pipelines.errors import StorageError, storage_errno
 from recongen.store.records import sha256_file
 
 PR_SET_PDEATHSIG = 1
+# The thread pools of the libraries a shard runs in: OpenMP (Open3D), BLAS, and libigl's own.
+THREAD_VARIABLES = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "IGL_NUM_THREADS")
 
 
 @dataclass
@@ -50,6 +52,15 @@ def die_with_parent() -> None:
         return
     if os.getppid() != parent:  # the parent died before prctl took effect
         os._exit(1)
+
+
+def init_worker(threads: int) -> None:
+    """Pool initializer: die with the driver, and give each library `threads` threads unless the user set
+    them. Read when the libraries load, which is after this: a pool of n workers on c cores then runs c
+    threads, not n * c (the quickstart's views stage: 42.8 -> 47.9 views/s, docs/experiments.md)."""
+    die_with_parent()
+    for name in THREAD_VARIABLES:
+        os.environ.setdefault(name, str(threads))
 
 
 @cache

@@ -49,12 +49,16 @@ class MeshScene:
             w = igl.fast_winding_number(self.vertices, self.faces, q)
         return np.asarray(w).reshape(points.shape[:-1])
 
+    def in_box(self, points: np.ndarray) -> np.ndarray:
+        """Which points [N, 3] lie in the mesh's bounding box (closed)."""
+        lo, hi = self.vertices.min(0), self.vertices.max(0)
+        return ((points >= lo) & (points <= hi)).all(axis=1)
+
     def inside(self, points: np.ndarray) -> np.ndarray:
         """|Winding number| above 1/2. Points outside the bounding box are outside without a query: the mesh
         lies beyond a plane from them, so a single-layer surface subtends under half the sphere."""
         pts = np.asarray(points).reshape(-1, 3)
-        lo, hi = self.vertices.min(0), self.vertices.max(0)
-        in_box = ((pts >= lo) & (pts <= hi)).all(axis=1)
+        in_box = self.in_box(pts)
         out = np.zeros(len(pts), dtype=bool)
         out[in_box] = np.abs(self.winding_number(pts[in_box])) > 0.5  # |w|: inside-out meshes count too
         return out.reshape(np.shape(points)[:-1])

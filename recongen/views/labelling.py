@@ -12,6 +12,7 @@ from __future__ import annotations
 import numpy as np
 import trimesh
 
+from recongen.meshes.inside_lattice import inside_lattice
 from recongen.meshes.repair import UnusableMesh
 from recongen.meshes.scene import MeshScene
 from recongen.timing import StepTimer
@@ -49,10 +50,12 @@ def label_views(
     timer.lap("setup")
     translations = object_translations(distances, s.views)
     crop, frames, to_object = observe(scene, mesh_scale, rotations, translations, s, rng, timer)
+    lattice = inside_lattice(scene, s.winding_grid)
+    timer.lap("inside_lattice")
     queries = sample_sdf_queries(tm, to_object, s, rng)
-    sdf = label_sdf(scene, queries, to_object)
+    sdf = label_sdf(scene, queries, to_object, lattice)
     timer.lap("sdf")
-    occupancy = occupancy_grids(scene, tm, to_object, s.winding_grid, rng)
+    occupancy = occupancy_grids(scene, tm, to_object, lattice, rng)
     timer.lap("occupancy")
     columns = {
         "points": frames.points,

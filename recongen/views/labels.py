@@ -5,11 +5,11 @@ from __future__ import annotations
 
 import numpy as np
 import trimesh
-from scipy.ndimage import map_coordinates
 
+from recongen.meshes.inside_lattice import InsideLattice
 from recongen.meshes.scene import MeshScene
 from recongen.views.clouds import apply_transforms
-from recongen.views.settings import OCCUPANCY_RES, VIEW_CHUNK, ViewSettings
+from recongen.views.settings import OCCUPANCY_RES, ViewSettings
 
 
 def sample_sdf_queries(
@@ -30,50 +30,71 @@ def sample_sdf_queries(
     return np.concatenate([near, uniform], axis=1)
 
 
-def label_sdf(scene: MeshScene, queries: np.ndarray, to_object: np.ndarray) -> np.ndarray:
-    """Signed distances in object-frame units: queried in the canonical frame, times each view's scale."""
-    canonical = apply_transforms(np.linalg.inv(to_object), queries)
+def label_sdf(
+    scene: MeshScene, queries: np.ndarray, to_object: np.ndarray, lattice: InsideLattice
+) -> np.ndarray:
+    """Signed distances in object-frame units: queried in the canonical frame, times each view's scale. A
+    point takes the sign of its nearest lattice point when the surface is farther than that point, else
+    its own winding number's."""
+    canonical = apply_transforms(np.linalg.inv(to_object), queries).reshape(-1, 3)
     factor = np.cbrt(np.linalg.det(to_object[:, :3, :3]))  # the similarity's scale
-    return scene.signed_distance(canonical) * factor[:, None]
-
-
-def _winding_grid(scene: MeshScene, res: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Winding numbers on a res^3 lattice over the mesh's padded bounding box: (grid, origin, spacing)."""
-    lo, hi = scene.vertices.min(0), scene.vertices.max(0)
-    spacing = (hi - lo) / (res - 5)
-    origin = lo - 2 * spacing
-    axes = [origin[k] + spacing[k] * np.arange(res) for k in range(3)]
-    lattice = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1)
-    return scene.inside(lattice).astype(np.float32), origin, spacing
+    d = scene.distance(canonical)
+    inside = np.zeros(len(canonical), dtype=bool)
+    box = np.nonzero(scene.in_box(canonical))[0]  # outside the mesh's box is outside the mesh
+    known, near = lattice.inside_near(canonical[box], d[box])
+    inside[box[known]] = near[known]
+    inside[box[~known]] = scene.inside(canonical[box[~known]])
+    return np.where(inside, -d, d).reshape(queries.shape[:-1]) * factor[:, None]
 
 
 def occupancy_grids(
-    scene: MeshScene, tm: trimesh.Trimesh, to_object: np.ndarray, winding_res: int, rng: np.random.Generator
+    scene: MeshScene,
+    tm: trimesh.Trimesh,
+    to_object: np.ndarray,
+    lattice: InsideLattice,
+    rng: np.random.Generator,
 ) -> np.ndarray:
     """[V, 4096] bit-packed 32^3 occupancy of the true mesh in each view's object frame.
 
-    A voxel is occupied when its centre is inside (winding number, trilinear from a per-mesh lattice) or the
-    surface passes through it, like a filled voxelisation of the mesh.
+    A voxel is occupied when its centre is inside (trilinear from the mesh's inside lattice) or the surface
+    passes through it, like a filled voxelisation of the mesh.
     """
-    grid, origin, spacing = _winding_grid(scene, winding_res)
-    lo, hi = scene.vertices.min(0), scene.vertices.max(0)
     n = OCCUPANCY_RES
-    centres = (np.stack(np.meshgrid(*[np.arange(n)] * 3, indexing="ij"), -1).reshape(-1, 3) + 0.5) / n - 0.5
+    grid = np.stack(np.meshgrid(*[np.arange(n)] * 3, indexing="ij"), 0)  # [3, n, n, n] voxel indices
+    centres = (grid + 0.5) / n - 0.5
     factor = np.cbrt(np.linalg.det(to_object[:, :3, :3]))
     voxel = 1.0 / (n * float(factor.max()))  # the finest voxel, in canonical units
     count = int(min(40_000, max(1_000, 2 * tm.area / voxel**2)))  # about two surface samples per voxel face
     surface, _ = trimesh.sample.sample_surface(tm, count, seed=int(rng.integers(2**31)))
+    surface = np.ascontiguousarray(surface.T)  # [3, S]
     from_object = np.linalg.inv(to_object)
+    lo, hi = scene.vertices.min(0), scene.vertices.max(0)
+    box = [((bound - lattice.origin) / lattice.spacing)[:, None] for bound in (lo, hi)]
+    corners = np.stack(np.meshgrid(*zip(lo, hi, strict=True), indexing="ij"), -1).reshape(-1, 3).T  # [3, 8]
     packed = np.zeros((len(to_object), n**3 // 8), np.uint8)
-    for a in range(0, len(to_object), VIEW_CHUNK):
-        sl = slice(a, a + VIEW_CHUNK)
-        canonical = apply_transforms(from_object[sl], centres)
-        in_box = ((canonical >= lo) & (canonical <= hi)).all(-1)  # outside the box is outside the mesh
-        inside = np.zeros(in_box.shape, dtype=bool)
-        coords = ((canonical[in_box] - origin) / spacing).T
-        inside[in_box] = map_coordinates(grid, coords, order=1, cval=0.0) > 0.5
-        idx = np.floor((apply_transforms(to_object[sl], surface) + 0.5) * n).astype(np.int64)
-        ok = ((idx >= 0) & (idx < n)).all(-1)
-        inside[np.nonzero(ok)[0], idx[ok] @ np.array([n * n, n, 1])] = True
-        packed[sl] = np.packbits(inside, axis=1)
+    # One view at a time, with each transform folded into one 3x3 product: the arrays stay in cache. Only
+    # the voxels within the box's bounds in the view are tested for inside.
+    for v in range(len(to_object)):
+        seen = (to_object[v, :3, :3] @ corners + to_object[v, :3, 3, None] + 0.5) * n
+        first = np.clip(np.floor(seen.min(1)).astype(int), 0, n)
+        last = np.clip(np.ceil(seen.max(1)).astype(int), 0, n)
+        block = tuple(slice(f, e) for f, e in zip(first, last, strict=True))
+        a, b = lattice.to_lattice(from_object[v])
+        coords = a @ centres[(slice(None), *block)].reshape(3, -1) + b[:, None]
+        in_box = ((coords >= box[0]) & (coords <= box[1])).all(0)  # outside the box is outside the mesh
+        inside = np.zeros((n, n, n), dtype=bool)
+        inside[block] = _scatter(in_box, lattice.interpolated(coords[:, in_box])).reshape(last - first)
+        inside = inside.ravel()
+        cell = np.floor((n * to_object[v, :3, :3]) @ surface + n * (to_object[v, :3, 3, None] + 0.5))
+        cell = cell.astype(np.int32)
+        hit = cell[:, (cell.astype(np.uint32) < n).all(0)]  # a negative index wraps above n
+        inside[(hit[0] * n + hit[1]) * n + hit[2]] = True
+        packed[v] = np.packbits(inside)
     return packed
+
+
+def _scatter(mask: np.ndarray, values: np.ndarray) -> np.ndarray:
+    """A boolean array shaped like `mask`, holding `values` where it is set."""
+    out = np.zeros(mask.shape, dtype=bool)
+    out[mask] = values
+    return out

@@ -13,7 +13,6 @@ from recongen.volume import Volume
 UNIT_BOX_MARGIN = 1.03  # clouds are scaled to fit a box of side 1/1.03 (the authors' margin)
 OCCUPANCY_RES = 32  # VoxelCNN's grid over the unit box of the object frame
 LATERAL_MARGIN_PX = 6  # crop margin for the lateral shift (about 4 sigma at normal incidence)
-VIEW_CHUNK = 25  # views per occupancy batch, to bound memory
 
 
 @dataclass(frozen=True)

@@ -267,3 +267,27 @@ def test_a_long_shard_moves_the_bar_before_it_ends(
     assert any(0 < p < 6 and p not in bar.advances for p in bar.partials), (bar.partials, bar.advances)
     assert bar.partials == sorted(bar.partials)  # the bar never runs back
     assert not list(run.stage_dir("toy").glob("*.progress"))  # each shard's report goes when it is recorded
+
+
+def _thread_settings() -> dict[str, str | None]:
+    from pipelines.engine.worker import THREAD_VARIABLES
+
+    return {name: os.environ.get(name) for name in THREAD_VARIABLES}
+
+
+def test_pool_workers_share_the_cores_among_their_libraries(monkeypatch: pytest.MonkeyPatch) -> None:
+    for name in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "IGL_NUM_THREADS"):
+        monkeypatch.delenv(name, raising=False)
+    monkeypatch.setenv("MKL_NUM_THREADS", "3")  # a user's own setting is kept
+    pool = LocalExecutor(workers=2)._new_pool()
+    try:
+        got = pool.submit(_thread_settings).result(timeout=120)
+    finally:
+        pool.shutdown()
+    share = str(max(1, (os.cpu_count() or 1) // 2))
+    assert got == {
+        "OMP_NUM_THREADS": share,
+        "OPENBLAS_NUM_THREADS": share,
+        "MKL_NUM_THREADS": "3",
+        "IGL_NUM_THREADS": share,
+    }
