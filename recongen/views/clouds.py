@@ -88,8 +88,4 @@ def canonical_to_object(
 
 def apply_transforms(transforms: np.ndarray, points: np.ndarray) -> np.ndarray:
     """Per-view 4x4 transforms [V, 4, 4] applied to points [V, N, 3] (or [N, 3], shared by all views)."""
-    if points.ndim == 2:  # one [N, 3] x [3, 3V] product: 5x numpy's batched matmul of 3x3 blocks
-        rot = transforms[:, :3, :3].transpose(2, 0, 1).reshape(3, -1)
-        out = (points @ rot).reshape(len(points), len(transforms), 3).transpose(1, 0, 2)
-        return out + transforms[:, None, :3, 3]
     return points @ transforms[:, :3, :3].transpose(0, 2, 1) + transforms[:, None, :3, 3]
