@@ -76,8 +76,8 @@ def occupancy_grids(
     # the voxels within the box's bounds in the view are tested for inside.
     for v in range(len(to_object)):
         seen = (to_object[v, :3, :3] @ corners + to_object[v, :3, 3, None] + 0.5) * n
-        first = np.clip(np.floor(seen.min(1)).astype(int), 0, n)
-        last = np.clip(np.ceil(seen.max(1)).astype(int), 0, n)
+        first = np.floor(np.clip(seen.min(1), 0, n)).astype(int)  # clipped before the cast, as below
+        last = np.ceil(np.clip(seen.max(1), 0, n)).astype(int)
         block = tuple(slice(f, e) for f, e in zip(first, last, strict=True))
         a, b = lattice.to_lattice(from_object[v])
         coords = a @ centres[(slice(None), *block)].reshape(3, -1) + b[:, None]
@@ -86,8 +86,8 @@ def occupancy_grids(
         inside[block] = _scatter(in_box, lattice.interpolated(coords[:, in_box])).reshape(last - first)
         inside = inside.ravel()
         cell = np.floor((n * to_object[v, :3, :3]) @ surface + n * (to_object[v, :3, 3, None] + 0.5))
-        cell = cell.astype(np.int32)
-        hit = cell[:, (cell.astype(np.uint32) < n).all(0)]  # a negative index wraps above n
+        # tested before the cast: a view of a few pixels has a huge scale, past any integer type
+        hit = cell[:, ((cell >= 0) & (cell < n)).all(0)].astype(np.int64)
         inside[(hit[0] * n + hit[1]) * n + hit[2]] = True
         packed[v] = np.packbits(inside)
     return packed
