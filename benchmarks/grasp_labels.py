@@ -1,6 +1,7 @@
 """How learnable a run's grasp labels are: the success rates per split, face and object, the failure reasons,
-a gradient-boosted trees baseline on the geometry-blind inputs (config + cloud extent), and how often a
-grasp's label survives re-simulating it with the palm nudged by N(0, 2 mm) and N(0, 1 degree).
+a gradient-boosted trees baseline on the geometry-blind inputs (config + cloud extent) and with the grasp
+nets' hand-frame probes added, and how often a grasp's label survives re-simulating it with the palm nudged
+by N(0, 2 mm) and N(0, 1 degree).
 
 The last is the ceiling any classifier works under: labels that flip under a nudge no sensor resolves are
 noise to it. Numbers: docs/experiments.md, "Grasp data: 5,000 attempts".
@@ -15,6 +16,7 @@ from collections import Counter
 from pathlib import Path
 
 import numpy as np
+import torch
 from sklearn.ensemble import HistGradientBoostingClassifier
 from sklearn.metrics import roc_auc_score
 
@@ -25,13 +27,15 @@ from recongen.meshes.catalog import read_catalog_shard
 from recongen.store.mcap_log import McapLog
 from recongen.store.shards import StageReader
 from recontrain.data.datasets import split_of_meshes
+from recontrain.models.grasp_net import probe_distances, probe_lattice
 
 NUDGE = (0.002, float(np.radians(1.0)))  # m, rad
 
 
 def label_statistics(run: Path) -> None:
     splits = split_of_meshes(run / "meshes")
-    c = StageReader(run / "grasps").columns(["mesh_id", "config", "extent", "label", "top_grasp", "failure"])
+    names = ["mesh_id", "config", "extent", "label", "top_grasp", "failure", "points"]
+    c = StageReader(run / "grasps").columns(names)
     split = np.array([splits[m] for m in c["mesh_id"]])
     y = c["label"].astype(bool)
     print(f"attempts {len(y)}, success {y.mean():.3f}")
@@ -46,13 +50,25 @@ def label_statistics(run: Path) -> None:
     rates = np.array([np.mean(v) for v in per_object.values()])
     print(f"  per-object success quartiles {np.percentile(rates, [25, 50, 75]).round(2)}, "
           f"all-fail {(rates == 0).mean():.2f}, all-success {(rates == 1).mean():.2f}")  # fmt: skip
-    x = np.concatenate([c["config"], c["extent"]], 1)
+    x = np.concatenate([c["config"], c["extent"], hand_probes(c["points"], c["extent"], c["config"])], 1)
     fit, val, test = split == "train", split == "val", split == "test"
-    for name, cols in (("config + extent", slice(None)), ("config", slice(0, 14))):
+    blind = (("config + extent", slice(0, 17)), ("config", slice(0, 14)))
+    for name, cols in (*blind, ("config + extent + the 5^3 hand probes", slice(None))):
         gbdt = HistGradientBoostingClassifier(max_iter=200, learning_rate=0.05, random_state=0)
         gbdt.fit(x[fit][:, cols], y[fit])
         auc = [roc_auc_score(y[m], gbdt.predict_proba(x[m][:, cols])[:, 1]) for m in (val, test)]
         print(f"  GBDT on {name}: val ROC-AUC {auc[0]:.3f}, test {auc[1]:.3f}")
+
+
+def hand_probes(points: np.ndarray, extent: np.ndarray, config: np.ndarray, side: int = 5) -> np.ndarray:
+    """The grasp nets' probe distances (metres), in chunks that keep the distance matrices small."""
+    lattice = probe_lattice(side)
+    out = []
+    for a in range(0, len(config), 256):
+        sl = slice(a, a + 256)
+        args = (torch.as_tensor(v[sl], dtype=torch.float32) for v in (points, extent, config))
+        out.append(probe_distances(*args, lattice).numpy())
+    return np.concatenate(out)
 
 
 def nudged_agreement(run: Path, meshes: int, attempts: int) -> None:
