@@ -5,8 +5,8 @@ point), each point with the same wall-clock budget.
 Each point trains with the project's loop (`train_network`, the run's `train.pointsdf` settings, best epoch by
 the run's `select_by`) into a scratch directory and stops after the last epoch that fits the budget, the
 encoder's geometry cache computed before the clock starts. Validation uses the first 2 views of each
-validation mesh. The test IoU is the sign IoU of the learned SDF at 100,000 uniform points of each test view
-(`selection.SignIoU`, which tracks the report's IoU without MISE; docs/experiments.md, "Sign IoU as a
+validation mesh. The test IoU is the sign IoU of the learned SDF at `--points` uniform points of each test
+view (`selection.SignIoU`, which tracks the report's IoU without MISE; docs/experiments.md, "Sign IoU as a
 stand-in for the report's IoU") on the first `--per-object` views of every test object, per collection.
 
 Target (issue 20): the largest point reaches a held-out random_urdfs test IoU of 0.65 in at most 90 minutes.
@@ -88,7 +88,11 @@ def main() -> None:
     ap.add_argument("--views-per-mesh", type=int, nargs="+", default=[1, 5, 20])
     ap.add_argument("--minutes", type=float, default=90.0, help="training budget of each point")
     ap.add_argument("--per-object", type=int, default=2, help="test views per object")
-    ap.add_argument("--points", type=int, default=100_000, help="IoU points per test view")
+    # 10,000 moved the quickstart's test score by at most 0.002 from 30,000 (docs/experiments.md, "Sign IoU
+    # as a stand-in"); 100,000 at 222 test views took over 10 minutes a point here
+    ap.add_argument(
+        "--points", type=int, default=10_000, help="IoU points per test view (the metric: 100,000)"
+    )
     ap.add_argument("--out", type=Path, help="write the points as JSON here")
     a = ap.parse_args()
     run = RunDir(a.run)
