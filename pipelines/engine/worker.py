@@ -57,7 +57,7 @@ def die_with_parent() -> None:
 def init_worker(threads: int) -> None:
     """Pool initializer: die with the driver, and give each library `threads` threads unless the user set
     them. Read when the libraries load, which is after this: a pool of n workers on c cores then runs c
-    threads, not n * c (the quickstart's views stage: 42.8 -> 47.9 views/s, docs/experiments.md)."""
+    threads, not n * c (the quickstart's views stage: 42.8 -> 46-48 views/s, docs/experiments.md)."""
     die_with_parent()
     for name in THREAD_VARIABLES:
         os.environ.setdefault(name, str(threads))
