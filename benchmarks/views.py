@@ -169,9 +169,9 @@ def main() -> None:
             )
             steps = ", ".join(f"{k} {v:.2f}" for k, v in out.details["step_seconds"].items())
             print(f"  steps (s): {steps}")
-            fast_enough = rate >= 100 or not spec["mesh_id"].startswith("builtin/")
-            ok = fast_enough and rate * naive >= 30 and ours / bare <= 1.5
-            rule = ">= 100 views/s, " if spec["mesh_id"].startswith("builtin/") else ""
+            builtin = spec["mesh_id"].startswith("builtin/")  # the views/s target is the built-in mesh's
+            ok = (rate >= 100 or not builtin) and rate * naive >= 30 and ours / bare <= 1.5
+            rule = ">= 100 views/s, " if builtin else ""
             print(f"  targets ({rule}>= 30x naive, <= 1.5x bare): {'PASS' if ok else 'FAIL'}")
 
 

@@ -148,7 +148,8 @@ class ViewsConfig:
     """Half-side of the reconstruction volume (the authors sample +-0.6 around a mesh scaled to 1/1.03; here
     the cloud, not the mesh, is scaled, so the cube is larger)."""
     winding_grid: int = bounded(64, lo=9)
-    """Lattice size of the per-mesh winding-number grid that the 32^3 occupancy is interpolated from."""
+    """Points along the longest side of the per-mesh lattice of inside flags (cubic cells) that the 32^3
+    occupancy is interpolated from and the SDF labels take signs from (recongen/meshes/inside_lattice.py)."""
     log_every: int = bounded(20, lo=0, lo_open=True)
     """Every k-th view's depth image, cloud and camera pose go to the shard's MCAP log."""
     kinect: KinectNoise = field(default_factory=KinectNoise)

@@ -15,6 +15,7 @@ from dataclasses import dataclass
 from functools import cached_property
 
 import numpy as np
+import trimesh
 from scipy import ndimage
 
 from recongen.meshes.scene import MeshScene
@@ -74,21 +75,6 @@ class InsideLattice:
         return known, inside & known
 
 
-def surface_samples(vertices: np.ndarray, faces: np.ndarray, per_area: float, seed: int = 0) -> np.ndarray:
-    """Points uniform on the surface, about `per_area` a unit area, and every vertex (no face is missed)."""
-    tri = vertices[faces]
-    area = 0.5 * np.linalg.norm(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]), axis=1)
-    rng = np.random.default_rng(seed)
-    count = int(min(2_000_000, max(1, area.sum() * per_area)))
-    face = rng.choice(len(faces), count, p=area / area.sum()) if area.sum() > 0 else np.zeros(0, int)
-    u, v = rng.random((2, len(face)))
-    flip = u + v > 1  # fold the unit square onto the triangle
-    u[flip], v[flip] = 1 - u[flip], 1 - v[flip]
-    t = tri[face]
-    points = t[:, 0] + u[:, None] * (t[:, 1] - t[:, 0]) + v[:, None] * (t[:, 2] - t[:, 0])
-    return np.concatenate([points, vertices])
-
-
 def inside_lattice(scene: MeshScene, res: int) -> InsideLattice:
     """The flags on a lattice of cubic cells over the mesh's box, `res` points along its longest side and
     padded by 2 spacings on every side."""
@@ -100,7 +86,7 @@ def inside_lattice(scene: MeshScene, res: int) -> InsideLattice:
     axes = [origin[k] + step * np.arange(shape[k]) for k in range(3)]
     lattice = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, 3)
 
-    samples = surface_samples(scene.vertices, scene.faces, SAMPLES_PER_CELL_FACE / step**2)
+    samples = _surface_samples(scene, SAMPLES_PER_CELL_FACE / step**2)
     cells = np.clip(np.floor((samples - origin) / step).astype(np.int64), 0, np.asarray(shape) - 2)
     crossed = np.zeros(tuple(n - 1 for n in shape), dtype=bool)
     crossed[cells[:, 0], cells[:, 1], cells[:, 2]] = True
@@ -130,6 +116,15 @@ def inside_lattice(scene: MeshScene, res: int) -> InsideLattice:
     inside = (np.abs(winding) > 0.5).reshape(shape).astype(np.float32)  # |w|: inside-out meshes too
     trusted = (np.abs(winding - np.rint(winding)) < INTEGER_TOLERANCE).reshape(shape)
     return InsideLattice(inside, trusted, origin, spacing)
+
+
+def _surface_samples(scene: MeshScene, per_area: float) -> np.ndarray:
+    """About `per_area` points a unit area, uniform on the surface (a fixed seed: the lattice is the mesh's),
+    and every vertex, so that no face goes without one."""
+    mesh = trimesh.Trimesh(scene.vertices, scene.faces, process=False)
+    count = int(min(2_000_000, max(1, mesh.area * per_area)))
+    points, _ = trimesh.sample.sample_surface(mesh, count, seed=0)
+    return np.concatenate([points, scene.vertices])
 
 
 def _corners_of(cells: np.ndarray) -> np.ndarray:
