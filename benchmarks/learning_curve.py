@@ -32,7 +32,7 @@ from pipelines.config.schema import volume_of
 from pipelines.engine.rundir import RunDir
 from pipelines.jobs.train import train_and_val, train_settings, val_scorer
 from recongen.meshes.catalog import read_catalog
-from recontrain.data.datasets import ViewsDataset, split_of_meshes
+from recontrain.data.datasets import split_of_meshes
 from recontrain.evaluation.held_out import views_of_split
 from recontrain.evaluation.reconstruct import load_trained
 from recontrain.training.loop import train_network
@@ -45,18 +45,12 @@ class BudgetSpent(Exception):
     """Raised after the last epoch that fits the budget: its checkpoints are on disk."""
 
 
-def first_views(data: ViewsDataset, k: int) -> ViewsDataset:
-    """The dataset cut to the first k views (rows) of every mesh's shard."""
-    data.rows = [(path, row) for path, row in data.rows if row < k]
-    return data
-
-
 def train_point(run: RunDir, k: int, minutes: float, scratch: Path) -> dict[str, Any]:
     """Train PointSDF on the first k views of each training mesh for `minutes`; its best epoch's model."""
     cfg = run.load_config()
     s = dataclasses.replace(train_settings(cfg, "pointsdf"), epochs=100_000)  # the budget ends it
     train_set, val_set = train_and_val(run, split_of_meshes(run.stage_dir("meshes")), cfg, "pointsdf")
-    train_set, val_set = first_views(train_set, k), first_views(val_set, VAL_VIEWS_PER_MESH)
+    train_set.first_rows(k), val_set.first_rows(VAL_VIEWS_PER_MESH)
     score = val_scorer(run, cfg) if cfg.train.select_by == "val_iou" else None
     clock: dict[str, float] = {}
     epochs: list[dict[str, Any]] = []

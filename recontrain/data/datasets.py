@@ -54,6 +54,11 @@ class _ShardRows(Dataset):
         """The shard and row of item i."""
         return self.rows[i]
 
+    def first_rows(self, k: int) -> _ShardRows:
+        """Cut to the rows before k of every shard (a mesh's first k views or attempts); returns self."""
+        self.rows = [(path, row) for path, row in self.rows if row < k]
+        return self
+
     def cloud(self, i: int) -> torch.Tensor:
         """Row i's cloud [P, 3] alone."""
         path, row = self.rows[i]

@@ -36,6 +36,15 @@ def test_views_rows_follow_the_object_split(run: Path) -> None:
     assert item["occupancy"].shape == (32, 32, 32) and 0 < item["occupancy"].mean() < 1
 
 
+def test_first_rows_keeps_each_meshes_first_views(run: Path) -> None:
+    splits = split_of_meshes(run / "meshes")
+    full = ViewsDataset(run / "views", splits, "train", sdf_per_item=64)
+    cut = ViewsDataset(run / "views", splits, "train", sdf_per_item=64).first_rows(2)
+    assert cut.rows == [(path, row) for path, row in full.rows if row < 2]
+    assert 0 < len(cut) < len(full) and {row for _, row in cut.rows} == {0, 1}
+    assert torch.equal(cut[0]["points"], full[0]["points"])  # the same views, not copies of them
+
+
 def test_sdf_points_are_redrawn_per_epoch(run: Path) -> None:
     splits = split_of_meshes(run / "meshes")
     data = ViewsDataset(run / "views", splits, "train", sdf_per_item=64)
