@@ -12,7 +12,8 @@ stand-in for the report's IoU") on the first `--per-object` views of every test 
 Target (issue 20): the largest point reaches a held-out random_urdfs test IoU of 0.65 in at most 90 minutes.
 
     python benchmarks/learning_curve.py --run runs/builtin [--views-per-mesh 1 5 20] [--minutes 90]
-        [--out learning_curve.json]
+        [--out points.json] [--plot curve.png]
+    python benchmarks/learning_curve.py --merge k1.json k5.json k20.json --plot curve.png  # points run apart
 """
 
 from __future__ import annotations
@@ -76,9 +77,41 @@ def train_point(run: RunDir, k: int, minutes: float, scratch: Path) -> dict[str,
     return {"views": len(train_set), "epochs": epochs, "minutes": (clock["epoch_end"] - clock["start"]) / 60}
 
 
+def table(points: list[dict[str, Any]]) -> str:
+    """The points as a markdown table, fewest views first."""
+    groups = list(points[0]["test_iou"])
+    lines = ["| views | epochs | minutes | test IoU: " + " / ".join(groups) + " |", "|---|---|---|---|"]
+    for p in sorted(points, key=lambda p: p["views"]):
+        ious = " / ".join(f"{p['test_iou'][g]:.3f}" for g in groups)
+        lines.append(f"| {p['views']} | {len(p['epochs'])} | {p['minutes']:.1f} | {ious} |")
+    return "\n".join(lines)
+
+
+def plot(points: list[dict[str, Any]], path: Path) -> None:
+    """Test IoU per collection against training views (log axis)."""
+    import matplotlib
+
+    matplotlib.use("Agg")  # files only
+    import matplotlib.pyplot as plt
+
+    points = sorted(points, key=lambda p: p["views"])
+    views = [p["views"] for p in points]
+    fig, ax = plt.subplots(figsize=(5, 3.5))
+    for group in points[0]["test_iou"]:
+        ax.plot(views, [p["test_iou"][group] for p in points], "o-", label=group)
+    ax.axhline(0.65, color="grey", ls="--", lw=1, label="issue 20: random_urdfs 0.65")
+    ax.set_xscale("log")
+    ax.set(xlabel="training views", ylabel="test sign IoU", ylim=(0, 1))
+    ax.set_title(f"PointSDF, {points[0]['budget_minutes']:g} min of training a point", fontsize=10)
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("--run", type=Path, required=True, help="a run with its meshes and views stages done")
+    ap.add_argument("--run", type=Path, help="a run with its meshes and views stages done")
     ap.add_argument("--views-per-mesh", type=int, nargs="+", default=[1, 5, 20])
     ap.add_argument("--minutes", type=float, default=90.0, help="training budget of each point")
     ap.add_argument("--per-object", type=int, default=2, help="test views per object")
@@ -88,7 +121,26 @@ def main() -> None:
         "--points", type=int, default=10_000, help="IoU points per test view (the metric: 100,000)"
     )
     ap.add_argument("--out", type=Path, help="write the points as JSON here")
+    ap.add_argument("--merge", type=Path, nargs="+", help="no training: the points of these --out files")
+    ap.add_argument("--plot", type=Path, help="draw the curve into this PNG")
     a = ap.parse_args()
+    if a.merge:
+        points = [p for f in a.merge for p in json.loads(f.read_text())]
+        if len({p.get("budget_minutes") for p in points}) > 1:
+            raise SystemExit("error: the merged points were trained under different budgets")
+    elif a.run:
+        points = train_points(a)
+    else:
+        raise SystemExit("error: give --run (train the points) or --merge (saved points)")
+    print("\n" + table(points))
+    if a.out and not a.merge:
+        a.out.write_text(json.dumps(points, indent=1))
+    if a.plot:
+        plot(points, a.plot)
+
+
+def train_points(a: argparse.Namespace) -> list[dict[str, Any]]:
+    """Train and score each --views-per-mesh point."""
     run = RunDir(a.run)
     cfg = run.load_config()
     catalog = {m.mesh_id: m for m in read_catalog(run.stage_dir("meshes"))}
@@ -102,18 +154,13 @@ def main() -> None:
         with tempfile.TemporaryDirectory() as tmp:
             point = train_point(run, k, a.minutes, Path(tmp))
             net = load_trained("pointsdf", Path(tmp), torch.device("cpu"))
-            point |= {"views_per_mesh": k, "test_iou": test.per_group(net, torch.device("cpu"))}
+            point |= {"views_per_mesh": k, "budget_minutes": a.minutes, "test_points": a.points,
+                      "test_iou": test.per_group(net, torch.device("cpu"))}  # fmt: skip
         points.append(point)
         groups = "  ".join(f"{g}: {v:.3f}" for g, v in point["test_iou"].items())
         print(f"k={k}: {point['views']} views, {len(point['epochs'])} epochs in {point['minutes']:.1f} min; "
               f"test IoU {groups}", flush=True)  # fmt: skip
-    print("\n| views | epochs | minutes | test IoU: " + " / ".join(points[0]["test_iou"]) + " |")
-    print("|---|---|---|---|")
-    for p in points:
-        ious = " / ".join(f"{v:.3f}" for v in p["test_iou"].values())
-        print(f"| {p['views']} | {len(p['epochs'])} | {p['minutes']:.1f} | {ious} |")
-    if a.out:
-        a.out.write_text(json.dumps(points, indent=1))
+    return points
 
 
 if __name__ == "__main__":
