@@ -1,0 +1,152 @@
+"""Grasp-head layouts on the geometry-blind inputs plus the hand probes, against gradient-boosted trees on the
+same inputs, in one run: is the gap between the grasp nets and the trees the layout or the inputs?
+
+Inputs, per attempt: the standardised grasp configuration (14) and cloud extent (3), and the 5^3 hand-probe
+distances (`grasp_net.probe_distances`, scaled as the net scales them). No encoder: the embedding is left out
+so that every row sees the same numbers.
+
+- authors: the grasp net's branches (docs/reference.md#grasp-net): extent -> 128 -> 64, config -> 14 -> 8,
+  probes -> 64 -> 32, concat -> 64 -> 32 -> 1.
+- flat W: one MLP over the concatenated inputs, W -> W/2 -> 1, dropout 0.1.
+- trees: scikit-learn's HistGradientBoostingClassifier, 300 rounds at 0.05.
+
+Each net trains with Adam (lr 1e-3, batch 64, the classes weighed alike) for --epochs, keeping the epoch of
+the best validation ROC-AUC; the test ROC-AUC is that epoch's, mean and range over --seeds.
+
+    python benchmarks/grasp_heads.py --run runs/quickstart [--seeds 3] [--epochs 60]
+"""
+
+from __future__ import annotations
+
+import argparse
+from collections.abc import Callable
+from pathlib import Path
+
+import numpy as np
+import torch
+from sklearn.ensemble import HistGradientBoostingClassifier
+from sklearn.metrics import roc_auc_score
+from torch import nn
+
+from recongen.meshes.catalog import read_catalog
+from recongen.store.shards import StageReader
+from recontrain.models.grasp_net import PROBE_FAR, probe_distances, probe_lattice
+
+
+def inputs(run: Path) -> tuple[torch.Tensor, torch.Tensor, dict[str, torch.Tensor]]:
+    """Features [M, 142] (config, extent, probes), labels [M] and split masks of a run's grasp attempts."""
+    c = StageReader(run / "grasps").columns(["mesh_id", "config", "extent", "label", "points"])
+    split_of = {m.mesh_id: m.split for m in read_catalog(run / "meshes")}
+    split = np.array([split_of[m] for m in c["mesh_id"]])
+    masks = {s: torch.as_tensor(split == s) for s in ("train", "val", "test")}
+    config, extent, points = (
+        torch.as_tensor(c[k].astype(np.float32)) for k in ("config", "extent", "points")
+    )
+    lattice = probe_lattice(5)
+    with torch.no_grad():  # in chunks: [chunk, 125, 1000] distances at a time
+        near = torch.cat(
+            [
+                probe_distances(points[i : i + 256], extent[i : i + 256], config[i : i + 256], lattice)
+                for i in range(0, len(config), 256)
+            ]
+        )
+    train = masks["train"]
+
+    def standard(x: torch.Tensor) -> torch.Tensor:
+        return (x - x[train].mean(0)) / x[train].std(0).clamp_min(1e-6)
+
+    probes = near.clamp(max=PROBE_FAR) / (PROBE_FAR / 2) - 1  # as GraspNet feeds its hand branch
+    x = torch.cat([standard(config), standard(extent), probes], 1)
+    return x, torch.as_tensor(c["label"].astype(np.float32)), masks
+
+
+def _fc(c_in: int, c_out: int) -> nn.Sequential:
+    return nn.Sequential(nn.Linear(c_in, c_out), nn.ReLU())
+
+
+class Authors(nn.Module):
+    """The grasp net's branched head without an encoder, the probes in their own branch."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.config, self.size = (
+            nn.Sequential(_fc(14, 14), _fc(14, 8)),
+            nn.Sequential(_fc(3, 128), _fc(128, 64)),
+        )
+        self.hand = nn.Sequential(_fc(125, 64), _fc(64, 32))
+        self.head = nn.Sequential(_fc(64 + 8 + 32, 64), _fc(64, 32), nn.Linear(32, 1))
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        parts = [self.size(x[:, 14:17]), self.config(x[:, :14]), self.hand(x[:, 17:])]
+        return self.head(torch.cat(parts, 1))[:, 0]
+
+
+class Flat(nn.Module):
+    """One MLP over all the inputs at once."""
+
+    def __init__(self, width: int) -> None:
+        super().__init__()
+        self.net = nn.Sequential(
+            _fc(142, width), nn.Dropout(0.1), _fc(width, width // 2), nn.Linear(width // 2, 1)
+        )
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        return self.net(x)[:, 0]
+
+
+def fit(
+    make: Callable[[], nn.Module], x: torch.Tensor, y: torch.Tensor, masks: dict[str, torch.Tensor],
+    epochs: int, seed: int,
+) -> tuple[float, float]:  # fmt: skip
+    """(best val ROC-AUC, test ROC-AUC at that epoch)."""
+    torch.manual_seed(seed)
+    net = make()
+    opt = torch.optim.Adam(net.parameters(), lr=1e-3)
+    train = torch.nonzero(masks["train"])[:, 0]
+    pos_weight = (1 - y[train].mean()) / y[train].mean()
+    best = (-1.0, float("nan"))
+    for _ in range(epochs):
+        net.train()
+        order = train[torch.randperm(len(train))]
+        for i in range(0, len(order), 64):
+            b = order[i : i + 64]
+            loss = nn.functional.binary_cross_entropy_with_logits(net(x[b]), y[b], pos_weight=pos_weight)
+            opt.zero_grad()
+            loss.backward()
+            opt.step()
+        net.eval()
+        with torch.no_grad():
+            out = net(x)
+        val = roc_auc_score(y[masks["val"]], out[masks["val"]])
+        if val > best[0]:
+            best = (val, roc_auc_score(y[masks["test"]], out[masks["test"]]))
+    return best
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--run", type=Path, required=True, help="a run with its grasps stage done")
+    ap.add_argument("--seeds", type=int, default=3)
+    ap.add_argument("--epochs", type=int, default=60)
+    a = ap.parse_args()
+    x, y, masks = inputs(a.run)
+    counts = ", ".join(f"{s} {int(m.sum())}" for s, m in masks.items())
+    print(f"attempts: {counts}; success {float(y.mean()):.2f}")
+    trees = HistGradientBoostingClassifier(max_iter=300, learning_rate=0.05, random_state=0)
+    trees.fit(x[masks["train"]].numpy(), y[masks["train"]].numpy())
+    scores = {
+        s: roc_auc_score(y[masks[s]], trees.predict_proba(x[masks[s]].numpy())[:, 1]) for s in ("val", "test")
+    }
+    print(f"| layout | best val ROC-AUC | test ROC-AUC (range over {a.seeds} seeds) |\n|---|---|---|")
+    print(f"| trees | {scores['val']:.3f} | {scores['test']:.3f} |")
+    layouts: dict[str, Callable[[], nn.Module]] = {
+        "authors": Authors, "flat 128": lambda: Flat(128), "flat 256": lambda: Flat(256),
+    }  # fmt: skip
+    for name, make in layouts.items():
+        runs = [fit(make, x, y, masks, a.epochs, seed) for seed in range(a.seeds)]
+        val, test = np.mean([r[0] for r in runs]), [r[1] for r in runs]
+        print(f"| {name} | {val:.3f} | {np.mean(test):.3f} ({min(test):.3f}-{max(test):.3f}) |", flush=True)
+
+
+if __name__ == "__main__":
+    main()
