@@ -51,7 +51,8 @@ def train_point(run: RunDir, k: int, minutes: float, scratch: Path) -> dict[str,
     cfg = run.load_config()
     s = dataclasses.replace(train_settings(cfg, "pointsdf"), epochs=100_000)  # the budget ends it
     train_set, val_set = train_and_val(run, split_of_meshes(run.stage_dir("meshes")), cfg, "pointsdf")
-    train_set.first_rows(k), val_set.first_rows(VAL_VIEWS_PER_MESH)
+    train_set.first_rows(k)
+    val_set.first_rows(VAL_VIEWS_PER_MESH)
     score = val_scorer(run, cfg) if cfg.train.select_by == "val_iou" else None
     clock: dict[str, float] = {}
     epochs: list[dict[str, Any]] = []
@@ -80,7 +81,7 @@ def train_point(run: RunDir, k: int, minutes: float, scratch: Path) -> dict[str,
 def table(points: list[dict[str, Any]]) -> str:
     """The points as a markdown table, fewest views first."""
     groups = list(points[0]["test_iou"])
-    lines = ["| views | epochs | minutes | test IoU: " + " / ".join(groups) + " |", "|---|---|---|---|"]
+    lines = ["| views | epochs | minutes | test sign IoU: " + " / ".join(groups) + " |", "|---|---|---|---|"]
     for p in sorted(points, key=lambda p: p["views"]):
         ious = " / ".join(f"{p['test_iou'][g]:.3f}" for g in groups)
         lines.append(f"| {p['views']} | {len(p['epochs'])} | {p['minutes']:.1f} | {ious} |")
@@ -102,7 +103,8 @@ def plot(points: list[dict[str, Any]], path: Path) -> None:
     ax.axhline(0.65, color="grey", ls="--", lw=1, label="issue 20: random_urdfs 0.65")
     ax.set_xscale("log")
     ax.set(xlabel="training views", ylabel="test sign IoU", ylim=(0, 1))
-    ax.set_title(f"PointSDF, {points[0]['budget_minutes']:g} min of training a point", fontsize=10)
+    budget = points[0].get("budget_minutes")  # points saved before the budget was recorded have none
+    ax.set_title(f"PointSDF, {budget:g} min of training a point" if budget else "PointSDF", fontsize=10)
     ax.legend(fontsize=8)
     fig.tight_layout()
     fig.savefig(path, dpi=120)
@@ -120,7 +122,7 @@ def main() -> None:
     ap.add_argument(
         "--points", type=int, default=10_000, help="IoU points per test view (the metric: 100,000)"
     )
-    ap.add_argument("--out", type=Path, help="write the points as JSON here")
+    ap.add_argument("--out", type=Path, help="write the points (trained or merged) as JSON here")
     ap.add_argument("--merge", type=Path, nargs="+", help="no training: the points of these --out files")
     ap.add_argument("--plot", type=Path, help="draw the curve into this PNG")
     a = ap.parse_args()
@@ -133,7 +135,7 @@ def main() -> None:
     else:
         raise SystemExit("error: give --run (train the points) or --merge (saved points)")
     print("\n" + table(points))
-    if a.out and not a.merge:
+    if a.out:  # merged points too: one file for the whole curve
         a.out.write_text(json.dumps(points, indent=1))
     if a.plot:
         plot(points, a.plot)
