@@ -28,35 +28,27 @@ from sklearn.ensemble import HistGradientBoostingClassifier
 from sklearn.metrics import roc_auc_score
 from torch import nn
 
-from recongen.meshes.catalog import read_catalog
 from recongen.store.shards import StageReader
-from recontrain.models.grasp_net import PROBE_FAR, probe_distances, probe_lattice
+from recontrain.data.datasets import split_of_meshes
+from recontrain.models.grasp_net import attempts_probe_distances, probe_features
 
 
 def inputs(run: Path) -> tuple[torch.Tensor, torch.Tensor, dict[str, torch.Tensor]]:
     """Features [M, 142] (config, extent, probes), labels [M] and split masks of a run's grasp attempts."""
     c = StageReader(run / "grasps").columns(["mesh_id", "config", "extent", "label", "points"])
-    split_of = {m.mesh_id: m.split for m in read_catalog(run / "meshes")}
+    split_of = split_of_meshes(run / "meshes")
     split = np.array([split_of[m] for m in c["mesh_id"]])
     masks = {s: torch.as_tensor(split == s) for s in ("train", "val", "test")}
     config, extent, points = (
         torch.as_tensor(c[k].astype(np.float32)) for k in ("config", "extent", "points")
     )
-    lattice = probe_lattice(5)
-    with torch.no_grad():  # in chunks: [chunk, 125, 1000] distances at a time
-        near = torch.cat(
-            [
-                probe_distances(points[i : i + 256], extent[i : i + 256], config[i : i + 256], lattice)
-                for i in range(0, len(config), 256)
-            ]
-        )
+    near = attempts_probe_distances(points, extent, config, side=5)
     train = masks["train"]
 
     def standard(x: torch.Tensor) -> torch.Tensor:
         return (x - x[train].mean(0)) / x[train].std(0).clamp_min(1e-6)
 
-    probes = near.clamp(max=PROBE_FAR) / (PROBE_FAR / 2) - 1  # as GraspNet feeds its hand branch
-    x = torch.cat([standard(config), standard(extent), probes], 1)
+    x = torch.cat([standard(config), standard(extent), probe_features(near)], 1)  # the net's probe inputs
     return x, torch.as_tensor(c["label"].astype(np.float32)), masks
 
 

@@ -27,9 +27,15 @@ from recongen.meshes.catalog import read_catalog_shard
 from recongen.store.mcap_log import McapLog
 from recongen.store.shards import StageReader
 from recontrain.data.datasets import split_of_meshes
-from recontrain.models.grasp_net import probe_distances, probe_lattice
+from recontrain.models.grasp_net import attempts_probe_distances
 
 NUDGE = (0.002, float(np.radians(1.0)))  # m, rad
+
+
+def hand_probes(columns: dict[str, np.ndarray]) -> np.ndarray:
+    """The grasp nets' 5^3 probe distances (metres) of every attempt."""
+    args = (torch.as_tensor(columns[k], dtype=torch.float32) for k in ("points", "extent", "config"))
+    return attempts_probe_distances(*args, side=5).numpy()
 
 
 def label_statistics(run: Path) -> None:
@@ -50,7 +56,7 @@ def label_statistics(run: Path) -> None:
     rates = np.array([np.mean(v) for v in per_object.values()])
     print(f"  per-object success quartiles {np.percentile(rates, [25, 50, 75]).round(2)}, "
           f"all-fail {(rates == 0).mean():.2f}, all-success {(rates == 1).mean():.2f}")  # fmt: skip
-    x = np.concatenate([c["config"], c["extent"], hand_probes(c["points"], c["extent"], c["config"])], 1)
+    x = np.concatenate([c["config"], c["extent"], hand_probes(c)], 1)
     fit, val, test = split == "train", split == "val", split == "test"
     blind = (("config + extent", slice(0, 17)), ("config", slice(0, 14)))
     for name, cols in (*blind, ("config + extent + the 5^3 hand probes", slice(None))):
@@ -58,17 +64,6 @@ def label_statistics(run: Path) -> None:
         gbdt.fit(x[fit][:, cols], y[fit])
         auc = [roc_auc_score(y[m], gbdt.predict_proba(x[m][:, cols])[:, 1]) for m in (val, test)]
         print(f"  GBDT on {name}: val ROC-AUC {auc[0]:.3f}, test {auc[1]:.3f}")
-
-
-def hand_probes(points: np.ndarray, extent: np.ndarray, config: np.ndarray, side: int = 5) -> np.ndarray:
-    """The grasp nets' probe distances (metres), in chunks that keep the distance matrices small."""
-    lattice = probe_lattice(side)
-    out = []
-    for a in range(0, len(config), 256):
-        sl = slice(a, a + 256)
-        args = (torch.as_tensor(v[sl], dtype=torch.float32) for v in (points, extent, config))
-        out.append(probe_distances(*args, lattice).numpy())
-    return np.concatenate(out)
 
 
 def nudged_agreement(run: Path, meshes: int, attempts: int) -> None:

@@ -62,6 +62,25 @@ def probe_distances(
     return torch.cdist(at, points.to(config)).amin(-1) / scale[:, None]
 
 
+def attempts_probe_distances(
+    points: torch.Tensor, extent: torch.Tensor, config: torch.Tensor, side: int, chunk: int = 256
+) -> torch.Tensor:
+    """`probe_distances` of many attempts [M, ...] on a side^3 lattice, without gradients, `chunk` attempts at
+    a time so that the [chunk, K, N] distances stay small: for analyses over a whole stage's attempts."""
+    lattice = probe_lattice(side)
+    with torch.no_grad():
+        parts = [
+            probe_distances(points[a : a + chunk], extent[a : a + chunk], config[a : a + chunk], lattice)
+            for a in range(0, len(config), chunk)
+        ]
+    return torch.cat(parts) if parts else torch.zeros(0, side**3)
+
+
+def probe_features(near: torch.Tensor) -> torch.Tensor:
+    """The hand branch's inputs from probe distances (metres): clipped at PROBE_FAR, scaled to [-1, 1]."""
+    return near.clamp(max=PROBE_FAR) / (PROBE_FAR / 2) - 1
+
+
 def _fc(c_in: int, c_out: int) -> nn.Sequential:
     return nn.Sequential(nn.Linear(c_in, c_out), nn.ReLU(inplace=True))
 
@@ -155,7 +174,7 @@ class GraspNet(nn.Module):
             if points is None:
                 raise ValueError("a grasp net with hand probes needs the clouds' points")
             near = probe_distances(points[cloud], extent[cloud], config, self.probes)
-            parts.append(self.hand(near.clamp(max=PROBE_FAR).to(emb.dtype) / (PROBE_FAR / 2) - 1))
+            parts.append(self.hand(probe_features(near.to(emb.dtype))))
         return self.head(torch.cat(parts, -1))[:, 0]
 
     def calibrated(self, logits: torch.Tensor) -> torch.Tensor:

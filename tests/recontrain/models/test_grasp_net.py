@@ -11,7 +11,15 @@ import torch
 from scipy.spatial.transform import Rotation
 
 from recontrain.models.factory import Architecture, build_network
-from recontrain.models.grasp_net import GraspNet, probe_distances, probe_lattice, rpy_matrix
+from recontrain.models.grasp_net import (
+    PROBE_FAR,
+    GraspNet,
+    attempts_probe_distances,
+    probe_distances,
+    probe_features,
+    probe_lattice,
+    rpy_matrix,
+)
 
 
 def test_balanced_loss_weighs_the_classes_alike() -> None:
@@ -54,6 +62,18 @@ def test_probe_distances_are_metres_from_palm_fixed_points_to_the_cloud() -> Non
     twice = probe_distances(torch.tensor(cloud)[None], torch.tensor(2 * extent)[None],
                             torch.tensor(config)[None], probes)[0].numpy()  # fmt: skip
     assert not np.allclose(twice, got)  # the extent sets the scale: the same cloud of a larger object
+
+
+def test_probe_distances_of_many_attempts_match_one_pass_and_feed_the_hand_branch_in_range() -> None:
+    torch.manual_seed(0)
+    points, extent = torch.rand(7, 50, 3) - 0.5, torch.rand(7, 3) * 0.1 + 0.05
+    config = torch.cat([torch.rand(7, 3) - 0.5, torch.rand(7, 3) * 3, torch.zeros(7, 8)], 1)
+    whole = probe_distances(points, extent, config, probe_lattice(3))
+    chunked = attempts_probe_distances(points, extent, config, side=3, chunk=3)  # 3 + 3 + 1 attempts
+    assert chunked.shape == (7, 27) and torch.allclose(chunked, whole) and not chunked.requires_grad
+    assert attempts_probe_distances(points[:0], extent[:0], config[:0], side=3).shape == (0, 27)
+    features = probe_features(torch.tensor([0.0, PROBE_FAR / 2, PROBE_FAR, 5 * PROBE_FAR]))
+    assert torch.equal(features, torch.tensor([-1.0, 0.0, 1.0, 1.0]))  # far probes all read "nothing near"
 
 
 def test_a_net_with_hand_probes_scores_the_palm_pose_against_the_cloud(tmp_path: Path) -> None:
