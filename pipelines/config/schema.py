@@ -249,6 +249,10 @@ class TrainConfig:
     """The grasp nets with an encoder also see the cloud from the hand: the distance from each point of a
     hand_probes^3 lattice over +-8 cm about the palm to the nearest cloud point (0: the authors' nets, the
     embedding and the configuration alone; `recontrain/models/grasp_net.py`). The blind net never does."""
+    grasp_head: Literal["branched", "flat"] = "branched"
+    """The grasp nets' head, the blind baseline's too: 'branched', the authors' (the configuration squeezed
+    to 8 numbers before it meets the cloud), or 'flat', one MLP on the embedding, extent, configuration and
+    probes side by side (`recontrain/models/grasp_net.py`)."""
     select_by: Literal["val_loss", "val_iou"] = "val_loss"
     """PointSDF's best.pt: the epoch of the lowest validation loss (the authors), or of the highest IoU of
     the SDF's sign on `val_iou_views` views of each validation object (`recontrain/training/selection.py`),

@@ -10,7 +10,7 @@ from typing import Any
 import torch
 from torch import nn
 
-from recontrain.models.grasp_net import GraspNet
+from recontrain.models.grasp_net import GraspHead, GraspNet
 from recontrain.models.pointconv import EncoderHead, PointConvEncoder
 from recontrain.models.pointsdf import PointSDF
 from recontrain.models.voxelcnn import VoxelCNN, VoxelEncoder
@@ -43,6 +43,8 @@ class Architecture:
     hand_probes: int = 0
     """Side of the palm-frame probe lattice of the grasp nets with an encoder (0: the authors', none;
     `GraspNet`)."""
+    grasp_head: GraspHead = "branched"
+    """The grasp nets' head, the blind baseline's too ('branched': the authors'; `GraspNet`)."""
 
 
 AUTHORS_ARCHITECTURE = Architecture()
@@ -57,8 +59,10 @@ def layout_of(name: str, arch: Architecture) -> tuple[Any, ...]:
     if name == "pointsdf":
         return arch.encoder_head, arch.query_dropout, arch.local_neighbours
     if name == "grasp-pointsdf-scratch":
-        return arch.encoder_head, arch.hand_probes
-    return (arch.hand_probes,) if name.startswith("grasp-") and name != "grasp-blind" else ()
+        return arch.encoder_head, arch.hand_probes, arch.grasp_head
+    if name == "grasp-blind":
+        return (arch.grasp_head,)
+    return (arch.hand_probes, arch.grasp_head) if name.startswith("grasp-") else ()
 
 
 def architecture_of(checkpoint: dict[str, Any]) -> Architecture:
@@ -74,8 +78,8 @@ def build_network(name: str, models_dir: Path, arch: Architecture = AUTHORS_ARCH
     if name == "voxelcnn":
         return VoxelCNN()
     if name == "grasp-blind":
-        return GraspNet(None)  # the grasp configuration and the cloud's extent alone
-    probes = arch.hand_probes  # the grasp net's own, not its encoder's checkpoint's
+        return GraspNet(None, head=arch.grasp_head)  # the grasp configuration and the cloud's extent alone
+    probes, head = arch.hand_probes, arch.grasp_head  # the grasp net's own, not its encoder's checkpoint's
     checkpoint: dict[str, Any] = {}
     if name in ENCODER_OF:
         best = models_dir / ENCODER_OF[name] / "best.pt"
@@ -89,4 +93,4 @@ def build_network(name: str, models_dir: Path, arch: Architecture = AUTHORS_ARCH
         encoder.load_state_dict(
             {k[len("encoder.") :]: v for k, v in state.items() if k.startswith("encoder.")}
         )
-    return GraspNet(encoder, fixed=name in ENCODER_OF, probes=probes)
+    return GraspNet(encoder, fixed=name in ENCODER_OF, probes=probes, head=head)

@@ -10,6 +10,13 @@ into the head beside the other two. The embedding says what the object is; wheth
 fingers round it is a question of where its points lie in the palm's frame, which a global embedding and a
 14-D pose leave the head to work out from a few thousand attempts (docs/experiments.md, "Hand-frame probes").
 
+With `head = "flat"` (not the authors'), the branches go: one MLP, 128 -> 64 -> 1 with dropout 0.1, takes
+the embedding (through dropout 0.5 and 16 units), the standardised extent and configuration and the probes'
+features side by side. The authors' configuration branch squeezes the 14-D pose to 8 numbers before it
+meets the cloud; from a few thousand attempts that costs about 0.07 of test ROC-AUC, and the whole
+256-wide embedding lets the head learn the few training objects by heart (docs/experiments.md, "Grasp-head
+layout", "A flat grasp head in the nets").
+
 The net carries what training learnt about its data beside its weights, as buffers: the input statistics,
 the positive-class weight of its loss, and the Platt scaling and decision threshold fitted on the
 validation split after training (`calibrate`), so a loaded model's probabilities mean what they say.
@@ -18,6 +25,7 @@ validation split after training (`calibrate`), so a loaded model's probabilities
 from __future__ import annotations
 
 import contextlib
+from typing import Literal
 
 import torch
 import torch.nn.functional as F
@@ -26,6 +34,8 @@ from torch import nn
 from recontrain.models.pointconv import LayerGeometry
 
 CONFIG_SIZE = 14
+GraspHead = Literal["branched", "flat"]
+"""'branched': the authors' cloud, configuration (and hand) branches into a head; 'flat': one MLP on all."""
 PROBE_HALF = 0.08
 """Metres: the probe lattice spans the cube +-PROBE_HALF about the palm, about the Allegro hand's reach."""
 PROBE_FAR = 0.1
@@ -86,20 +96,29 @@ def _fc(c_in: int, c_out: int) -> nn.Sequential:
 
 
 class GraspNet(nn.Module):
-    def __init__(self, encoder: nn.Module | None, fixed: bool = False, probes: int = 0):
+    def __init__(
+        self, encoder: nn.Module | None, fixed: bool = False, probes: int = 0, head: GraspHead = "branched"
+    ):
         super().__init__()
         self.encoder, self.fixed = encoder, fixed and encoder is not None
         if self.fixed:
             for p in self.encoder.parameters():  # type: ignore[union-attr]
                 p.requires_grad_(False)
         e = 0 if encoder is None else encoder.embedding_size
-        self.cloud = nn.Sequential(_fc(e + 3, 128), _fc(128, 64))
-        self.config = nn.Sequential(_fc(CONFIG_SIZE, 14), _fc(14, 8))
         # not saved: the lattice follows from the layout, and checkpoints from before probes still load
         lattice = probe_lattice(probes) if probes else torch.zeros(0, 3)
         self.register_buffer("probes", lattice, persistent=False)
-        self.hand = nn.Sequential(_fc(probes**3, 64), _fc(64, 32)) if probes else None
-        self.head = nn.Sequential(_fc(64 + 8 + (32 if probes else 0), 64), _fc(64, 32), nn.Linear(32, 1))
+        self.layout: GraspHead = head
+        self.cloud = self.config = self.hand = self.squeeze = None
+        if head == "flat":
+            self.squeeze = nn.Sequential(nn.Dropout(0.5), _fc(e, 16)) if e else None
+            width = (16 if e else 0) + 3 + CONFIG_SIZE + probes**3
+            self.head = nn.Sequential(_fc(width, 128), nn.Dropout(0.1), _fc(128, 64), nn.Linear(64, 1))
+        else:
+            self.cloud = nn.Sequential(_fc(e + 3, 128), _fc(128, 64))
+            self.config = nn.Sequential(_fc(CONFIG_SIZE, 14), _fc(14, 8))
+            self.hand = nn.Sequential(_fc(probes**3, 64), _fc(64, 32)) if probes else None
+            self.head = nn.Sequential(_fc(64 + 8 + (32 if probes else 0), 64), _fc(64, 32), nn.Linear(32, 1))
         self.register_buffer("config_mean", torch.zeros(CONFIG_SIZE))
         self.register_buffer("config_std", torch.ones(CONFIG_SIZE))
         self.register_buffer("extent_mean", torch.zeros(3))
@@ -168,13 +187,21 @@ class GraspNet(nn.Module):
         if cloud is None:
             cloud = torch.arange(len(config), device=config.device)
         size = (extent[cloud] - self.extent_mean) / self.extent_std
-        parts = [self.cloud(torch.cat([emb[cloud], size], -1)),
-                 self.config((config - self.config_mean) / self.config_std)]  # fmt: skip
-        if self.hand is not None:
+        pose = (config - self.config_mean) / self.config_std
+        hand = None
+        if len(self.probes):
             if points is None:
                 raise ValueError("a grasp net with hand probes needs the clouds' points")
-            near = probe_distances(points[cloud], extent[cloud], config, self.probes)
-            parts.append(self.hand(probe_features(near.to(emb.dtype))))
+            hand = probe_features(
+                probe_distances(points[cloud], extent[cloud], config, self.probes).to(emb.dtype)
+            )
+        if self.cloud is None:  # flat: every input side by side
+            squeezed = emb if self.squeeze is None else self.squeeze(emb)
+            parts = [squeezed[cloud], size, pose] + ([] if hand is None else [hand])
+        else:
+            parts = [self.cloud(torch.cat([emb[cloud], size], -1)), self.config(pose)]  # type: ignore[misc]
+            if hand is not None:
+                parts.append(self.hand(hand))  # type: ignore[misc]
         return self.head(torch.cat(parts, -1))[:, 0]
 
     def calibrated(self, logits: torch.Tensor) -> torch.Tensor:

@@ -10,7 +10,7 @@ import pytest
 import torch
 from scipy.spatial.transform import Rotation
 
-from recontrain.models.factory import Architecture, build_network
+from recontrain.models.factory import Architecture, build_network, layout_of
 from recontrain.models.grasp_net import (
     PROBE_FAR,
     GraspNet,
@@ -100,3 +100,33 @@ def test_a_net_with_hand_probes_scores_the_palm_pose_against_the_cloud(tmp_path:
 def test_the_blind_baseline_gets_no_hand_probes(tmp_path: Path) -> None:
     net = build_network("grasp-blind", tmp_path, Architecture(hand_probes=5))
     assert isinstance(net, GraspNet) and net.hand is None and len(net.probes) == 0
+
+
+def test_a_flat_head_sees_the_whole_pose_and_the_probes_in_one_mlp(tmp_path: Path) -> None:
+    torch.manual_seed(0)
+    arch = Architecture(encoder_head="max", hand_probes=3, grasp_head="flat")
+    net = build_network("grasp-pointsdf-scratch", tmp_path, arch)
+    assert isinstance(net, GraspNet) and net.cloud is None and net.config is None and net.hand is None
+    assert net.squeeze is not None and net.squeeze[1][0].in_features == net.embedding_size
+    assert net.head[0][0].in_features == 16 + 3 + 14 + 27  # squeezed embedding, extent, pose, probes
+    net.eval()
+    points, extent = torch.rand(2, 1000, 3) - 0.5, torch.full((2, 3), 0.1)
+    config = (torch.randn(4, 14) * 0.1).requires_grad_()
+    cloud = torch.tensor([0, 0, 1, 1])
+    logits = net(points, extent, config, cloud=cloud)
+    assert logits.shape == (4,) and torch.equal(
+        logits, net(points, extent, config, cloud=cloud)
+    )  # no dropout
+    (grad,) = torch.autograd.grad(logits.sum(), config)
+    assert (grad.abs() > 0).all()  # every pose number reaches the logit: the planner gets its gradient
+    with pytest.raises(ValueError, match="points"):
+        net.from_embedding(net.embed(points), extent, config, cloud)
+    blind = build_network("grasp-blind", tmp_path, arch)
+    assert isinstance(blind, GraspNet) and blind.layout == "flat" and blind.head[0][0].in_features == 17
+
+
+def test_a_checkpoint_of_the_other_head_is_not_resumed(tmp_path: Path) -> None:
+    flat, branched = Architecture(grasp_head="flat"), Architecture()
+    for name in ("grasp-pointsdf-scratch", "grasp-pointsdf-fixed", "grasp-voxelcnn-fixed", "grasp-blind"):
+        assert layout_of(name, flat) != layout_of(name, branched)
+    assert layout_of("pointsdf", flat) == layout_of("pointsdf", branched)
