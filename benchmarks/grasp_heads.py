@@ -10,16 +10,23 @@ so that every row sees the same numbers.
 - flat W: one MLP over the concatenated inputs, W -> W/2 -> 1, dropout 0.1.
 - trees: scikit-learn's HistGradientBoostingClassifier, 300 rounds at 0.05.
 
+With --embedding, the flat MLP also sees each attempt's cloud through the run's trained PointSDF encoder,
+frozen (PointSDF-Fixed's input), in four forms: the whole 256-wide embedding; with dropout 0.5 on it; squeezed
+through one 16-unit layer; and both (GraspNet's flat head). Does the embedding add to the probes, or does
+the head learn the few training objects by heart?
+
 Each net trains with Adam (lr 1e-3, batch 64, the classes weighed alike) for --epochs, keeping the epoch of
 the best validation ROC-AUC; the test ROC-AUC is that epoch's, mean and range over --seeds.
 
-    python benchmarks/grasp_heads.py --run runs/quickstart [--seeds 3] [--epochs 60]
+    python benchmarks/grasp_heads.py --run runs/quickstart [--seeds 3] [--epochs 60] [--embedding]
+        [--train-meshes K]
 """
 
 from __future__ import annotations
 
 import argparse
 from collections.abc import Callable
+from functools import partial
 from pathlib import Path
 
 import numpy as np
@@ -30,13 +37,22 @@ from torch import nn
 
 from recongen.store.shards import StageReader
 from recontrain.data.datasets import split_of_meshes
+from recontrain.evaluation.reconstruct import load_trained
 from recontrain.models.grasp_net import attempts_probe_distances, probe_features
 
 
-def inputs(run: Path) -> tuple[torch.Tensor, torch.Tensor, dict[str, torch.Tensor]]:
-    """Features [M, 142] (config, extent, probes), labels [M] and split masks of a run's grasp attempts."""
+def inputs(
+    run: Path, train_meshes: int | None = None
+) -> tuple[torch.Tensor, torch.Tensor, dict[str, torch.Tensor]]:
+    """Features [M, 142] (config, extent, probes), labels [M] and split masks of a run's grasp attempts;
+    `train_meshes`: the attempts on that many training meshes (drawn at random, seed 0) are the train split,
+    the others' are left out."""
     c = StageReader(run / "grasps").columns(["mesh_id", "config", "extent", "label", "points"])
     split_of = split_of_meshes(run / "meshes")
+    if train_meshes is not None:
+        train_ids = sorted({m for m in c["mesh_id"] if split_of[m] == "train"})
+        kept = set(np.random.default_rng(0).permutation(train_ids)[:train_meshes])
+        split_of = {m: s if s != "train" or m in kept else "unused" for m, s in split_of.items()}
     split = np.array([split_of[m] for m in c["mesh_id"]])
     masks = {s: torch.as_tensor(split == s) for s in ("train", "val", "test")}
     config, extent, points = (
@@ -50,6 +66,17 @@ def inputs(run: Path) -> tuple[torch.Tensor, torch.Tensor, dict[str, torch.Tenso
 
     x = torch.cat([standard(config), standard(extent), probe_features(near)], 1)  # the net's probe inputs
     return x, torch.as_tensor(c["label"].astype(np.float32)), masks
+
+
+def embeddings(run: Path) -> torch.Tensor:
+    """[M, 256] the trained PointSDF encoder's embedding of each attempt's cloud, one pass a cloud."""
+    points = StageReader(run / "grasps").columns(["points"])["points"].astype(np.float32)
+    clouds, which = np.unique(points.reshape(len(points), -1), axis=0, return_inverse=True)
+    net = load_trained("pointsdf", run / "models", torch.device("cpu"))
+    clouds_t = torch.as_tensor(clouds).reshape(len(clouds), -1, 3)
+    with torch.no_grad():
+        parts = [net.encoder(clouds_t[a : a + 64]) for a in range(0, len(clouds_t), 64)]
+    return torch.cat(parts)[torch.as_tensor(which.reshape(-1))]
 
 
 def _fc(c_in: int, c_out: int) -> nn.Sequential:
@@ -69,7 +96,7 @@ class Authors(nn.Module):
         self.head = nn.Sequential(_fc(64 + 8 + 32, 64), _fc(64, 32), nn.Linear(32, 1))
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
-        parts = [self.size(x[:, 14:17]), self.config(x[:, :14]), self.hand(x[:, 17:])]
+        parts = [self.size(x[:, 14:17]), self.config(x[:, :14]), self.hand(x[:, 17:142])]
         return self.head(torch.cat(parts, 1))[:, 0]
 
 
@@ -83,7 +110,22 @@ class Flat(nn.Module):
         )
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
-        return self.net(x)[:, 0]
+        return self.net(x[:, :142])[:, 0]
+
+
+class FlatWithEmbedding(nn.Module):
+    """The flat 128 MLP, the embedding (the inputs' last columns) beside the 142 others, optionally
+    through dropout and a narrow layer first."""
+
+    def __init__(self, size: int, dropout: float, squeeze: int) -> None:
+        super().__init__()
+        layers: list[nn.Module] = [nn.Dropout(dropout)] + ([_fc(size, squeeze)] if squeeze else [])
+        self.embedding = nn.Sequential(*layers)
+        self.net = Flat(128).net
+        self.net[0][0] = nn.Linear(142 + (squeeze or size), 128)
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        return self.net(torch.cat([x[:, :142], self.embedding(x[:, 142:])], 1))[:, 0]
 
 
 def fit(
@@ -120,8 +162,12 @@ def main() -> None:
     ap.add_argument("--run", type=Path, required=True, help="a run with its grasps stage done")
     ap.add_argument("--seeds", type=int, default=3)
     ap.add_argument("--epochs", type=int, default=60)
+    ap.add_argument(
+        "--embedding", action="store_true", help="also the flat MLP beside the PointSDF embedding"
+    )
+    ap.add_argument("--train-meshes", type=int, default=None, help="train on the attempts of K meshes only")
     a = ap.parse_args()
-    x, y, masks = inputs(a.run)
+    x, y, masks = inputs(a.run, a.train_meshes)
     counts = ", ".join(f"{s} {int(m.sum())}" for s, m in masks.items())
     print(f"attempts: {counts}; success {float(y.mean()):.2f}")
     trees = HistGradientBoostingClassifier(max_iter=300, learning_rate=0.05, random_state=0)
@@ -134,6 +180,19 @@ def main() -> None:
     layouts: dict[str, Callable[[], nn.Module]] = {
         "authors": Authors, "flat 128": lambda: Flat(128), "flat 256": lambda: Flat(256),
     }  # fmt: skip
+    if a.embedding:
+        emb = embeddings(a.run)
+        x = torch.cat([x, emb], 1)  # the rows without it read only the first 142 columns
+        forms = {
+            "whole": (0.0, 0),
+            "dropout 0.5": (0.5, 0),
+            "-> 16": (0.0, 16),
+            "dropout 0.5, -> 16": (0.5, 16),
+        }
+        for form, (dropout, squeeze) in forms.items():
+            layouts[f"flat 128 + embedding, {form}"] = partial(
+                FlatWithEmbedding, emb.shape[1], dropout, squeeze
+            )
     for name, make in layouts.items():
         runs = [fit(make, x, y, masks, a.epochs, seed) for seed in range(a.seeds)]
         val, test = np.mean([r[0] for r in runs]), [r[1] for r in runs]
