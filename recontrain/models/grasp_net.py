@@ -10,10 +10,10 @@ into the head beside the other two. The embedding says what the object is; wheth
 fingers round it is a question of where its points lie in the palm's frame, which a global embedding and a
 14-D pose leave the head to work out from a few thousand attempts (docs/experiments.md, "Hand-frame probes").
 
-With `head = "flat"` (not the authors'), the branches go: one MLP, 128 -> 64 -> 1 with dropout 0.1, takes
-the embedding (through dropout 0.5 and 16 units), the standardised extent and configuration and the probes'
-features side by side. The authors' configuration branch squeezes the 14-D pose to 8 numbers before it
-meets the cloud; from a few thousand attempts that costs about 0.07 of test ROC-AUC, and the whole
+With `head = "flat"` (not the authors') there are no branches: one MLP, 128 -> 64 -> 1 with dropout 0.1,
+takes the embedding (through dropout 0.5 and 16 units), the standardised extent and configuration and the
+probes' features side by side. The authors' configuration branch squeezes the 14-D pose to 8 numbers before
+it meets the cloud; from a few thousand attempts that costs about 0.07 of test ROC-AUC, and the whole
 256-wide embedding lets the head learn the few training objects by heart (docs/experiments.md, "Grasp-head
 layout", "A flat grasp head in the nets").
 
