@@ -1,5 +1,6 @@
 """The grasp classifier: the classes weighed alike in its loss; the geometry-blind baseline sees no cloud; the
-hand probes see the cloud from the palm, in metres."""
+hand probes see the cloud from the palm, in metres; the flat head takes every input in one MLP, and a
+checkpoint of one head is not resumed as the other."""
 
 from __future__ import annotations
 
