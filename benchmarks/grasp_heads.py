@@ -103,10 +103,10 @@ class Authors(nn.Module):
 class Flat(nn.Module):
     """One MLP over all the inputs at once."""
 
-    def __init__(self, width: int) -> None:
+    def __init__(self, width: int, inputs: int = 142) -> None:
         super().__init__()
         self.net = nn.Sequential(
-            _fc(142, width), nn.Dropout(0.1), _fc(width, width // 2), nn.Linear(width // 2, 1)
+            _fc(inputs, width), nn.Dropout(0.1), _fc(width, width // 2), nn.Linear(width // 2, 1)
         )
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
@@ -121,8 +121,7 @@ class FlatWithEmbedding(nn.Module):
         super().__init__()
         layers: list[nn.Module] = [nn.Dropout(dropout)] + ([_fc(size, squeeze)] if squeeze else [])
         self.embedding = nn.Sequential(*layers)
-        self.net = Flat(128).net
-        self.net[0][0] = nn.Linear(142 + (squeeze or size), 128)
+        self.net = Flat(128, 142 + (squeeze or size)).net
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         return self.net(torch.cat([x[:, :142], self.embedding(x[:, 142:])], 1))[:, 0]

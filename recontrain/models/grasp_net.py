@@ -195,7 +195,7 @@ class GraspNet(nn.Module):
             hand = probe_features(
                 probe_distances(points[cloud], extent[cloud], config, self.probes).to(emb.dtype)
             )
-        if self.cloud is None:  # flat: every input side by side
+        if self.layout == "flat":  # every input side by side
             squeezed = emb if self.squeeze is None else self.squeeze(emb)
             parts = [squeezed[cloud], size, pose] + ([] if hand is None else [hand])
         else:

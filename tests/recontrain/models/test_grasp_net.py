@@ -126,7 +126,7 @@ def test_a_flat_head_sees_the_whole_pose_and_the_probes_in_one_mlp(tmp_path: Pat
     assert isinstance(blind, GraspNet) and blind.layout == "flat" and blind.head[0][0].in_features == 17
 
 
-def test_a_checkpoint_of_the_other_head_is_not_resumed(tmp_path: Path) -> None:
+def test_the_two_heads_are_layouts_a_checkpoint_must_match_to_resume(tmp_path: Path) -> None:
     flat, branched = Architecture(grasp_head="flat"), Architecture()
     for name in ("grasp-pointsdf-scratch", "grasp-pointsdf-fixed", "grasp-voxelcnn-fixed", "grasp-blind"):
         assert layout_of(name, flat) != layout_of(name, branched)
