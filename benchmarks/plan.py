@@ -7,6 +7,8 @@ and keeps torch's and BLAS's default threads. Targets (issue 7): under 2 s per p
 fewer penetrations for Reconstruction-Grasping.
 
     python benchmarks/plan.py --run runs/quickstart [--plans 6] [--no-baseline]
+
+Both planners plan with the run's trial settings (`trial.alpha`, `trial.solve_beta`, ...), as its trials do.
 """
 
 from __future__ import annotations
@@ -19,6 +21,8 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from pipelines.engine.rundir import RunDir
+from pipelines.stages.trials import plan_settings
 from recongen.meshes.catalog import read_catalog
 from recongen.robots import KUKA_BASE
 from recontrain.planning.observations import grasp_scenes
@@ -29,9 +33,9 @@ from recontrain.planning.synthesis import PlanSettings
 from recontrain.planning.trials import penetration
 
 
-def naive_plan(planners: Planners, method: str, obs, rng: np.random.Generator):  # type: ignore[no-untyped-def]
+def naive_plan(planners: Planners, method: str, obs, rng: np.random.Generator, settings: PlanSettings):  # type: ignore[no-untyped-def]
     """The same solver without the stand-in SDF and with default threading."""
-    settings = dataclasses.replace(PlanSettings(), sdf_grid=0)
+    settings = dataclasses.replace(settings, sdf_grid=0)
     problem = planners.problem(method, obs, settings)
     seeds = prior_seeds(planners.prior, planners.robot, obs.frame, planners.base, settings.max_seeds, rng)
     return problem.plan(seeds)
@@ -47,6 +51,7 @@ def main() -> None:
     base = np.eye(4)
     base[:3, 3] = KUKA_BASE
     planners = Planners(args.run / "models", robot, base)
+    settings = plan_settings(RunDir(args.run).load_config())
     catalog = {m.mesh_id: m for m in read_catalog(args.run / "meshes")}
     scenes = grasp_scenes(args.run / "grasps", catalog)[: args.plans]
     print(f"{len(scenes)} held-out objects from {args.run}; torch threads {torch.get_num_threads()}")
@@ -58,9 +63,9 @@ def main() -> None:
                 rng = np.random.default_rng(i)
                 start = time.perf_counter()
                 if variant == "naive":
-                    plan = naive_plan(planners, method, s.observation, rng)
+                    plan = naive_plan(planners, method, s.observation, rng, settings)
                 else:
-                    plan = planners.plan(method, s.observation, rng)
+                    plan = planners.plan(method, s.observation, rng, settings)
                 times.append(time.perf_counter() - start)
                 per_seed.append(times[-1] / plan.seeds_tried)
                 d = penetration(planners, plan.q, s.truth)

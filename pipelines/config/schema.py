@@ -303,7 +303,9 @@ class EvaluateConfig:
 @dataclass
 class TrialConfig:
     objects: int = bounded(0, lo=0)
-    """Held-out (test-split) objects to try, taken in turn from each collection; 0: every one."""
+    """Held-out objects to try, taken in turn from each collection; 0: every one."""
+    split: Literal["test", "val"] = "test"
+    """Which held-out split the objects come from: 'val' to choose planner settings, 'test' to report."""
     orientations: int = bounded(3, lo=0, lo_open=True)
     """Resting yaws per object (the paper: 3); each is seen by every camera placement."""
     placements: list[str] = field(default_factory=lambda: ["high", "low"])
@@ -318,6 +320,16 @@ class TrialConfig:
     (top grasps too), or the data collection's heuristic grasps of the cloud."""
     path_steps: int = bounded(32, lo=0, lo_open=True)
     """Configurations checked along the straight joint-space path from the parked arm to the plan."""
+    alpha: float = bounded(1.0, lo=0)
+    """Weight of the prior's log-density in the synthesis score s = log h + alpha log g (the paper: 1)."""
+    carve_hull: bool = False
+    """Reconstruction-Grasping's learned SDF bounded from below by the distance to the cloud's visual hull
+    (the rays from the camera through its points), less `hull_slack`: no false surface off the silhouette."""
+    hull_slack: float = bounded(0.005, lo=0)
+    """Metres taken off the visual hull's distance: the rays' spacing and the edges the sensor misses."""
+    solve_beta: float = -2.0
+    """Where the solver's hinge max(solve_beta - s, 0)^2 stops raising s; the acceptance rule's cost keeps
+    Eq. 4's beta = -2 (the paper's, and the default: the solver minimises Eq. 4 itself)."""
 
     def check(self, key: str, cfg: PipelineConfig) -> None:
         if not self.placements or any(p not in PLACEMENTS for p in self.placements):

@@ -26,12 +26,12 @@ from recongen.store.shards import write_shard
 PLANNER_MODELS = ("pointsdf", "grasp-pointsdf-fixed", "grasp-pointsdf-scratch", "prior")
 
 
-def trial_objects(run: RunDir, objects: int) -> list[dict[str, Any]]:
-    """The test-split meshes, taken in turn from each collection (so a few cover every one); all if 0."""
+def trial_objects(run: RunDir, objects: int, split: str = "test") -> list[dict[str, Any]]:
+    """The split's meshes, taken in turn from each collection (so a few cover every one); all if 0."""
     groups: dict[str, list[dict[str, Any]]] = {}
     for spec in plan_per_mesh(run):
         (mesh,) = read_catalog_shard(run.shard_path("meshes", spec["mesh_shard"]))
-        if mesh.split == "test":  # a collection: the mesh id less its last part, as the report groups
+        if mesh.split == split:  # a collection: the mesh id less its last part, as the report groups
             groups.setdefault(mesh.mesh_id.rsplit("/", 1)[0], []).append(spec)
     turns = itertools.zip_longest(*groups.values())
     ordered = [s for turn in turns for s in turn if s is not None]
@@ -61,7 +61,9 @@ def plan_settings(cfg: PipelineConfig, trial: TrialConfig | None = None) -> Any:
     from recontrain.planning.synthesis import PlanSettings
 
     t = trial or cfg.trial
-    return PlanSettings(max_seeds=t.max_seeds, volume=volume_of(cfg), seed_grasps=t.seed_grasps)
+    return PlanSettings(max_seeds=t.max_seeds, volume=volume_of(cfg), seed_grasps=t.seed_grasps,
+                        alpha=t.alpha, solve_beta=t.solve_beta,
+                        hull_slack=t.hull_slack if t.carve_hull else None)  # fmt: skip
 
 
 class TrialsStage(Stage):
@@ -71,7 +73,7 @@ class TrialsStage(Stage):
 
     def plan(self, cfg: PipelineConfig, run: RunDir) -> list[dict[str, Any]]:
         settings = dataclasses.asdict(cfg.trial)  # frozen with the plan: every shard is tried alike
-        return [{**s, "trial": settings} for s in trial_objects(run, cfg.trial.objects)]
+        return [{**s, "trial": settings} for s in trial_objects(run, cfg.trial.objects, cfg.trial.split)]
 
     def run_shard(self, cfg: PipelineConfig, run: RunDir, task: ShardTask) -> ShardOutput:
         from recongen.grasps.sim import GraspSim  # pybullet only in the workers that simulate

@@ -4,6 +4,8 @@ the learned PointSDF of the observed cloud (Reconstruction-Grasping) and the par
 
 from __future__ import annotations
 
+from collections.abc import Callable
+
 import numpy as np
 import torch
 import torch.nn.functional as F
@@ -23,16 +25,25 @@ def learned_sdf(
     device: torch.device,
     lattice: int = 0,
     volume: Volume = DEFAULT_VOLUME,
+    hull_slack: float | None = None,
 ) -> tuple[WorldSdf, WorldSdf | None]:
     """PointSDF's SDF of one cloud, in metres, and (lattice > 0) a cheap stand-in for it: the network sampled
     once on a lattice^3 grid over the reconstruction volume, which finds each link's nearest points where the
     network itself is then asked. Outside the volume the network never saw a label, so a point there is
-    answered from its projection onto the volume (`beyond_volume`)."""
+    answered from its projection onto the volume (`beyond_volume`). With `hull_slack` (metres), both are
+    bounded from below by the distance to the cloud's visual hull less the slack (`visual_hull_distance`)."""
     net.eval()
     cloud = torch.as_tensor(points, dtype=torch.float32, device=device)[None]
     with torch.no_grad():
         embedding = net.encoder(cloud)
     center = torch.as_tensor(volume.center, dtype=torch.float64)
+    hull = None if hull_slack is None else visual_hull_distance(points, frame)
+
+    def carved(p: torch.Tensor, value: torch.Tensor) -> torch.Tensor:
+        """The SDF [...] (object units) at object-frame points p [..., 3], raised to the hull's bound."""
+        if hull is None:
+            return value
+        return torch.maximum(value, (hull(p) - hull_slack) * frame.scale)
 
     def sdf(world: torch.Tensor) -> torch.Tensor:
         p = frame.to_object(world)
@@ -47,15 +58,43 @@ def learned_sdf(
             q = on_cube.reshape(1, -1, 3).to(device=device, dtype=torch.float32)
             inner = net.decode(embedding, cloud, q)[0].to(world)
             value = value.masked_scatter(near, beyond_volume(inner, outside[near]))
-        return value / frame.scale
+        return carved(p, value) / frame.scale
 
     if not lattice:
         return sdf, None
     axes = [torch.linspace(float(volume.lo[k]), float(volume.hi[k]), lattice) for k in range(3)]
     nodes = torch.stack(torch.meshgrid(*axes, indexing="ij"), -1).reshape(1, -1, 3)
     with torch.no_grad():
-        values = net.decode(embedding, cloud, nodes.to(device))[0].cpu().reshape(lattice, lattice, lattice)
+        values = net.decode(embedding, cloud, nodes.to(device))[0].cpu().to(torch.float64)
+        values = carved(nodes[0].to(torch.float64), values).reshape(lattice, lattice, lattice)
     return sdf, _sampled(values, volume, frame, align_corners=True)
+
+
+def visual_hull_distance(
+    points: np.ndarray, frame: ObjectFrame, chunk: int = 4096
+) -> Callable[[torch.Tensor], torch.Tensor]:
+    """Object-frame points [..., 3] -> [...] metres to the cloud's visual hull: the union of the rays from the
+    camera through each cloud point. Every part of the object the camera could see lies on one of those rays,
+    so this is a lower bound on the distance to it, up to the rays' spacing (a few mm at the 1,000 points of
+    a cloud) and any edge the sensor missed; the object must be wholly in view and unoccluded, as it is in
+    the trials. Off the silhouette it is near the true distance, where PointSDF, trained on clamped labels,
+    puts false surfaces (docs/experiments.md, "Planner settings on the validation objects")."""
+    cam = torch.as_tensor(points, dtype=torch.float64) / frame.scale + torch.as_tensor(frame.center)
+    rays = cam / torch.linalg.norm(cam, dim=-1, keepdim=True)  # [M, 3] unit, from the camera
+    center = torch.as_tensor(frame.center)
+
+    def distance(p: torch.Tensor) -> torch.Tensor:
+        flat = (p.reshape(-1, 3) / frame.scale + center.to(p)).to(torch.float64)  # camera frame, metres
+        out = []
+        for part in flat.split(chunk):  # [chunk, M] at a time: the planner's seed pools are 10^5 points
+            along = part @ rays.T
+            square = (part**2).sum(-1, keepdim=True)
+            # behind the camera the nearest point of a ray is the camera itself
+            perp = torch.where(along > 0, square - along**2, square)
+            out.append(torch.sqrt(perp.amin(-1).clamp(min=1e-18)))
+        return torch.cat(out).reshape(p.shape[:-1]).to(p.dtype)
+
+    return distance
 
 
 def beyond_volume(inner: torch.Tensor, outside: torch.Tensor) -> torch.Tensor:

@@ -74,9 +74,8 @@ class Planners:
             return F.logsigmoid(net.calibrated(logit)).to(config)  # the acceptance rule reads a probability
 
         if method == "reconstruction":
-            sdf, coarse = learned_sdf(
-                self.pointsdf, obs.points, obs.frame, self.device, settings.sdf_grid, settings.volume
-            )
+            sdf, coarse = learned_sdf(self.pointsdf, obs.points, obs.frame, self.device, settings.sdf_grid,
+                                      settings.volume, settings.hull_slack)  # fmt: skip
         else:
             sdf, coarse = partial_view_sdf(obs.points, obs.frame), None
         peak = self.prior.peak()

@@ -6,6 +6,8 @@ The objective is Eq. 4's hinge on the log score s = log h(q_g, o) + alpha log g(
 with beta = -2; the paper writes s with the opposite sign, but the hinge pushes the score up until it passes
 beta, which only holds for the log score itself (docs/reference.md#synthesis). q_g is the 14-D classifier
 input: the palm pose in the cloud's object frame and the 8 proximal joints (`frames.classifier_input`).
+SLSQP may minimise the hinge at another point, `PlanSettings.solve_beta`, so that it goes on raising s once
+Eq. 4 is met; the acceptance rule always reads Eq. 4's cost.
 """
 
 from __future__ import annotations
@@ -38,6 +40,9 @@ class PlanSettings:
     alpha: float = 1.0
     """Weight of the prior's log-density in the score."""
     beta: float = -2.0
+    solve_beta: float | None = None
+    """The hinge point SLSQP drives the score toward; None: beta. Above beta the solver goes on raising the
+    score after Eq. 4's cost has reached 0 (`GraspProblem.terms`, the acceptance rule, keep beta)."""
     margin: float = 0.005
     """Metres every link must keep from the table and the object."""
     accept_probability: float = 0.6
@@ -58,6 +63,9 @@ class PlanSettings:
     0: no stand-in, the network at every link point."""
     exact_within: float = 0.03
     """Metres: links whose coarse distance is above this keep the stand-in's value (far from any contact)."""
+    hull_slack: float | None = None
+    """Metres: the learned SDF is bounded from below by the distance to the cloud's visual hull less this;
+    None: the network alone (`collision.visual_hull_distance`)."""
     volume: Volume = DEFAULT_VOLUME
     """Where the learned SDF holds (the views stage's reconstruction volume); the distance to it outside."""
 
@@ -105,12 +113,14 @@ class GraspProblem:
         self._fixed_links = torch.tensor(fixed)[:, None]
 
     def _scores(
-        self, q: torch.Tensor, palm: torch.Tensor | None = None
+        self, q: torch.Tensor, palm: torch.Tensor | None = None, beta: float | None = None
     ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
-        """Eq. 4's cost [B], log h and log g for [B, 23] configurations."""
+        """Eq. 4's cost [B] (its hinge at `beta`, by default the settings' beta), log h and log g for [B, 23]
+        configurations."""
         config = classifier_input(self.robot, q, self.frame, self.base, palm)
         log_h, log_g = self.log_h(config), self.log_g(config)
-        return torch.relu(self.s.beta - (log_h + self.s.alpha * log_g)) ** 2, log_h, log_g
+        beta = self.s.beta if beta is None else beta
+        return torch.relu(beta - (log_h + self.s.alpha * log_g)) ** 2, log_h, log_g
 
     def seed_score(self, q: torch.Tensor) -> torch.Tensor:
         """[B] score of [B, 23] candidate seeds: log h + alpha log g (what Eq. 4's hinge raises), less a
@@ -169,7 +179,7 @@ class GraspProblem:
         point's Jacobian."""
         q = torch.tensor(x[None], dtype=torch.float64, requires_grad=True)
         k = self.robot.state(q, self.base)
-        cost = self._scores(q, k.palm)[0][0]
+        cost = self._scores(q, k.palm, self.s.solve_beta)[0][0]
         (cost_grad,) = torch.autograd.grad(cost, q)
         with torch.no_grad():  # the constraints' gradients come from the geometric Jacobian, not autograd
             pts = self.robot.points_of(k)[0]

@@ -7,7 +7,7 @@ import torch
 
 from recongen.volume import DEFAULT_VOLUME
 from recontrain.models.pointsdf import PointSDF
-from recontrain.planning.collision import beyond_volume, learned_sdf, partial_view_sdf
+from recontrain.planning.collision import beyond_volume, learned_sdf, partial_view_sdf, visual_hull_distance
 from recontrain.planning.frames import ObjectFrame
 
 FRAME = ObjectFrame(np.eye(3), np.zeros(3), np.array([0.1, 0.0, 0.2]), 5.0)  # 20 cm unit box at (0.1, 0, 0.2)
@@ -79,3 +79,55 @@ def test_the_lattice_stand_in_is_the_network_at_its_nodes_and_trilinear_between(
     step = np.array([x[1] - x[0], 0.0, 0.0])
     ends = sdf(world([nodes[0], nodes[0] + step]))
     assert torch.isclose(stand_in(world([nodes[0] + step / 2]))[0], ends.mean(), atol=1e-6)
+
+
+def _seen_ball() -> tuple[np.ndarray, ObjectFrame]:
+    """A 5 cm ball 80 cm in front of a camera at the origin (camera axes = world axes): the 1,000 points of
+    its visible cap in their object frame, and that frame."""
+    d = np.random.default_rng(3).normal(size=(20000, 3))
+    d /= np.linalg.norm(d, axis=1, keepdims=True)
+    surface = np.array([0.0, 0.0, 0.8]) + 0.05 * d
+    seen = surface[np.einsum("ij,ij->i", d, -surface) > 0][:1000]  # facing the camera
+    center = (seen.min(0) + seen.max(0)) / 2
+    frame = ObjectFrame(np.eye(3), np.zeros(3), center, 1 / 0.12)
+    return (seen - center) * frame.scale, frame
+
+
+def test_the_visual_hull_distance_bounds_the_distance_to_the_object_from_below() -> None:
+    cloud, frame = _seen_ball()
+    hull = visual_hull_distance(cloud, frame)
+
+    def to_object(world: object) -> torch.Tensor:
+        return (torch.as_tensor(world, dtype=torch.float64) - torch.as_tensor(frame.center)) * frame.scale
+
+    d = np.random.default_rng(4).normal(size=(2000, 3))
+    ball = np.array([0.0, 0.0, 0.8]) + 0.05 * d / np.linalg.norm(d, axis=1, keepdims=True)  # front and back
+    # on the object, seen or hidden: within the rays' spacing (4 mm on the ball); the default slack covers
+    # all but the silhouette's rim
+    on = hull(to_object(ball))
+    assert torch.quantile(on, 0.99) < 0.005 and on.max() < 0.008
+    assert hull(to_object([[0.0, 0.0, 0.9]]))[0] < 0.005  # in its shadow: the hull cannot say it is clear
+    beside = hull(to_object([[0.08, 0.0, 0.8]]))[0].item()  # 3 cm off the silhouette's edge
+    cone = np.hypot(0.08, 0.8) * np.sin(np.arctan(0.08 / 0.8) - np.arcsin(0.05 / 0.8))
+    assert cone - 1e-4 <= beside <= cone + 0.002 and beside < 0.03  # the cone's distance, below the true 3 cm
+
+
+def test_the_learned_sdf_carved_by_the_hull_is_the_larger_of_the_two() -> None:
+    torch.manual_seed(0)
+    net = PointSDF().eval()
+    cloud, frame = _seen_ball()
+    cloud = cloud.astype(np.float32)
+    plain, _ = learned_sdf(net, cloud, frame, torch.device("cpu"))
+    carved, stand_in = learned_sdf(net, cloud, frame, torch.device("cpu"), lattice=9, hull_slack=0.005)
+    assert stand_in is not None
+    hull = visual_hull_distance(cloud, frame)
+    world = torch.tensor([[0.08, 0.0, 0.8], [0.0, 0.0, 0.75], [0.0, 0.0, 0.9], [0.0, 0.07, 0.78]],
+                         dtype=torch.float64, requires_grad=True)  # fmt: skip
+    bound = hull((world.detach() - torch.as_tensor(frame.center)) * frame.scale) - 0.005
+    expected = torch.maximum(plain(world.detach()), bound)
+    got = carved(world)
+    assert torch.allclose(got.detach(), expected, atol=1e-6)
+    assert got[0] >= 0.02  # off the silhouette the hull rules out any false surface nearer than 2 cm
+    (grad,) = torch.autograd.grad(got.sum(), world)
+    assert torch.isfinite(grad).all()
+    assert stand_in(world.detach())[0] >= bound[0] - 0.005  # the lattice carries the bound too

@@ -55,6 +55,31 @@ def test_from_a_colliding_seed_to_a_clear_lower_cost_plan(robot: ArmHand) -> Non
     assert plan.diagnostics[0]["start_cost"] == pytest.approx(start["cost"].item())
 
 
+def test_a_solve_beta_above_beta_goes_on_raising_the_score_eq4_has_met(robot: ArmHand) -> None:
+    far = torch.tensor([3.0, 0.0, 0.5], dtype=torch.float64)  # no object near: only the score moves q
+
+    def ball(points: torch.Tensor) -> torch.Tensor:
+        return torch.linalg.norm(points - far, dim=-1) - 0.05
+
+    frame = ObjectFrame(np.eye(3), np.zeros(3), np.array([0.6, 0.0, 0.3]), 8.0)
+    start = classifier_input(robot, torch.tensor(SEED[None]), frame, torch.tensor(_base()))[0, :3]
+    target = start + torch.tensor([0.6, 0.0, -0.8])  # log h = -1 at the seed: past Eq. 4's beta = -2
+
+    def log_h(config: torch.Tensor) -> torch.Tensor:
+        return -((config[:, :3] - target) ** 2).sum(-1)
+
+    def plan(solve_beta: float | None) -> tuple[float, float]:
+        s = PlanSettings(alpha=0.0, margin=0.002, max_iterations=80, solve_beta=solve_beta)
+        p = GraspProblem(robot, _base(), frame, ball, log_h, lambda c: torch.zeros(len(c)), s).plan([SEED])
+        return float(np.log(p.probability)), p.cost
+
+    at_beta, cost_at_beta = plan(None)
+    beyond, cost_beyond = plan(0.0)
+    assert at_beta == pytest.approx(-1.0, abs=1e-6) and cost_at_beta == 0.0  # Eq. 4 met at the seed: no step
+    assert beyond > -0.1  # the solver's hinge at 0 keeps pulling the palm to the target
+    assert cost_beyond == 0.0  # the reported cost, the acceptance rule's, is Eq. 4's at beta = -2
+
+
 def test_gradients_match_finite_differences(robot: ArmHand) -> None:
     centre = torch.tensor([-0.05, 0.0, 0.35], dtype=torch.float64)
 
