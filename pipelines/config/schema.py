@@ -321,7 +321,8 @@ class TrialConfig:
     path_steps: int = bounded(32, lo=0, lo_open=True)
     """Configurations checked along the straight joint-space path from the parked arm to the plan."""
     alpha: float = bounded(1.0, lo=0)
-    """Weight of the prior's log-density in the synthesis score s = log h + alpha log g (the paper: 1)."""
+    """Weight of the prior's log-density in the synthesis score s = log h + alpha log g (the paper names no
+    value)."""
     carve_hull: bool = False
     """Reconstruction-Grasping's learned SDF bounded from below by the distance to the cloud's visual hull
     (the rays from the camera through its points), less `hull_slack`: no false surface off the silhouette."""

@@ -83,7 +83,8 @@ class Plan:
     seeds_tried: int
     """Seeds solved before stopping (the plan is the accepted one, or the best)."""
     diagnostics: list[dict[str, object]] = field(default_factory=list)
-    """Per seed: SLSQP's status, message, iterations, the start and end cost."""
+    """Per seed: SLSQP's status, message, iterations, the start and end cost of what it minimised (the hinge
+    at `solve_beta`), then Eq. 4's cost and the rest of the acceptance rule at its solution."""
 
 
 class GraspProblem:
