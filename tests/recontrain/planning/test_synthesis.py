@@ -55,7 +55,7 @@ def test_from_a_colliding_seed_to_a_clear_lower_cost_plan(robot: ArmHand) -> Non
     assert plan.diagnostics[0]["start_cost"] == pytest.approx(start["cost"].item())
 
 
-def test_a_solve_beta_above_beta_goes_on_raising_the_score_eq4_has_met(robot: ArmHand) -> None:
+def test_a_solve_beta_above_beta_raises_the_score_past_where_eq4_stops(robot: ArmHand) -> None:
     far = torch.tensor([3.0, 0.0, 0.5], dtype=torch.float64)  # no object near: only the score moves q
 
     def ball(points: torch.Tensor) -> torch.Tensor:
