@@ -55,7 +55,10 @@ class GraspOutcome:
 
 
 class GraspSim:
-    """One pybullet world (one shard's); attempts restore a saved state rather than rebuilding it."""
+    """One pybullet world (one shard's); attempts restore a saved state rather than rebuilding it. In arm mode
+    (the trials) every planned configuration starts from a new object body in a world whose contact pairs
+    pybullet orders deterministically, so its outcome does not depend on the executions before it
+    (docs/experiments.md, "Trials isolated from one another")."""
 
     def __init__(self, physics: PhysicsSettings, mode: str = "floating"):
         if mode not in ("floating", "arm"):
@@ -91,6 +94,7 @@ class GraspSim:
                 self.hand, -1, -1, -1, p.JOINT_FIXED, (0, 0, 0), (0, 0, 0), PARK, **c
             )
         else:  # the palm is bolted to the iiwa's flange; the arm's joint motors move it
+            p.setPhysicsEngineParameter(deterministicOverlappingPairs=1, **c)
             self.kuka = p.loadURDF(str(kuka_urdf()), basePosition=KUKA_BASE, useFixedBase=True, **c)
             self.arm_joints = list(range(p.getNumJoints(self.kuka, **c)))
             mount = np.array([0.0, 0.0, FLANGE_TO_PALM]) - np.array(
@@ -105,6 +109,8 @@ class GraspSim:
         self.object: int | None = None
         self.rest_z = 0.0
         self._state: int | None = None
+        self._placed: tuple[int, float, tuple[float, ...], np.ndarray] | None = None
+        """The object's collision shape, mass, drop position and orientation, to place it anew."""
 
     def close(self) -> None:
         p.disconnect(self.cid)
@@ -118,8 +124,6 @@ class GraspSim:
         With `faces` and `physics.collision = "parts"`, its collision shape is the compound of its connected
         parts' hulls; else the hull of all its vertices."""
         c = {"physicsClientId": self.cid}
-        if self.object is not None:
-            p.removeBody(self.object, **c)
         try:  # pybullet makes dynamic mesh bodies convex; give it hulls, which it cannot get wrong
             hull = trimesh.convex.convex_hull(np.asarray(vertices, dtype=np.float64))
             parts = (
@@ -138,15 +142,26 @@ class GraspSim:
         quat = Rotation.from_euler("z", yaw).as_quat()
         lowest = (Rotation.from_quat(quat).apply(hull.vertices))[:, 2].min()
         mass = max(volume * self.physics.object_density, 0.01)
-        self.object = p.createMultiBody(
-            mass, shape, basePosition=(0, 0, -lowest + 0.001), baseOrientation=quat, **c
-        )
+        self._placed = (shape, mass, (0.0, 0.0, -lowest + 0.001), quat)
+        return self._place()
+
+    def _place(self) -> tuple[np.ndarray, np.ndarray]:
+        """Drop a new body of the loaded object on the table, the robot parked, and let it settle; the
+        settled world is the state every attempt restores."""
+        c = {"physicsClientId": self.cid}
+        assert self._placed is not None
+        shape, mass, drop, quat = self._placed
+        if self.object is not None:
+            p.removeBody(self.object, **c)
+        self.object = p.createMultiBody(mass, shape, basePosition=drop, baseOrientation=quat, **c)
         p.changeDynamics(self.object, -1, lateralFriction=self.physics.object_friction, **c)
         self._park()
         for _ in range(int(0.5 / self.physics.time_step)):
             p.stepSimulation(**c)
         pos, orn = p.getBasePositionAndOrientation(self.object, **c)
         self.rest_z = pos[2]
+        if self._state is not None:
+            p.removeState(self._state, **c)
         self._state = p.saveState(**c)
         return np.array(pos), np.array(orn)
 
@@ -164,11 +179,15 @@ class GraspSim:
             return p.createCollisionShape(p.GEOM_MESH, fileName=str(path), physicsClientId=self.cid)
 
     def remove_object(self) -> None:
+        c = {"physicsClientId": self.cid}
         if self.object is not None:
-            p.removeBody(self.object, physicsClientId=self.cid)
+            p.removeBody(self.object, **c)
             self.object = None
+        self._placed = None
         self._park()
-        self._state = p.saveState(physicsClientId=self.cid)
+        if self._state is not None:
+            p.removeState(self._state, **c)
+        self._state = p.saveState(**c)
 
     def _com(self, position: np.ndarray, quat: np.ndarray) -> np.ndarray:
         """The hand base's inertial origin for a palm_link pose."""
@@ -378,6 +397,8 @@ class GraspSim:
         the object or the table fails as it is: a real arm would have struck it on the way."""
         if self.kuka is None:
             raise ValueError("planned configurations need the arm (mode 'arm')")
+        if self._placed is not None:  # a new body: no contacts cached from the attempts before this one
+            self._place()
         p.restoreState(self._state, physicsClientId=self.cid)
         self._set_configuration(arm, hand)
         why = self._robot_collides()

@@ -71,3 +71,24 @@ def test_a_clear_configuration_is_closed_and_lifted(arm_sim: GraspSim) -> None:
     assert np.isnan(at) and what == ""
     out = arm_sim.attempt_configuration(arm, np.zeros(16))
     assert not out.label and out.reason == "object not lifted" and out.lift == pytest.approx(0, abs=0.01)
+
+
+def test_a_configurations_outcome_does_not_depend_on_the_attempts_before_it(arm_sim: GraspSim) -> None:
+    down = Rotation.from_matrix(_frame(np.array([0, 0, -1.0]), np.array([1.0, 0, 0]))).as_quat()
+    configurations = []
+    for x, z in ((0.0, 0.10), (0.005, 0.12), (-0.005, 0.11)):  # top grasps of the box
+        arm_sim._park()
+        assert arm_sim._set_palm(np.array([x, 0.0, z]), down) == ""
+        configurations.append((_arm_joints(arm_sim), np.full(16, 0.1)))
+
+    def outcome(arm: np.ndarray, hand: np.ndarray) -> tuple[str, float, int, str]:
+        at, _ = arm_sim.path_collision(arm, hand)
+        out = arm_sim.attempt_configuration(arm, hand)
+        return f"{at:.6f}", out.lift, out.fingers, out.reason  # the lift to the last bit
+
+    rest = arm_sim.rest_z
+    first = [outcome(*q) for q in configurations]
+    again = [outcome(*q) for q in configurations[::-1]][::-1]
+    assert first == again
+    assert arm_sim.rest_z == rest  # the object, placed anew for each attempt, settles where it did
+    assert any(fingers > 0 for _, _, fingers, _ in first)  # the hand touches the box: the attempts interact
