@@ -79,9 +79,9 @@ def visual_hull_distance(
     a cloud) and any edge the sensor missed; the object must be wholly in view and unoccluded, as it is in
     the trials. Off the silhouette it is near the true distance, where PointSDF, trained on clamped labels,
     puts false surfaces (docs/experiments.md, "Planner settings on the validation objects")."""
-    cam = torch.as_tensor(points, dtype=torch.float64) / frame.scale + torch.as_tensor(frame.center)
-    rays = cam / torch.linalg.norm(cam, dim=-1, keepdim=True)  # [M, 3] unit, from the camera
     center = torch.as_tensor(frame.center)
+    cam = torch.as_tensor(points, dtype=torch.float64) / frame.scale + center
+    rays = cam / torch.linalg.norm(cam, dim=-1, keepdim=True)  # [M, 3] unit, from the camera
 
     def distance(p: torch.Tensor) -> torch.Tensor:
         flat = (p.reshape(-1, 3) / frame.scale + center.to(p)).to(torch.float64)  # camera frame, metres
