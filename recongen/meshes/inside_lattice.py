@@ -42,7 +42,7 @@ class InsideLattice:
         return transform[:3, :3] / self.spacing[:, None], (transform[:3, 3] - self.origin) / self.spacing
 
     @cached_property
-    def _cells(self) -> np.ndarray:
+    def cells(self) -> np.ndarray:
         """[a-1, b-1, c-1] int8: 0 or 1 where a cell's 8 corners all hold that flag, 2 where they differ."""
         a, b, c = (n - 1 for n in self.inside.shape)
         corners = [
@@ -54,8 +54,9 @@ class InsideLattice:
     def interpolated(self, coords: np.ndarray) -> np.ndarray:
         """Inside by the trilinear flag above 1/2 at lattice coordinates [3, N] inside the lattice. A cell
         whose corners agree gives their flag without interpolating."""
-        i = np.floor(coords).astype(np.int64)
-        code = self._cells[i[0], i[1], i[2]]
+        i = coords.astype(np.int64)  # the floor: coordinates inside the lattice are not negative
+        _, b, c = self.cells.shape
+        code = self.cells.ravel()[(i[0] * b + i[1]) * c + i[2]]
         out = code == 1
         mixed = code == 2
         out[mixed] = ndimage.map_coordinates(self.inside, coords[:, mixed], order=1) > 0.5
@@ -67,11 +68,15 @@ class InsideLattice:
         index = np.rint((points - self.origin) / self.spacing).astype(np.int64)
         ok = ((index >= 0) & (index < np.asarray(self.inside.shape))).all(-1)
         i = index[ok]
-        gap = np.linalg.norm(points[ok] - (self.origin + i * self.spacing), axis=-1)
+        offset = points[ok] - (self.origin + i * self.spacing)
+        offset *= offset
+        gap = np.sqrt(offset[:, 0] + offset[:, 1] + offset[:, 2])  # np.linalg.norm's sum, in its order
+        _, b, c = self.inside.shape
+        flat = (i[:, 0] * b + i[:, 1]) * c + i[:, 2]
         known = np.zeros(len(points), dtype=bool)
         inside = np.zeros(len(points), dtype=bool)
-        known[ok] = self.trusted[i[:, 0], i[:, 1], i[:, 2]] & (gap < distance[ok])
-        inside[ok] = self.inside[i[:, 0], i[:, 1], i[:, 2]] > 0.5
+        known[ok] = self.trusted.ravel()[flat] & (gap < distance[ok])
+        inside[ok] = self.inside.ravel()[flat] > 0.5
         return known, inside & known
 
 

@@ -16,6 +16,7 @@ from dataclasses import asdict, dataclass
 import numpy as np
 
 from recongen.sensors.camera import Camera
+from recongen.threads import over_views
 
 MAX_ANGLE = np.deg2rad(89.0)  # the NIL terms diverge at grazing incidence (theta -> pi/2)
 
@@ -87,13 +88,20 @@ def discontinuity_mask(depth: np.ndarray, window: int, threshold: float, min_inl
     centre = depth.astype(np.float32)
     padded = np.pad(centre, ((0, 0), (r, r), (r, r)), constant_values=np.nan)
     h, w = depth.shape[1:]
-    inliers = np.zeros(depth.shape, dtype=np.int16)
-    diff = np.empty(depth.shape, dtype=np.float32)
-    for dy in range(window):  # window offsets, not pixels: each step is a whole-image operation
-        for dx in range(window):
-            np.abs(np.subtract(padded[:, dy : dy + h, dx : dx + w], centre, out=diff), out=diff)
-            inliers += diff < threshold
-    return inliers < min_inliers * window * window
+    dropped = np.empty(depth.shape, dtype=bool)
+
+    def fill(views: slice) -> None:
+        inliers = np.zeros(centre[views].shape, dtype=np.int16)
+        diff = np.empty(centre[views].shape, dtype=np.float32)
+        for dy in range(window):  # window offsets, not pixels: each step is a whole-image operation
+            for dx in range(window):
+                shifted = padded[views, dy : dy + h, dx : dx + w]
+                np.abs(np.subtract(shifted, centre[views], out=diff), out=diff)
+                inliers += diff < threshold
+        dropped[views] = inliers < min_inliers * window * window
+
+    over_views(fill, len(depth))
+    return dropped
 
 
 def apply_noise(
@@ -125,9 +133,12 @@ def _kinect_v1(
         depth, theta = shift_laterally(depth, theta, rng)
     dropped = discontinuity_mask(depth, params.edge_window, params.edge_threshold, params.edge_min_inliers)
     dropped |= np.nan_to_num(theta, nan=0.0) > np.deg2rad(params.max_incidence_deg)
-    noisy = depth.copy()
+    # the float32 ray depths carry the axial noise in float64
+    noisy = depth.astype(np.float64) if params.axial else depth.copy()
     if params.axial:
-        noisy = noisy + rng.normal(0.0, 1.0, depth.shape) * axial_sigma(noisy, np.nan_to_num(theta, nan=0.0))
+        draw = rng.normal(0.0, 1.0, depth.shape)  # every pixel's: the stream must not depend on the image
+        seen = np.isfinite(noisy)  # most of a crop is background, whose NaN no noise changes
+        noisy[seen] += draw[seen] * axial_sigma(noisy[seen], np.nan_to_num(theta[seen], nan=0.0))
     if params.quantise and camera.baseline > 0:
         noisy = quantise_depth(noisy, camera)
     noisy[dropped] = np.nan

@@ -43,7 +43,8 @@ def label_sdf(
     box = np.nonzero(scene.in_box(canonical))[0]  # outside the mesh's box is outside the mesh
     known, near = lattice.inside_near(canonical[box], d[box])
     inside[box[known]] = near[known]
-    inside[box[~known]] = scene.inside(canonical[box[~known]])
+    unknown = box[~known]  # in the box already: the winding number without scene.inside's box test
+    inside[unknown] = np.abs(scene.winding_number(canonical[unknown])) > 0.5
     return np.where(inside, -d, d).reshape(queries.shape[:-1]) * factor[:, None]
 
 
@@ -76,21 +77,33 @@ def occupancy_grids(
     # the voxels within the box's bounds in the view are tested for inside.
     for v in range(len(to_object)):
         seen = (to_object[v, :3, :3] @ corners + to_object[v, :3, 3, None] + 0.5) * n
-        first = np.floor(np.clip(seen.min(1), 0, n)).astype(int)  # clipped before the cast, as below
+        first = np.floor(np.clip(seen.min(1), 0, n)).astype(int)  # clipped before the cast
         last = np.ceil(np.clip(seen.max(1), 0, n)).astype(int)
         block = tuple(slice(f, e) for f, e in zip(first, last, strict=True))
         a, b = lattice.to_lattice(from_object[v])
         coords = a @ centres[(slice(None), *block)].reshape(3, -1) + b[:, None]
         in_box = ((coords >= box[0]) & (coords <= box[1])).all(0)  # outside the box is outside the mesh
-        inside = np.zeros((n, n, n), dtype=bool)
-        inside[block] = _scatter(in_box, lattice.interpolated(coords[:, in_box])).reshape(last - first)
-        inside = inside.ravel()
-        cell = np.floor((n * to_object[v, :3, :3]) @ surface + n * (to_object[v, :3, 3, None] + 0.5))
-        # tested before the cast: a view of a few pixels has a huge scale, past any integer type
-        hit = cell[:, ((cell >= 0) & (cell < n)).all(0)].astype(np.int64)
-        inside[(hit[0] * n + hit[1]) * n + hit[2]] = True
+        inside = _surface_voxels(n * to_object[v, :3, :3], n * (to_object[v, :3, 3] + 0.5), surface, n)
+        inside[block] |= _scatter(in_box, lattice.interpolated(coords[:, in_box])).reshape(last - first)
         packed[v] = np.packbits(inside)
     return packed
+
+
+def _surface_voxels(linear: np.ndarray, offset: np.ndarray, surface: np.ndarray, n: int) -> np.ndarray:
+    """[n, n, n] bool: the voxels that any surface sample [3, S] falls in, its voxel coordinates being
+    floor(linear @ x + offset). Samples off the grid land in a one-voxel border, cut off at the end, which
+    costs less than masking them out. The coordinates are finite: a view's scale is at most 1e9
+    (frame_cloud's floor on the cloud's extent)."""
+    cell = linear @ surface
+    cell += offset[:, None]
+    np.floor(cell, out=cell)
+    np.clip(cell, -1, n, out=cell)
+    cell += 1
+    m = n + 2
+    flat = ((cell[0] * m + cell[1]) * m + cell[2]).astype(np.intp)  # integers below 2^53: exact
+    hit = np.zeros(m**3, dtype=bool)
+    hit[flat] = True
+    return hit.reshape(m, m, m)[1:-1, 1:-1, 1:-1].copy()
 
 
 def _scatter(mask: np.ndarray, values: np.ndarray) -> np.ndarray:

@@ -111,3 +111,29 @@ def test_out_of_range_depth_is_dropped() -> None:
     assert not np.isfinite(
         apply_noise(depth, theta, KINECT, "none", KinectNoise(), np.random.default_rng(0))
     ).any()
+
+
+def test_discontinuity_mask_is_the_same_at_any_thread_count(monkeypatch: pytest.MonkeyPatch) -> None:
+    rng = np.random.default_rng(4)
+    blocks = 1.0 + 0.05 * np.round(rng.random((7, 4, 4)) * 3)  # surfaces 5 cm apart, 12 px wide
+    blocks[rng.random(blocks.shape) < 0.3] = np.nan  # and background
+    depth = np.kron(blocks, np.ones((12, 12)))
+    masks = []
+    for threads in ("1", "2", "3"):
+        monkeypatch.setenv("OMP_NUM_THREADS", threads)
+        masks.append(discontinuity_mask(depth, 9, 0.02, 0.6))
+    assert masks[0].any() and not masks[0].all()
+    assert np.array_equal(masks[0], masks[1]) and np.array_equal(masks[0], masks[2])
+
+
+def test_a_pixels_noise_does_not_depend_on_the_background() -> None:
+    depth, theta = plane(1.2, 60)
+    holed = depth.copy()
+    holed[0, :, :25] = np.nan  # the same plane with its left part missing
+    params = KinectNoise(lateral=False, projector_shadows=False)
+    full = apply_noise(depth, theta, KINECT, "kinect_v1", params, np.random.default_rng(8))
+    part = apply_noise(holed, theta, KINECT, "kinect_v1", params, np.random.default_rng(8))
+    kept = np.isfinite(part)
+    assert kept[0, 10:-10, 35:-10].all() and not kept[0, :, :25].any()
+    assert np.array_equal(part[kept], full[kept])  # the same draws, pixel for pixel
+    assert part.dtype == np.float64 and np.std(part[kept] - 1.2) > 0  # float64 depths, noise added

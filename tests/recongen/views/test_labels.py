@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from recongen.views.labels import _surface_voxels
 from tests.recongen.views.conftest import SMALL
 
 
@@ -45,3 +46,18 @@ def test_occupancy_matches_the_inside_of_the_sphere(sphere_views) -> None:
     clear = np.abs(dist) > 1.0 / n  # a voxel away from the surface
     assert np.array_equal(occ[clear], (dist < 0)[clear])
     assert occ[np.abs(dist) < 0.25 / n].mean() > 0.9  # voxels the surface passes through are filled
+
+
+def test_surface_voxels_are_the_voxels_of_the_samples_on_the_grid() -> None:
+    n = 8
+    rng = np.random.default_rng(3)
+    surface = rng.uniform(-1.0, 1.0, (3, 500))
+    linear, offset = np.diag([6.0, 5.0, 7.0]), np.array([4.0, 4.0, 3.5])  # a part of the samples falls off
+    cell = np.floor(linear @ surface + offset[:, None])
+    on = ((cell >= 0) & (cell < n)).all(0)
+    assert 0 < on.sum() < on.size
+    expected = np.zeros((n, n, n), dtype=bool)
+    expected[tuple(cell[:, on].astype(int))] = True
+    assert np.array_equal(_surface_voxels(linear, offset, surface, n), expected)
+    huge = _surface_voxels(linear * 1e9, offset, surface, n)  # a view of a few pixels: a huge scale
+    assert huge.sum() <= 1  # only a sample within 1e-9 of the centre plane could land on the grid
