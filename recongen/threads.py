@@ -1,6 +1,6 @@
-"""Threads for the numpy steps of a mesh's views: numpy releases the GIL in its loops, so contiguous runs of
+"""Threads for the whole-image numpy steps of a mesh's views: numpy releases the GIL in its loops, so runs of
 views filled at once use the cores that Open3D's and libigl's kernels use (docs/experiments.md, "The views
-stage's numpy steps on two threads")."""
+stage's numpy steps: fewer passes, the window test on two threads")."""
 
 from __future__ import annotations
 
