@@ -55,10 +55,12 @@ class GraspOutcome:
 
 
 class GraspSim:
-    """One pybullet world (one shard's); attempts restore a saved state rather than rebuilding it. In arm mode
-    (the trials) every planned configuration starts from a new object body in a world whose contact pairs
-    pybullet orders deterministically, so its outcome does not depend on the executions before it
-    (docs/experiments.md, "Trials isolated from one another")."""
+    """One pybullet world (one shard's), its contact pairs ordered deterministically; attempts restore a saved
+    state rather than rebuild the world. A saved state leaves out pybullet's cached contacts, so every
+    execution also starts from a new object body: in arm mode (the trials) one dropped and settled again, in
+    floating mode (the grasps stage) one set at the settled pose, the parked hand's cached pairs cleared. Its
+    outcome then does not depend on the executions before it (docs/experiments.md, "Trials isolated from one
+    another" and "Grasp attempts isolated from one another")."""
 
     def __init__(self, physics: PhysicsSettings, mode: str = "floating"):
         if mode not in ("floating", "arm"):
@@ -68,7 +70,10 @@ class GraspSim:
         c = {"physicsClientId": self.cid}
         p.setGravity(0, 0, -9.81, **c)
         p.setPhysicsEngineParameter(
-            fixedTimeStep=physics.time_step, numSolverIterations=physics.solver_iterations, **c
+            fixedTimeStep=physics.time_step,
+            numSolverIterations=physics.solver_iterations,
+            deterministicOverlappingPairs=1,
+            **c,
         )
         table = p.createCollisionShape(p.GEOM_BOX, halfExtents=TABLE_HALF, **c)
         self.table = p.createMultiBody(0, table, basePosition=(0, 0, -TABLE_HALF[2]), **c)
@@ -94,7 +99,6 @@ class GraspSim:
                 self.hand, -1, -1, -1, p.JOINT_FIXED, (0, 0, 0), (0, 0, 0), PARK, **c
             )
         else:  # the palm is bolted to the iiwa's flange; the arm's joint motors move it
-            p.setPhysicsEngineParameter(deterministicOverlappingPairs=1, **c)
             self.kuka = p.loadURDF(str(kuka_urdf()), basePosition=KUKA_BASE, useFixedBase=True, **c)
             self.arm_joints = list(range(p.getNumJoints(self.kuka, **c)))
             mount = np.array([0.0, 0.0, FLANGE_TO_PALM]) - np.array(
@@ -111,6 +115,8 @@ class GraspSim:
         self._state: int | None = None
         self._placed: tuple[int, float, tuple[float, ...], np.ndarray] | None = None
         """The object's collision shape, mass, drop position and orientation, to place it anew."""
+        self._rest: tuple[tuple[float, ...], tuple[float, ...]] | None = None
+        """The settled object's position and orientation, where a floating attempt sets its new body."""
 
     def close(self) -> None:
         p.disconnect(self.cid)
@@ -159,11 +165,32 @@ class GraspSim:
         for _ in range(int(0.5 / self.physics.time_step)):
             p.stepSimulation(**c)
         pos, orn = p.getBasePositionAndOrientation(self.object, **c)
-        self.rest_z = pos[2]
+        self.rest_z, self._rest = pos[2], (pos, orn)
+        self._save()
+        return np.array(pos), np.array(orn)
+
+    def _save(self) -> None:
+        """The world now is the state every attempt restores."""
+        c = {"physicsClientId": self.cid}
         if self._state is not None:
             p.removeState(self._state, **c)
         self._state = p.saveState(**c)
-        return np.array(pos), np.array(orn)
+
+    def _renew_object(self) -> None:
+        """The saved world with a new body of the object at its settled pose, at rest, and no contact pairs
+        cached by an attempt before: collision detection with the hand parked drops the hand's."""
+        c = {"physicsClientId": self.cid}
+        p.restoreState(self._state, **c)
+        if self.object is None or self._placed is None or self._rest is None:
+            return
+        shape, mass, _, _ = self._placed
+        p.removeBody(self.object, **c)
+        self.object = p.createMultiBody(
+            mass, shape, basePosition=self._rest[0], baseOrientation=self._rest[1], **c
+        )
+        p.changeDynamics(self.object, -1, lateralFriction=self.physics.object_friction, **c)
+        p.performCollisionDetection(**c)
+        self._save()
 
     def _compound(self, parts: list[trimesh.Trimesh]) -> int:
         """One collision shape of several convex hulls: pybullet makes an OBJ file's objects the children of
@@ -183,11 +210,9 @@ class GraspSim:
         if self.object is not None:
             p.removeBody(self.object, **c)
             self.object = None
-        self._placed = None
+        self._placed = self._rest = None
         self._park()
-        if self._state is not None:
-            p.removeState(self._state, **c)
-        self._state = p.saveState(**c)
+        self._save()
 
     def _com(self, position: np.ndarray, quat: np.ndarray) -> np.ndarray:
         """The hand base's inertial origin for a palm_link pose."""
@@ -292,7 +317,7 @@ class GraspSim:
         """Preshape at the palm pose, close, lift, hold; the label is the object's rise and finger contact."""
         c = {"physicsClientId": self.cid}
         ph = self.physics
-        p.restoreState(self._state, **c)
+        self._renew_object()
         for j, angle in zip(self.joint_ids, joints, strict=True):
             p.resetJointState(self.hand, j, angle, **c)
         why = self._set_palm(np.asarray(position), np.asarray(quat))

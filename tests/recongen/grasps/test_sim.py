@@ -59,6 +59,21 @@ def test_a_box_of_graspable_size_succeeds_on_most_top_grasps(scene) -> None:
         assert o.label == (o.lift > 0.05 and o.fingers >= 2)
 
 
+def test_an_attempts_outcome_does_not_depend_on_the_attempts_before_it(scene) -> None:
+    sim, cloud, eye = scene
+    rng = np.random.default_rng(3)
+    plans = [plan_grasp(cloud, eye, PlannerSettings(), rng) for _ in range(8)]  # top and side grasps
+
+    def outcome(plan) -> tuple[float, int, str]:  # type: ignore[no-untyped-def]
+        out = sim.attempt(plan.palm_position, plan.palm_quat, plan.joints)
+        return out.lift, out.fingers, out.reason  # the lift to the last bit
+
+    first = [outcome(plan) for plan in plans]
+    again = [outcome(plan) for plan in plans[::-1]][::-1]
+    assert first == again
+    assert sum(fingers > 0 for _, fingers, _ in first) >= 4  # the hand touches the box: attempts interact
+
+
 def test_without_the_object_every_attempt_fails(scene) -> None:
     sim, cloud, eye = scene
     plans = top_plans(cloud, eye, 4)
