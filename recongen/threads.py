@@ -9,7 +9,7 @@ import os
 from collections.abc import Callable
 from concurrent.futures import ThreadPoolExecutor
 
-MAX_THREADS = 4  # the per-view arrays are small: past a few threads the GIL's hand-offs eat the gain
+MAX_THREADS = 4  # a cap, not a tuned value: on 2 cores 4 threads ran slower than 2 (docs/experiments.md)
 
 
 def view_threads() -> int:
