@@ -156,11 +156,8 @@ class GraspSim:
         settled world is the state every attempt restores."""
         c = {"physicsClientId": self.cid}
         assert self._placed is not None
-        shape, mass, drop, quat = self._placed
-        if self.object is not None:
-            p.removeBody(self.object, **c)
-        self.object = p.createMultiBody(mass, shape, basePosition=drop, baseOrientation=quat, **c)
-        p.changeDynamics(self.object, -1, lateralFriction=self.physics.object_friction, **c)
+        _, _, drop, quat = self._placed
+        self._new_body(drop, quat)
         self._park()
         for _ in range(int(0.5 / self.physics.time_step)):
             p.stepSimulation(**c)
@@ -176,19 +173,24 @@ class GraspSim:
             p.removeState(self._state, **c)
         self._state = p.saveState(**c)
 
+    def _new_body(self, position: tuple[float, ...], orientation: tuple[float, ...] | np.ndarray) -> None:
+        """A new body of the loaded object at this pose, in place of the old one (and its cached contacts)."""
+        c = {"physicsClientId": self.cid}
+        assert self._placed is not None
+        shape, mass, _, _ = self._placed
+        if self.object is not None:
+            p.removeBody(self.object, **c)
+        self.object = p.createMultiBody(mass, shape, basePosition=position, baseOrientation=orientation, **c)
+        p.changeDynamics(self.object, -1, lateralFriction=self.physics.object_friction, **c)
+
     def _renew_object(self) -> None:
         """The saved world with a new body of the object at its settled pose, at rest, and no contact pairs
         cached by an attempt before: collision detection with the hand parked drops the hand's."""
         c = {"physicsClientId": self.cid}
         p.restoreState(self._state, **c)
-        if self.object is None or self._placed is None or self._rest is None:
+        if self._rest is None:  # no object loaded (remove_object clears both)
             return
-        shape, mass, _, _ = self._placed
-        p.removeBody(self.object, **c)
-        self.object = p.createMultiBody(
-            mass, shape, basePosition=self._rest[0], baseOrientation=self._rest[1], **c
-        )
-        p.changeDynamics(self.object, -1, lateralFriction=self.physics.object_friction, **c)
+        self._new_body(*self._rest)
         p.performCollisionDetection(**c)
         self._save()
 

@@ -60,8 +60,12 @@ class MeshScene:
         pts = np.asarray(points).reshape(-1, 3)
         in_box = self.in_box(pts)
         out = np.zeros(len(pts), dtype=bool)
-        out[in_box] = np.abs(self.winding_number(pts[in_box])) > 0.5  # |w|: inside-out meshes count too
+        out[in_box] = self.inside_of_box_points(pts[in_box])
         return out.reshape(np.shape(points)[:-1])
+
+    def inside_of_box_points(self, points: np.ndarray) -> np.ndarray:
+        """`inside` for points [N, 3] already known to lie in the bounding box, without testing it again."""
+        return np.abs(self.winding_number(points)) > 0.5  # |w|: inside-out meshes count too
 
     def signed_distance(self, points: np.ndarray) -> np.ndarray:
         """Distance to the surface, negative inside."""

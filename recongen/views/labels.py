@@ -43,8 +43,8 @@ def label_sdf(
     box = np.nonzero(scene.in_box(canonical))[0]  # outside the mesh's box is outside the mesh
     known, near = lattice.inside_near(canonical[box], d[box])
     inside[box[known]] = near[known]
-    unknown = box[~known]  # in the box already: the winding number without scene.inside's box test
-    inside[unknown] = np.abs(scene.winding_number(canonical[unknown])) > 0.5
+    unknown = box[~known]
+    inside[unknown] = scene.inside_of_box_points(canonical[unknown])
     return np.where(inside, -d, d).reshape(queries.shape[:-1]) * factor[:, None]
 
 
