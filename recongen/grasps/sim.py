@@ -292,11 +292,14 @@ class GraspSim:
     ) -> None:
         c = {"physicsClientId": self.cid}
         steps = max(1, round(seconds / self.physics.time_step))
+        floating = palm_path is not None and self.kuka is None
+        # the palm keeps its orientation along the path: its inertial offset is rotated once, not every step
+        offset = self._com(np.zeros(3), quat) if floating else None
         for k in range(steps):
             if palm_path is not None:
                 target = palm_path[min(k * len(palm_path) // steps, len(palm_path) - 1)]
-                if self.kuka is None:
-                    com = self._com(target, quat)
+                if floating:
+                    com = np.asarray(target) + offset
                     p.changeConstraint(self.palm, com, quat, maxForce=self.physics.palm_force, **c)
                 elif k % 8 == 0:  # the arm's motors follow the palm path by IK
                     self._track_arm(target, quat)

@@ -120,6 +120,10 @@ class GraspsDataset(_ShardRows):
         return self.column("config")
 
 
+ATTEMPT_KEYS = ("config", "label", "probe_distances")
+"""A `GraspClouds` item's keys with a row per attempt, which `collate` concatenates (the rest it stacks)."""
+
+
 class GraspClouds(GraspsDataset):
     """The attempts of a split grouped by the cloud they were planned from: item i is one cloud with all its
     attempts (points [P, 3], extent [3], config [A, 14], label [A]). A batch of clouds then costs one encoder
@@ -138,6 +142,27 @@ class GraspClouds(GraspsDataset):
             # one observation of the object (a resting pose, a camera): one cloud
             keys.setdefault((path, str(placement), pose.tobytes()), []).append(k)
         self.groups = list(keys.values())
+        self.items = self._read_items()
+
+    def _read_items(self) -> list[dict[str, torch.Tensor]]:
+        """Every cloud's item, read once: a cloud with its attempts is a few kilobytes, and each epoch of a
+        30-epoch net would otherwise read them all again from HDF5, which cost a Fixed net as much as its
+        head's training (docs/experiments.md, "Grasp nets: inputs read and probed once")."""
+        columns: dict[Path, dict[str, np.ndarray]] = {}
+        for path in dict.fromkeys(p for p, _ in self.rows):  # a shard's columns whole: it holds one mesh
+            f = self._file(path)
+            columns[path] = {k: f[k][()] for k in ("points", "extent", "config", "label")}
+        items = []
+        for group in self.groups:
+            path, first = self.rows[group[0]]
+            c, index = columns[path], [self.rows[k][1] for k in group]
+            items.append({
+                "points": torch.from_numpy(c["points"][first].copy()),  # not a view: the shard's rows go
+                "extent": torch.from_numpy(c["extent"][first]),
+                "config": torch.from_numpy(c["config"][index]),
+                "label": torch.from_numpy(c["label"][index].astype(np.float32)),
+            })  # fmt: skip
+        return items
 
     def __len__(self) -> int:
         return len(self.groups)
@@ -157,33 +182,21 @@ class GraspClouds(GraspsDataset):
         return self.rows[self.groups[i][0]]  # the cloud's first attempt: they share one cloud
 
     def cloud(self, i: int) -> torch.Tensor:
-        path, row = self.rows[self.groups[i][0]]
-        return torch.from_numpy(self._file(path)["points"][row])
+        return self.items[i]["points"]
 
     def __getitem__(self, i: int) -> dict[str, torch.Tensor]:
-        rows = [self.rows[k] for k in self.groups[i]]
-        path, first = rows[0]
-        f = self._file(path)
-        index = [r for _, r in rows]
-        return {
-            "points": torch.from_numpy(f["points"][first]),
-            "extent": torch.from_numpy(f["extent"][first]),
-            "config": torch.from_numpy(f["config"][index]),
-            "label": torch.from_numpy(f["label"][index].astype(np.float32)),
-        }
+        return dict(self.items[i])  # a new dict: wrappers add keys to it; `collate` copies the tensors
 
     def labels(self) -> np.ndarray:
         """Every attempt's label in item order (the order `collate` concatenates them in)."""
-        columns: dict[Path, np.ndarray] = {}
-        by_row = [columns.setdefault(p, self._file(p)["label"][()])[r] for p, r in self.rows]
-        return np.asarray(by_row, np.float32)[[k for g in self.groups for k in g]]
+        return np.concatenate([it["label"].numpy() for it in self.items] or [np.zeros(0, np.float32)])
 
     @staticmethod
     def collate(items: list[dict[str, Any]]) -> dict[str, Any]:
         """Clouds stacked [C, ...], attempts concatenated [M, ...], and `cloud` [M]: each attempt's cloud."""
         out: dict[str, Any] = {}
         for key in items[0]:
-            if key in ("config", "label"):
+            if key in ATTEMPT_KEYS:
                 out[key] = torch.cat([it[key] for it in items])
             elif key == "geometry":
                 out[key] = default_collate([it[key] for it in items])

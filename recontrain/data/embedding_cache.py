@@ -10,6 +10,7 @@ import torch
 from torch.utils.data import Dataset
 
 from recontrain.data.geometry_cache import with_geometry
+from recontrain.data.probe_cache import WithProbeDistances
 from recontrain.data.wrapping import DatasetWrapper
 from recontrain.models.grasp_net import GraspNet
 
@@ -38,9 +39,11 @@ class WithEmbedding(DatasetWrapper):
 
 
 def with_cache(data: Dataset, net: torch.nn.Module, device: torch.device, geometry: str = "auto") -> Dataset:
-    """`data` with what stays fixed over training computed once: a frozen grasp net's cloud embeddings, or a
-    PointConv encoder's geometry of each cloud (`geometry_cache`, where `geometry` says); `data` itself where
-    neither applies."""
+    """`data` with what stays fixed over training computed once: a grasp net's hand-probe distances
+    (`probe_cache`), and a frozen grasp net's cloud embeddings or a PointConv encoder's geometry of each cloud
+    (`geometry_cache`, where `geometry` says); `data` itself where none applies."""
+    if isinstance(net, GraspNet) and len(net.probes) and hasattr(data, "collate") and len(data):  # type: ignore[arg-type]
+        data = WithProbeDistances(data, net.probes)
     if isinstance(net, GraspNet) and net.fixed and hasattr(data, "cloud") and len(data):  # type: ignore[arg-type]
         return WithEmbedding(data, net, device)
     return with_geometry(data, net, device, geometry)

@@ -166,13 +166,15 @@ class GraspNet(nn.Module):
         geometry: list[LayerGeometry] | None = None,
         cloud: torch.Tensor | None = None,
         embedding: torch.Tensor | None = None,
+        near: torch.Tensor | None = None,
     ) -> torch.Tensor:
         """Clouds points [C, N, 3] and extents [C, 3] (their size), attempts config [M, 14] -> success logits
         [M]; `cloud` [M] names each attempt's cloud (None: one attempt per cloud, M = C); `geometry`: a
         PointConv encoder's `LayerGeometry` of the clouds, or None; `embedding` [C, E]: the clouds' frozen
-        embeddings, computed once (`data.embedding_cache`), in place of the encoder."""
+        embeddings, computed once (`data.embedding_cache`), in place of the encoder; `near` [M, K]: the
+        attempts' `probe_distances`, computed once (`data.probe_cache`), without gradients in the config."""
         emb = self.embed(points, geometry) if embedding is None else embedding
-        return self.from_embedding(emb, extent, config, cloud, points)
+        return self.from_embedding(emb, extent, config, cloud, points, near)
 
     def from_embedding(
         self,
@@ -181,20 +183,22 @@ class GraspNet(nn.Module):
         config: torch.Tensor,
         cloud: torch.Tensor | None = None,
         points: torch.Tensor | None = None,
+        near: torch.Tensor | None = None,
     ) -> torch.Tensor:
         """Logits from clouds' embeddings [C, E], computed once when many configs are scored on one cloud;
-        the clouds' points [C, N, 3] too where the net has hand probes."""
+        where the net has hand probes, the clouds' points [C, N, 3] too, or the attempts' probe distances
+        `near` [M, K]."""
         if cloud is None:
             cloud = torch.arange(len(config), device=config.device)
         size = (extent[cloud] - self.extent_mean) / self.extent_std
         pose = (config - self.config_mean) / self.config_std
         hand = None
         if len(self.probes):
-            if points is None:
-                raise ValueError("a grasp net with hand probes needs the clouds' points")
-            hand = probe_features(
-                probe_distances(points[cloud], extent[cloud], config, self.probes).to(emb.dtype)
-            )
+            if near is None:
+                if points is None:
+                    raise ValueError("a grasp net with hand probes needs the clouds' points")
+                near = probe_distances(points[cloud], extent[cloud], config, self.probes)
+            hand = probe_features(near.to(emb.dtype))
         if self.layout == "flat":  # every input side by side
             squeezed = emb if self.squeeze is None else self.squeeze(emb)
             parts = [squeezed[cloud], size, pose] + ([] if hand is None else [hand])

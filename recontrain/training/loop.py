@@ -34,7 +34,7 @@ from recontrain.training import distributed
 from recontrain.training.averaging import WeightAverage
 from recontrain.training.batch_norm import recalibrate_batch_norm
 from recontrain.training.checkpoints import metrics_lines, save_checkpoint, write_metrics
-from recontrain.training.losses import forward_of, loss_of, to_device
+from recontrain.training.losses import forward_of, loss_from, loss_of, to_device
 from recontrain.training.precision import autocast_for
 from recontrain.training.schedules import schedule_for
 
@@ -237,9 +237,10 @@ def validate(
     for batch in DataLoader(part, batch_size=batch_size, collate_fn=collate_of(data)):
         batch = to_device(batch, device)
         with amp or contextlib.nullcontext():
-            total += loss_of(name, net, batch, sdf_clamp).float().item() * _samples(batch)
+            out = forward_of(name, net, batch).float()  # one pass for both the loss and the ROC-AUC
+            total += loss_from(name, net, out, batch, sdf_clamp).item() * _samples(batch)
             if name.startswith("grasp"):
-                logits += forward_of(name, net, batch).float().cpu().tolist()
+                logits += out.cpu().tolist()
                 labels += batch["label"].cpu().tolist()
         count += _samples(batch)
     total, count = distributed.sum_across([total, count], device)

@@ -16,9 +16,10 @@ def forward_of(name: str, net: nn.Module, batch: dict[str, torch.Tensor]) -> tor
         return net(batch["points"], batch["queries"], geometry)
     if name == "voxelcnn":
         return net(batch["points"])
-    # grasp nets: clouds and the attempts on them (`GraspClouds.collate`), frozen embeddings where cached
+    # grasp nets: clouds and the attempts on them (`GraspClouds.collate`), with the frozen embeddings and the
+    # probe distances where cached
     return net(batch["points"], batch["extent"], batch["config"], geometry, batch.get("cloud"),
-               batch.get("embedding"))  # fmt: skip
+               batch.get("embedding"), batch.get("probe_distances"))  # fmt: skip
 
 
 def to_device(batch: dict[str, Any], device: torch.device) -> dict[str, Any]:
@@ -42,6 +43,13 @@ def loss_of(
     whose labels are 10-30 times the near-surface ones, outweigh the points that decide it
     (docs/experiments.md, "sdf_clamp 0.1 in the quickstart")."""
     out = forward_of(name, net, batch).float()  # the loss in float32 under bfloat16 autocast
+    return loss_from(name, net, out, batch, sdf_clamp)
+
+
+def loss_from(
+    name: str, net: nn.Module, out: torch.Tensor, batch: dict[str, torch.Tensor], sdf_clamp: float = 0.0
+) -> torch.Tensor:
+    """`loss_of` from the network's output on the batch, for a caller that needs the output too."""
     if name == "pointsdf" and sdf_clamp > 0:
         label = batch["sdf"].clamp(-sdf_clamp, sdf_clamp)
         # no loss where both lie beyond the clamp on one side; elsewhere the prediction itself is not clamped,
