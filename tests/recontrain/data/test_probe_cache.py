@@ -42,4 +42,5 @@ def test_cached_probe_distances_are_those_computed_per_batch(tiny_run: Path) -> 
     fixed = GraspNet(PointConvEncoder(head="max"), fixed=True, probes=3, head="flat")
     both = with_cache(clouds, fixed, cpu)
     assert {"embedding", "probe_distances"} <= set(both[0])
+    assert {"geometry", "probe_distances"} <= set(with_cache(clouds, net, cpu)[0])  # Scratch: both caches
     assert "probe_distances" not in with_cache(clouds, GraspNet(None, head="flat"), cpu)[0]
