@@ -42,6 +42,7 @@ def with_cache(data: Dataset, net: torch.nn.Module, device: torch.device, geomet
     """`data` with what stays fixed over training computed once: a grasp net's hand-probe distances
     (`probe_cache`), and a frozen grasp net's cloud embeddings or a PointConv encoder's geometry of each cloud
     (`geometry_cache`, where `geometry` says); `data` itself where none applies."""
+    # `collate`: items of clouds with their attempts (`GraspClouds`), what the probe cache takes
     if isinstance(net, GraspNet) and len(net.probes) and hasattr(data, "collate") and len(data):  # type: ignore[arg-type]
         data = WithProbeDistances(data, net.probes)
     if isinstance(net, GraspNet) and net.fixed and hasattr(data, "cloud") and len(data):  # type: ignore[arg-type]

@@ -25,13 +25,14 @@ class WithProbeDistances(DatasetWrapper):
     def __init__(self, data: Dataset, lattice: torch.Tensor):
         super().__init__(data)
         self.distances = []
+        lattice = lattice.cpu()  # the items' tensors are on the CPU; `to_device` moves the batches
         with torch.no_grad():
             for i in range(len(data)):  # type: ignore[arg-type]
                 item = data[i]
                 attempts = len(item["config"])
                 points = item["points"].expand(attempts, *item["points"].shape)
                 extent = item["extent"].expand(attempts, 3)
-                self.distances.append(probe_distances(points, extent, item["config"], lattice.cpu()))
+                self.distances.append(probe_distances(points, extent, item["config"], lattice))
 
     def __getitem__(self, i: int) -> dict[str, Any]:
         return {**self.data[i], "probe_distances": self.distances[i]}
