@@ -62,10 +62,14 @@ def figures(metrics: dict[str, Any]) -> dict[str, float]:
     for model, g in (metrics.get("grasps") or {}).items():
         out[f"{model} F1 at 0.5"] = g["f1"]
         out[f"{model} ROC-AUC"] = g["roc_auc"]
+        if "roc_auc_within" in g:
+            out[f"{model} ROC-AUC within an object"] = g["roc_auc_within"]
         if "f1_at_threshold" in g:
             out[f"{model} F1 at its validation threshold"] = g["f1_at_threshold"]
         for group, c in (g.get("groups") or {}).items():
             out[f"{model} ROC-AUC ({group})"] = c["roc_auc"]
+            if "roc_auc_within" in c:
+                out[f"{model} ROC-AUC within an object ({group})"] = c["roc_auc_within"]
     for method, t in (metrics.get("trials") or {}).items():
         out[f"{method} trial success"] = t["all"]["success_rate"]
         if method != "heuristic":  # the heuristic planner has no acceptance rule

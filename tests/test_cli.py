@@ -173,6 +173,7 @@ def test_run_end_to_end_writes_a_complete_report(tmp_path: Path) -> None:
     assert set(metrics["grasps"]) == grasp_nets
     for s in metrics["grasps"].values():  # calibrated on the validation split, with its threshold
         assert 0 <= s["threshold"] <= 1 and 0 <= s["ece"] <= 1 and 0 <= s["f1_at_threshold"] <= 1
+        assert s["objects_within"] == 0 or 0 <= s["roc_auc_within"] <= 1
     rows = (run / "report" / "reconstruction.csv").read_text().splitlines()
     assert len(rows) - 1 == 2 * metrics["run"]["test_views"] > 0  # one row per test view and model
     for figure in ("gallery.png", "sdf_slices.png", "f1.png", "calibration.png"):

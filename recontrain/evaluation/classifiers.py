@@ -29,6 +29,16 @@ def roc_auc(labels: np.ndarray, scores: np.ndarray) -> float:
     return float(metrics.roc_auc_score(labels, scores))
 
 
+def within_object_roc_auc(labels: np.ndarray, scores: np.ndarray, objects: np.ndarray) -> tuple[float, int]:
+    """The mean over objects of the ROC-AUC of each object's attempts alone, and how many objects it is over
+    (those with both outcomes); NaN and 0 when none has. A planner ranks the grasps of one object, which the
+    pooled ROC-AUC mixes with telling easy objects from hard ones (docs/reference.md)."""
+    labels, scores, objects = np.asarray(labels).astype(bool), np.asarray(scores), np.asarray(objects)
+    per_object = [roc_auc(labels[objects == o], scores[objects == o]) for o in np.unique(objects)]
+    kept = [a for a in per_object if not np.isnan(a)]
+    return (float(np.mean(kept)) if kept else float("nan")), len(kept)
+
+
 def classifier_scores(labels: np.ndarray, probs: np.ndarray, threshold: float = 0.5) -> ClassifierScores:
     """F1, precision and recall of `probs >= threshold` (0 where undefined), accuracy and ROC-AUC."""
     y, pred = np.asarray(labels).astype(bool), np.asarray(probs) >= threshold

@@ -20,7 +20,7 @@ from recongen.meshes.catalog import CatalogMesh
 from recongen.store.records import done_shard_paths
 from recongen.volume import DEFAULT_VOLUME, Volume
 from recontrain.data.datasets import GraspClouds
-from recontrain.evaluation.classifiers import calibration_curve, classifier_scores
+from recontrain.evaluation.classifiers import calibration_curve, classifier_scores, within_object_roc_auc
 from recontrain.evaluation.metrics import mesh_metrics
 from recontrain.evaluation.reconstruct import load_trained, pointsdf_mesh, true_mesh, voxelcnn_mesh
 from recontrain.training.calibration import expected_calibration_error, logits_of
@@ -152,10 +152,12 @@ def summarise(rows: list[dict[str, Any]]) -> dict[str, dict[str, dict[str, dict[
 def evaluate_grasps(data: GraspClouds, models_dir: Path, device: torch.device) -> dict[str, dict[str, Any]]:
     """model -> its scores on the test attempts, from its calibrated probabilities: F1, precision and recall
     at 0.5 (the paper's threshold) and at the threshold chosen on the validation split, ROC-AUC, the
-    expected calibration error, the Brier score and the calibration curve; `groups`: F1 at 0.5 and ROC-AUC on
-    each collection's attempts alone."""
+    expected calibration error, the Brier score and the calibration curve; `roc_auc_within`: the mean of each
+    test object's ROC-AUC, over `objects_within` objects; `groups`: F1 at 0.5 and both ROC-AUCs on each
+    collection's attempts alone."""
     out = {}
-    groups = np.array([group_of(m) for m in data.mesh_ids()])
+    mesh_ids = np.array(data.mesh_ids())
+    groups = np.array([group_of(m) for m in mesh_ids])
     kinds = sorted(set(groups.tolist()))
     for name in GRASP_MODELS:
         net = load_trained(name, models_dir, device)
@@ -164,7 +166,7 @@ def evaluate_grasps(data: GraspClouds, models_dir: Path, device: torch.device) -
         threshold = float(net.threshold)
         at_threshold = classifier_scores(labels, probs, threshold)
         out[name] = {
-            **asdict(classifier_scores(labels, probs)),
+            **_scores_of(labels, probs, mesh_ids),
             "threshold": threshold,
             "f1_at_threshold": at_threshold.f1,
             "precision_at_threshold": at_threshold.precision,
@@ -172,6 +174,12 @@ def evaluate_grasps(data: GraspClouds, models_dir: Path, device: torch.device) -
             "ece": expected_calibration_error(probs, labels),
             "brier": float(np.mean((probs - labels) ** 2)),
             "calibration": calibration_curve(labels, probs),
-            "groups": {g: asdict(classifier_scores(labels[groups == g], probs[groups == g])) for g in kinds},
+            "groups": {g: _scores_of(labels[(m := groups == g)], probs[m], mesh_ids[m]) for g in kinds},
         }
     return out
+
+
+def _scores_of(labels: np.ndarray, probs: np.ndarray, mesh_ids: np.ndarray) -> dict[str, Any]:
+    """`classifier_scores` at 0.5, with the ROC-AUC within an object and how many objects it is over."""
+    within, objects = within_object_roc_auc(labels, probs, mesh_ids)
+    return {**asdict(classifier_scores(labels, probs)), "roc_auc_within": within, "objects_within": objects}

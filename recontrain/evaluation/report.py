@@ -65,39 +65,46 @@ GRASP_LABELS = {"grasp-blind": "geometry-blind baseline (config + extent)"}
 def grasp_table(grasps: dict[str, dict[str, Any]]) -> str:
     """One row per classifier, from its calibrated probabilities, then the reference of calling every attempt
     a success: what F1 at 0.5 is to be read against."""
-    lines = ["| classifier | F1 at 0.5 | precision | recall | F1 at its val threshold (t) | ROC-AUC | ECE | "
-             "Brier | test attempts (successes) |", "|---|---|---|---|---|---|---|---|---|"]  # fmt: skip
+    lines = ["| classifier | F1 at 0.5 | precision | recall | F1 at its val threshold (t) | ROC-AUC | "
+             "ROC-AUC within an object (objects) | ECE | Brier | test attempts (successes) |",
+             "|---|---|---|---|---|---|---|---|---|---|"]  # fmt: skip
     for name, s in grasps.items():
-        auc = s["roc_auc"]  # NaN fresh, null once read back from metrics.json: one class in the test set
-        auc = "n/a" if auc is None or math.isnan(auc) else f"{auc:.3f}"
+        auc = _auc(s["roc_auc"])
+        within = f"{_auc(s['roc_auc_within'])} ({s['objects_within']})" if "roc_auc_within" in s else "n/a"
         tuned = f"{s['f1_at_threshold']:.3f} ({s['threshold']:.2f})" if "threshold" in s else "n/a"
         ece, brier = (f"{s[k]:.3f}" if k in s else "n/a" for k in ("ece", "brier"))
         lines.append(f"| {GRASP_LABELS.get(name, name)} | {s['f1']:.3f} | {s['precision']:.3f} | "
-                     f"{s['recall']:.3f} | {tuned} | {auc} | {ece} | {brier} | "
+                     f"{s['recall']:.3f} | {tuned} | {auc} | {within} | {ece} | {brier} | "
                      f"{s['samples']} ({s['positives']}) |")  # fmt: skip
     if grasps:
         s = next(iter(grasps.values()))
         rate = success_rate(s)
         lines.append(f"| reference: every attempt called a success | {all_positive_f1(s):.3f} | {rate:.3f} | "
-                     f"1.000 | | 0.500 | | | {s['samples']} ({s['positives']}) |")  # fmt: skip
+                     f"1.000 | | 0.500 | 0.500 | | | {s['samples']} ({s['positives']}) |")  # fmt: skip
     return "\n".join(lines)
 
 
+def _auc(value: float | None) -> str:
+    """An AUC cell: NaN fresh, null once read back from metrics.json (one class only) -> 'n/a'."""
+    return "n/a" if value is None or math.isnan(value) else f"{value:.3f}"
+
+
 def grasp_group_table(grasps: dict[str, dict[str, Any]]) -> str:
-    """ROC-AUC and F1 at 0.5 of each classifier on each collection's test attempts alone ('' when the
-    scores have no collections, as a report from before them)."""
+    """ROC-AUC, ROC-AUC within an object and F1 at 0.5 of each classifier on each collection's test attempts
+    alone ('' when the scores have no collections, as a report from before them)."""
     groups = list(dict.fromkeys(g for s in grasps.values() for g in s.get("groups", {})))
     if not groups:
         return ""
-    head = " | ".join(f"{g}: ROC-AUC, F1 at 0.5" for g in groups)
+    head = " | ".join(f"{g}: ROC-AUC, within an object, F1 at 0.5" for g in groups)
     lines = [f"| classifier | {head} |", "|---|" + "---|" * len(groups)]
     for name, s in grasps.items():
         cells = []
         for g in groups:
-            c = s.get("groups", {}).get(g)
-            auc = None if c is None else c["roc_auc"]
-            auc = "n/a" if auc is None or math.isnan(auc) else f"{auc:.3f}"
-            cells.append("" if c is None else f"{auc}, {c['f1']:.3f} ({c['samples']} attempts)")
+            if (c := s.get("groups", {}).get(g)) is None:
+                cells.append("")
+                continue
+            within = _auc(c["roc_auc_within"]) if "roc_auc_within" in c else "n/a"
+            cells.append(f"{_auc(c['roc_auc'])}, {within}, {c['f1']:.3f} ({c['samples']} attempts)")
         lines.append(f"| {GRASP_LABELS.get(name, name)} | " + " | ".join(cells) + " |")
     return "\n".join(lines)
 
@@ -146,7 +153,10 @@ def write_report(
                   "YCB test sets; this run's columns are its own test objects, grouped by collection.", "",
                   table_i(summary), "", "Per view: `reconstruction.csv`.", ""]  # fmt: skip
     if grasps:
-        lines += ["## Grasp success classifiers (cf. Fig. 4)", "", grasp_table(grasps), ""]
+        lines += ["## Grasp success classifiers (cf. Fig. 4)", "",
+                  "From the calibrated probabilities. ROC-AUC within an object: each test object's attempts "
+                  "ranked alone, averaged over the objects with both outcomes; what a planner choosing among "
+                  "the grasps of one cloud relies on.", "", grasp_table(grasps), ""]  # fmt: skip
         if by_group := grasp_group_table(grasps):
             lines += ["By the collection of the test object:", "", by_group, ""]
     if trials:

@@ -6,7 +6,12 @@ import numpy as np
 import pytest
 import sklearn.metrics as skm
 
-from recontrain.evaluation.classifiers import calibration_curve, classifier_scores, roc_auc
+from recontrain.evaluation.classifiers import (
+    calibration_curve,
+    classifier_scores,
+    roc_auc,
+    within_object_roc_auc,
+)
 
 
 def test_classifier_scores_agree_with_scikit_learn() -> None:
@@ -29,3 +34,20 @@ def test_calibration_curve_bins() -> None:
     curve = calibration_curve(np.array([0, 1, 1, 1, 0]), probs)
     assert curve["count"] == [2, 1, 2] and curve["observed"] == [0.5, 0.0, 1.0]
     assert curve["predicted"] == pytest.approx([0.05, 0.55, 0.95])
+
+
+def test_within_object_roc_auc_ranks_each_object_alone() -> None:
+    # a scorer that only knows which object is easy: perfect pooled, chance within each object
+    objects = np.repeat(["easy", "hard", "none"], 40)
+    rng = np.random.default_rng(1)
+    labels = np.concatenate([rng.random(40) < 0.9, rng.random(40) < 0.1, np.zeros(40, bool)])
+    by_object = np.select([objects == "easy", objects == "hard"], [0.8, 0.2], 0.1)
+    assert roc_auc(labels, by_object) > 0.85
+    within, n = within_object_roc_auc(labels, by_object, objects)
+    assert (within, n) == (0.5, 2)  # "none" has no success: left out
+    # a scorer that ranks inside each object: the mean of scikit-learn's per-object AUCs
+    scores = labels * 0.3 + rng.random(120)
+    within, _ = within_object_roc_auc(labels, scores, objects)
+    each = [skm.roc_auc_score(labels[objects == o], scores[objects == o]) for o in ("easy", "hard")]
+    assert within == pytest.approx(np.mean(each))
+    assert np.isnan(within_object_roc_auc(labels[80:], scores[80:], objects[80:])[0])

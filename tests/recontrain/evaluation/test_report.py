@@ -21,7 +21,11 @@ def test_grasp_table_has_the_every_attempt_a_success_reference() -> None:
     assert all_positive_f1(s) == pytest.approx(skm.f1_score(labels, np.ones(200, bool)))
     rows = grasp_table({"grasp-voxelcnn-fixed": s}).splitlines()
     assert rows[2].startswith("| grasp-voxelcnn-fixed | 0.000 |")
+    assert "| n/a |" in rows[2]  # scores from before the within-object ROC-AUC
     assert rows[3].startswith(f"| reference: every attempt called a success | {all_positive_f1(s):.3f} |")
+    assert "| 0.500 | 0.500 |" in rows[3]
+    within = grasp_table({"grasp-blind": {**s, "roc_auc_within": 0.6512, "objects_within": 7}})
+    assert "| 0.651 (7) |" in within.splitlines()[2]
     assert rows[3].endswith(f"| 200 ({int(labels.sum())}) |")
 
 
@@ -39,8 +43,10 @@ def test_grasp_group_table_scores_each_collection_alone() -> None:
     s = {"groups": {g: _finite(asdict(classifier_scores(labels[groups == g], probs[groups == g])))
                     for g in ("builtin/named", "builtin/random_urdfs")}}  # fmt: skip
     head, _, row = grasp_group_table({"grasp-blind": s}).splitlines()
-    assert head.startswith("| classifier | builtin/named: ROC-AUC, F1 at 0.5 | builtin/random_urdfs:")
+    assert head.startswith("| classifier | builtin/named: ROC-AUC, within an object, F1 at 0.5 |")
     # the named attempts are all failures: no ROC-AUC; the others are separated perfectly
     name = "geometry-blind baseline (config + extent)"
-    assert row == f"| {name} | n/a, 0.000 (10 attempts) | 1.000, 1.000 (20 attempts) |"
+    assert row == f"| {name} | n/a, n/a, 0.000 (10 attempts) | 1.000, n/a, 1.000 (20 attempts) |"
+    s["groups"]["builtin/random_urdfs"] |= {"roc_auc_within": 0.75, "objects_within": 2}
+    assert "| 1.000, 0.750, 1.000 (20 attempts) |" in grasp_group_table({"grasp-blind": s})
     assert grasp_group_table({"grasp-blind": {}}) == ""  # scores from before the collections
