@@ -1,9 +1,9 @@
 """Training throughput on this CPU: PointSDF samples per second (batch 16, 1000 points, 256 SDF points per
 view) with PointConv's density over each neighbourhood against the same encoder with density over all N points
-(the public PyTorch port's way), in one run; the same step under bfloat16 autocast where the CPU has it
-natively; the quickstart's PointSDF step (max head, 16 local neighbours, 512 SDF points) with the encoder's
-geometry cached (`recontrain/data/geometry_cache.py`) against recomputed every step; and the grasp net and
-VoxelCNN.
+(the public PyTorch port's way), in one run; the same step under bfloat16 autocast wherever oneDNN runs it
+(`DNNL_MAX_CPU_ISA=AVX512_CORE` shows an AVX512 CPU without bfloat16 instructions); the quickstart's PointSDF
+step (max head, 16 local neighbours, 512 SDF points) with the encoder's geometry cached
+(`recontrain/data/geometry_cache.py`) against recomputed every step; and the grasp net and VoxelCNN.
 
 Target (issue 5): the neighbourhood version at least 3x faster.
 
@@ -63,10 +63,11 @@ def density_kernels(points: torch.Tensor) -> None:
 
 
 def bf16_rates(points: torch.Tensor, queries: torch.Tensor, sdf: torch.Tensor, steps: int) -> None:
-    """The same PointSDF step under bfloat16 autocast (`train.amp`), where this CPU computes it natively."""
+    """The same PointSDF step under bfloat16 autocast (`train.amp`) wherever oneDNN runs bfloat16, natively
+    or, on AVX512 CPUs without bfloat16 instructions, emulated (where training leaves it off)."""
     cpu = torch.device("cpu")
-    if not native_bfloat16(cpu):
-        print("PointSDF, bfloat16 autocast: this CPU has no native bfloat16 (train.amp is ignored here)")
+    if not torch.ops.mkldnn._is_mkldnn_bf16_supported():
+        print("PointSDF, bfloat16 autocast: oneDNN has no bfloat16 on this CPU (train.amp is ignored here)")
         return
     rates = {}
     for enabled in (False, True):
@@ -76,15 +77,16 @@ def bf16_rates(points: torch.Tensor, queries: torch.Tensor, sdf: torch.Tensor, s
 
         def step(net=net, opt=opt, enabled=enabled) -> None:  # type: ignore[no-untyped-def]
             opt.zero_grad()
-            with autocast_for(cpu, enabled):
+            with torch.autocast("cpu", torch.bfloat16, enabled=enabled):
                 loss = F.mse_loss(net(points, queries).float(), sdf)
             loss.backward()
             opt.step()
 
         rates[enabled] = samples_per_second(step, len(points), steps)
+    how = "native" if native_bfloat16(cpu) else "emulated, so train.amp is ignored here"
     print(
-        f"PointSDF, bfloat16 autocast: {rates[True]:.1f} samples/s against float32 {rates[False]:.1f} "
-        f"({rates[True] / rates[False]:.2f}x)"
+        f"PointSDF, bfloat16 autocast ({how}): {rates[True]:.1f} samples/s against float32 "
+        f"{rates[False]:.1f} ({rates[True] / rates[False]:.2f}x)"
     )
 
 

@@ -26,3 +26,23 @@ def test_bfloat16_autocast_only_where_native_and_losses_stay_float32(monkeypatch
     assert not native_bfloat16(cpu)  # an older CPU: `train.amp` is ignored, not emulated
     with autocast_for(cpu, enabled=True):
         assert layer(x).dtype == torch.float32
+
+
+def test_bfloat16_is_not_native_where_onednn_would_emulate_it(monkeypatch: pytest.MonkeyPatch) -> None:
+    cpu = torch.device("cpu")
+    monkeypatch.setattr(torch.ops.mkldnn, "_is_mkldnn_bf16_supported", lambda: True)  # any AVX512 CPU
+    monkeypatch.setattr("platform.machine", lambda: "x86_64")
+    monkeypatch.delenv("DNNL_MAX_CPU_ISA", raising=False)
+    monkeypatch.delenv("ONEDNN_MAX_CPU_ISA", raising=False)
+    for avx512_bf16, amx in ((True, False), (False, True), (False, False)):
+        monkeypatch.setattr(torch.cpu, "_is_avx512_bf16_supported", lambda v=avx512_bf16: v)
+        monkeypatch.setattr(torch.cpu, "_is_amx_tile_supported", lambda v=amx: v)
+        assert native_bfloat16(cpu) == (avx512_bf16 or amx)  # AVX512 alone: emulated, slower than float32
+    monkeypatch.setattr(torch.cpu, "_is_avx512_bf16_supported", lambda: True)
+    monkeypatch.setenv("DNNL_MAX_CPU_ISA", "avx512_core")  # oneDNN held below its bfloat16 kernels
+    assert not native_bfloat16(cpu)
+    monkeypatch.setenv("DNNL_MAX_CPU_ISA", "AVX512_CORE_AMX")
+    assert native_bfloat16(cpu)
+    monkeypatch.setattr("platform.machine", lambda: "aarch64")  # there oneDNN checks the BF16 extension
+    monkeypatch.setattr(torch.cpu, "_is_avx512_bf16_supported", lambda: False)
+    assert native_bfloat16(cpu)
