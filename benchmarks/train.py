@@ -63,31 +63,40 @@ def density_kernels(points: torch.Tensor) -> None:
 
 
 def bf16_rates(points: torch.Tensor, queries: torch.Tensor, sdf: torch.Tensor, steps: int) -> None:
-    """The same PointSDF step under bfloat16 autocast (`train.amp`) wherever oneDNN runs bfloat16, natively
-    or, on AVX512 CPUs without bfloat16 instructions, emulated (where training leaves it off)."""
+    """The authors' PointSDF step, and the quickstart's (max head, 16 local neighbours, 512 SDF points, the
+    geometry cached as training has it), under bfloat16 autocast (`train.amp`) against float32, wherever
+    oneDNN runs bfloat16: natively or, on AVX512 CPUs without bfloat16 instructions, emulated (where training
+    leaves it off)."""
     cpu = torch.device("cpu")
     if not torch.ops.mkldnn._is_mkldnn_bf16_supported():
         print("PointSDF, bfloat16 autocast: oneDNN has no bfloat16 on this CPU (train.amp is ignored here)")
         return
-    rates = {}
-    for enabled in (False, True):
-        torch.manual_seed(0)
-        net = PointSDF()
-        opt = torch.optim.Adam(net.parameters(), lr=1e-5)
-
-        def step(net=net, opt=opt, enabled=enabled) -> None:  # type: ignore[no-untyped-def]
-            opt.zero_grad()
-            with torch.autocast("cpu", torch.bfloat16, enabled=enabled):
-                loss = F.mse_loss(net(points, queries).float(), sdf)
-            loss.backward()
-            opt.step()
-
-        rates[enabled] = samples_per_second(step, len(points), steps)
     how = "native" if native_bfloat16(cpu) else "emulated, so train.amp is ignored here"
-    print(
-        f"PointSDF, bfloat16 autocast ({how}): {rates[True]:.1f} samples/s against float32 "
-        f"{rates[False]:.1f} ({rates[True] / rates[False]:.2f}x)"
-    )
+    b = len(points)
+    many, many_sdf = torch.rand(b, 512, 3) - 0.5, torch.rand(b, 512) - 0.5
+    for label in ("the authors' step", "the quickstart's step"):
+        rates = {}
+        for enabled in (False, True):
+            torch.manual_seed(0)
+            if label == "the authors' step":
+                net, q, target, geometry = PointSDF(), queries, sdf, None
+            else:
+                net = PointSDF(PointConvEncoder(head="max"), dropout=0.0, local_neighbours=16)
+                q, target, geometry = many, many_sdf, net.encoder.geometry(points)
+            opt = torch.optim.Adam(net.parameters(), lr=1e-5)
+
+            def step(net=net, opt=opt, enabled=enabled, q=q, target=target, geometry=geometry) -> None:  # type: ignore[no-untyped-def]
+                opt.zero_grad()
+                with torch.autocast("cpu", torch.bfloat16, enabled=enabled):
+                    loss = F.mse_loss(net(points, q, geometry).float(), target)
+                loss.backward()
+                opt.step()
+
+            rates[enabled] = samples_per_second(step, b, steps)
+        print(
+            f"PointSDF, {label}, bfloat16 autocast ({how}): {rates[True]:.1f} samples/s against float32 "
+            f"{rates[False]:.1f} ({rates[True] / rates[False]:.2f}x)"
+        )
 
 
 def cached_geometry_rates(points: torch.Tensor, steps: int) -> None:
