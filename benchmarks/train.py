@@ -83,20 +83,26 @@ def bf16_rates(points: torch.Tensor, queries: torch.Tensor, sdf: torch.Tensor, s
             else:
                 net = PointSDF(PointConvEncoder(head="max"), dropout=0.0, local_neighbours=16)
                 q, target, geometry = many, many_sdf, net.encoder.geometry(points)
-            opt = torch.optim.Adam(net.parameters(), lr=1e-5)
-
-            def step(net=net, opt=opt, enabled=enabled, q=q, target=target, geometry=geometry) -> None:  # type: ignore[no-untyped-def]
-                opt.zero_grad()
-                with torch.autocast("cpu", torch.bfloat16, enabled=enabled):
-                    loss = F.mse_loss(net(points, q, geometry).float(), target)
-                loss.backward()
-                opt.step()
-
+            step = _pointsdf_step(net, points, q, target, geometry, enabled)
             rates[enabled] = samples_per_second(step, b, steps)
         print(
             f"PointSDF, {label}, bfloat16 autocast ({how}): {rates[True]:.1f} samples/s against float32 "
             f"{rates[False]:.1f} ({rates[True] / rates[False]:.2f}x)"
         )
+
+
+def _pointsdf_step(net, points, queries, sdf, geometry, bf16: bool):  # type: ignore[no-untyped-def]
+    """One Adam step of `net` on the batch, under bfloat16 autocast or in float32."""
+    opt = torch.optim.Adam(net.parameters(), lr=1e-5)
+
+    def step() -> None:
+        opt.zero_grad()
+        with torch.autocast("cpu", torch.bfloat16, enabled=bf16):
+            loss = F.mse_loss(net(points, queries, geometry).float(), sdf)
+        loss.backward()
+        opt.step()
+
+    return step
 
 
 def cached_geometry_rates(points: torch.Tensor, steps: int) -> None:
