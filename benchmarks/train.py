@@ -30,7 +30,7 @@ from recontrain.models.pointconv import (
 )
 from recontrain.models.pointsdf import PointSDF
 from recontrain.models.voxelcnn import VoxelCNN
-from recontrain.training.precision import autocast_for, native_bfloat16
+from recontrain.training.precision import native_bfloat16
 
 
 def samples_per_second(step, batch: int, steps: int) -> float:  # type: ignore[no-untyped-def]
@@ -72,8 +72,6 @@ def bf16_rates(points: torch.Tensor, queries: torch.Tensor, sdf: torch.Tensor, s
         print("PointSDF, bfloat16 autocast: oneDNN has no bfloat16 on this CPU (train.amp is ignored here)")
         return
     how = "native" if native_bfloat16(cpu) else "emulated, so train.amp is ignored here"
-    b = len(points)
-    many, many_sdf = torch.rand(b, 512, 3) - 0.5, torch.rand(b, 512) - 0.5
     for label in ("the authors' step", "the quickstart's step"):
         rates = {}
         for enabled in (False, True):
@@ -81,14 +79,20 @@ def bf16_rates(points: torch.Tensor, queries: torch.Tensor, sdf: torch.Tensor, s
             if label == "the authors' step":
                 net, q, target, geometry = PointSDF(), queries, sdf, None
             else:
-                net = PointSDF(PointConvEncoder(head="max"), dropout=0.0, local_neighbours=16)
-                q, target, geometry = many, many_sdf, net.encoder.geometry(points)
+                net, q, target = _quickstart_pointsdf(len(points))
+                geometry = net.encoder.geometry(points)
             step = _pointsdf_step(net, points, q, target, geometry, enabled)
-            rates[enabled] = samples_per_second(step, b, steps)
+            rates[enabled] = samples_per_second(step, len(points), steps)
         print(
             f"PointSDF, {label}, bfloat16 autocast ({how}): {rates[True]:.1f} samples/s against float32 "
             f"{rates[False]:.1f} ({rates[True] / rates[False]:.2f}x)"
         )
+
+
+def _quickstart_pointsdf(batch: int) -> tuple[PointSDF, torch.Tensor, torch.Tensor]:
+    """The quickstart's PointSDF (max head, 16 local neighbours, no dropout) and 512 SDF points a view."""
+    net = PointSDF(PointConvEncoder(head="max"), dropout=0.0, local_neighbours=16)
+    return net, torch.rand(batch, 512, 3) - 0.5, torch.rand(batch, 512) - 0.5
 
 
 def _pointsdf_step(net, points, queries, sdf, geometry, bf16: bool):  # type: ignore[no-untyped-def]
@@ -108,24 +112,14 @@ def _pointsdf_step(net, points, queries, sdf, geometry, bf16: bool):  # type: ig
 def cached_geometry_rates(points: torch.Tensor, steps: int) -> None:
     """The quickstart's PointSDF step with the geometry computed in the step (as before the cache) and
     given, precomputed, as `WithGeometry` hands it out."""
-    cpu = torch.device("cpu")
-    b = len(points)
-    queries, sdf = torch.rand(b, 512, 3) - 0.5, torch.rand(b, 512) - 0.5
     torch.manual_seed(0)
-    net = PointSDF(PointConvEncoder(head="max"), dropout=0.0, local_neighbours=16)
-    opt = torch.optim.Adam(net.parameters(), lr=3e-4)
+    net, queries, sdf = _quickstart_pointsdf(len(points))
     geometry = net.encoder.geometry(points)
+    bf16 = native_bfloat16(torch.device("cpu"))  # as training runs it here
     rates = {}
     for label, given in (("recomputed", None), ("cached", geometry)):
-
-        def step(given=given) -> None:  # type: ignore[no-untyped-def]
-            opt.zero_grad()
-            with autocast_for(cpu, True):
-                loss = F.mse_loss(net(points, queries, given).float(), sdf)
-            loss.backward()
-            opt.step()
-
-        rates[label] = samples_per_second(step, b, steps)
+        step = _pointsdf_step(net, points, queries, sdf, given, bf16)
+        rates[label] = samples_per_second(step, len(points), steps)
     start = time.perf_counter()
     net.encoder.geometry(points)
     print(f"quickstart PointSDF step: geometry cached {rates['cached']:.1f} samples/s against recomputed "
