@@ -42,9 +42,9 @@ class _Neighbourhood(nn.Module):
     def __init__(self, k: int, width: int, dims: slice):
         super().__init__()
         self.k, self.dims = k, dims  # dims: the coordinates that pick the neighbours
-        self.mlp = nn.Sequential(
-            nn.Linear(4, width), nn.ReLU(inplace=True), nn.Linear(width, width), nn.ReLU(inplace=True)
-        )
+        # ReLUs not in place, here and in the query branch: on a view of a Linear's N-D output an in-place
+        # op makes autograd copy the whole base back (CopySlices), a tenth of the decoder's step
+        self.mlp = nn.Sequential(nn.Linear(4, width), nn.ReLU(), nn.Linear(width, width), nn.ReLU())
 
     def forward(self, points: torch.Tensor, queries: torch.Tensor, repeated: torch.Tensor) -> torch.Tensor:
         """points [B, N, 3], queries [B, Q, 3], repeated [B, N] (`repeats`) -> [B, Q, width]."""
@@ -92,8 +92,8 @@ class PointSDF(nn.Module):
         self.local = LocalFeatures(local_neighbours) if local_neighbours > 0 else None
         width = 3 + (self.local.width if self.local else 0)  # xyz, and what the cloud shows around it
         self.query = nn.Sequential(
-            nn.Linear(width, 512), nn.ReLU(inplace=True), nn.Dropout(dropout),
-            nn.Linear(512, 256), nn.ReLU(inplace=True), nn.Dropout(dropout),
+            nn.Linear(width, 512), nn.ReLU(), nn.Dropout(dropout),
+            nn.Linear(512, 256), nn.ReLU(), nn.Dropout(dropout),
         )  # fmt: skip
         self.first = nn.Sequential(_dense(e + 256, 512), _dense(512, 512), _dense(512, 256))
         self.second = nn.Sequential(*[_dense(256 + e + 256 if i == 0 else 512, 512) for i in range(4)])
