@@ -31,7 +31,7 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from recontrain.models.pointconv import LayerGeometry, distances
+from recontrain.models.pointconv import LayerGeometry
 
 CONFIG_SIZE = 14
 GraspHead = Literal["branched", "flat"]
@@ -69,7 +69,7 @@ def probe_distances(
     scale = 1.0 / (1.03 * extent.amax(-1))  # object-frame units per metre
     rotation = rpy_matrix(config[:, 3:6])  # palm axes in the object frame
     at = config[:, None, :3] + (probes.to(config) @ rotation.transpose(1, 2)) * scale[:, None, None]
-    return distances(at, points.to(config)).amin(-1) / scale[:, None]
+    return torch.cdist(at, points.to(config)).amin(-1) / scale[:, None]
 
 
 def attempts_probe_distances(

@@ -32,18 +32,10 @@ def farthest_point_sample(xyz: torch.Tensor, npoint: int) -> torch.Tensor:
     return idx
 
 
-def distances(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
-    """[B, P, R] Euclidean distances between points a [B, P, D] and b [B, R, D], each from the coordinates'
-    differences. cdist's default matmul form (|a|^2 + |b|^2 - 2ab, for more than 25 points) loses digits
-    to cancellation, and its result varies with the process's memory state, so near-ties swapped
-    neighbours from one run to the next (docs/experiments.md, "Training steps: freed memory kept")."""
-    return torch.cdist(a, b, compute_mode="donot_use_mm_for_euclid_dist")
-
-
 def knn(query: torch.Tensor, xyz: torch.Tensor, k: int, last: torch.Tensor | None = None) -> torch.Tensor:
     """[B, S, k] indices of the k points of xyz [B, N, D] nearest each query [B, S, D]; points where `last`
     [B, N] is True rank after every other (a distance over 1e3: the clouds lie in boxes of side about 1)."""
-    d = distances(query, xyz)
+    d = torch.cdist(query, xyz)
     if last is not None:
         d = d + last[:, None].to(d.dtype) * 1e3
     return d.topk(k, dim=-1, largest=False).indices
@@ -60,7 +52,7 @@ def gather(points: torch.Tensor, idx: torch.Tensor) -> torch.Tensor:
 def group_density(rel: torch.Tensor, bandwidth: float) -> torch.Tensor:
     """[B, S, K] Gaussian kernel density of each member of a centroid's K-neighbourhood [B, S, K, 3], over
     that neighbourhood (bandwidth as a variance, as the public TF code has it): S K^2 kernels, not N^2."""
-    d2 = distances(rel, rel) ** 2
+    d2 = torch.cdist(rel, rel) ** 2
     return (torch.exp(-d2 / (2 * bandwidth)) / math.sqrt(2 * math.pi * bandwidth)).mean(-1)
 
 

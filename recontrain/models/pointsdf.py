@@ -43,7 +43,8 @@ class _Neighbourhood(nn.Module):
         super().__init__()
         self.k, self.dims = k, dims  # dims: the coordinates that pick the neighbours
         # ReLUs not in place, here and in the query branch: on a view of a Linear's N-D output an in-place
-        # op makes autograd copy the whole base back (CopySlices), a tenth of the decoder's step
+        # op makes autograd copy the whole base back (docs/experiments.md, "Training steps: freed memory
+        # kept, then reverted")
         self.mlp = nn.Sequential(nn.Linear(4, width), nn.ReLU(), nn.Linear(width, width), nn.ReLU())
 
     def forward(self, points: torch.Tensor, queries: torch.Tensor, repeated: torch.Tensor) -> torch.Tensor:

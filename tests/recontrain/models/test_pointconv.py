@@ -5,7 +5,6 @@ import torch
 from recontrain.models.pointconv import (
     LayerSpec,
     PointConvEncoder,
-    distances,
     farthest_point_sample,
     gather,
     group_density,
@@ -45,20 +44,6 @@ def test_farthest_points_are_spread_and_knn_is_nearest() -> None:
     nn_idx = knn(x, x, 5)[0]
     brute = np.argsort(torch.cdist(x[0], x[0]).numpy(), axis=1)[:, :5]
     assert (np.sort(nn_idx.numpy(), 1) == np.sort(brute, 1)).mean() > 0.999
-
-
-def test_knn_ranks_by_true_distance_far_from_the_origin() -> None:
-    # 40 points (cdist's matmul form starts above 25) 10.0-17.8 mm from a query 100 units out: there
-    # |q|^2 + |p|^2 - 2qp cancels to noise in float32, the coordinates' differences do not
-    g = torch.Generator().manual_seed(0)
-    direction = torch.nn.functional.normalize(torch.randn(40, 3, generator=g), dim=-1)
-    radius = 0.01 + 0.0002 * torch.arange(40)
-    query = torch.full((1, 1, 3), 100.0)
-    points = (query[0] + direction * radius[:, None])[None]
-    order = knn(query, points, 40)[0, 0]
-    assert order.tolist() == list(range(40))
-    exact = (points.double() - query.double()).norm(dim=-1)
-    torch.testing.assert_close(distances(query, points)[0].double(), exact, atol=2e-5, rtol=0)
 
 
 def test_density_is_over_the_neighbourhood() -> None:
