@@ -72,15 +72,20 @@ def bf16_rates(points: torch.Tensor, queries: torch.Tensor, sdf: torch.Tensor, s
         print("PointSDF, bfloat16 autocast: oneDNN has no bfloat16 on this CPU (train.amp is ignored here)")
         return
     how = "native" if native_bfloat16(cpu) else "emulated, so train.amp is ignored here"
-    for label in ("the authors' step", "the quickstart's step"):
+
+    def quickstart() -> tuple[PointSDF, torch.Tensor, torch.Tensor, list]:
+        net, q, target = _quickstart_pointsdf(len(points))
+        return net, q, target, net.encoder.geometry(points)
+
+    def authors() -> tuple[PointSDF, torch.Tensor, torch.Tensor, None]:
+        return PointSDF(), queries, sdf, None
+
+    cases = {"the authors' step": authors, "the quickstart's step": quickstart}
+    for label, build in cases.items():
         rates = {}
         for enabled in (False, True):
             torch.manual_seed(0)
-            if label == "the authors' step":
-                net, q, target, geometry = PointSDF(), queries, sdf, None
-            else:
-                net, q, target = _quickstart_pointsdf(len(points))
-                geometry = net.encoder.geometry(points)
+            net, q, target, geometry = build()
             step = _pointsdf_step(net, points, q, target, geometry, enabled)
             rates[enabled] = samples_per_second(step, len(points), steps)
         print(
