@@ -4,8 +4,10 @@ the mean and range over them, with the CPU named.
     .venv/bin/python benchmarks/quickstart_seeds.py [--seeds 0 1 2] [--root runs/seeds] [--out FILE.md]
 
 Each seed is a whole `recon-grasp run quickstart --set run.seed=S` (data, training, evaluation and trials),
-in its own run directory; a finished seed is only read again, so the script resumes where it stopped. Its
-last lines are the markdown table the README shows; `--out` also writes it (and the numbers as JSON beside).
+in its own run directory; a finished seed is only read again, so the script resumes where it stopped. Then
+the markdown table the README shows, and the planners compared on all the seeds' trial scenes pooled (each
+success rate's 95% interval, each two planners' paired difference and McNemar p-value); `--out` also writes
+them (and the numbers as JSON beside).
 """
 
 from __future__ import annotations
@@ -21,6 +23,8 @@ from typing import Any
 
 import numpy as np
 import torch
+
+from recontrain.planning.trial_report import METHOD_LABELS, paired_table, summarise_trials, trial_columns
 
 RECON = {"iou": "IoU", "chamfer_l1": "Chamfer-L1", "normal_consistency": "normal consistency"}
 
@@ -92,6 +96,26 @@ def table(per_seed: list[dict[str, float]], seeds: list[int], seconds: list[floa
     return "\n".join(lines)
 
 
+def pooled_trials(root: Path, seeds: list[int]) -> str:
+    """The seeds' trials as one set of scenes (each seed's objects its own), every planner's success with its
+    95% interval, then the planners paired on those scenes."""
+    parts = []
+    for seed in seeds:
+        c = trial_columns(root / f"seed-{seed}" / "trials")
+        c["mesh_id"] = np.array([f"seed-{seed}/{m}" for m in c["mesh_id"]])  # the same object, another scene
+        parts.append(c)
+    pooled = {k: np.concatenate([c[k] for c in parts]) for k in parts[0]}
+    if not len(pooled["success"]):
+        return ""
+    summary = summarise_trials(pooled)
+    lines = ["| planner | trials | success (95% interval) |", "|---|---|---|"]
+    for method, s in summary.items():
+        r = s["all"]
+        lines.append(f"| {METHOD_LABELS.get(method, method)} | {r['trials']} | {r['success_rate']:.1%} "
+                     f"({r['success_low']:.1%}-{r['success_high']:.1%}) |")  # fmt: skip
+    return "\n".join(lines) + "\n\n" + paired_table(summary)
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
@@ -102,6 +126,8 @@ def main() -> None:
     per_seed = [figures(m) for m, _ in results]
     text = f"Quickstart over seeds {', '.join(map(str, args.seeds))} on {cpu_name()}:\n\n"
     text += table(per_seed, args.seeds, [s for _, s in results])
+    if trials := pooled_trials(args.root, args.seeds):
+        text += f"\n\nThe trials of seeds {', '.join(map(str, args.seeds))} pooled:\n\n{trials}"
     print(text)
     if args.out:
         args.out.write_text(text + "\n")

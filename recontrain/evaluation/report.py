@@ -18,7 +18,7 @@ matplotlib.use("Agg")  # files only: no display on a server
 from recongen.store.records import write_bytes_atomic
 from recontrain.evaluation.classifiers import all_positive_f1, success_rate
 from recontrain.evaluation.held_out import METRICS
-from recontrain.planning.trial_report import objects_table, trials_table
+from recontrain.planning.trial_report import objects_table, paired_table, trials_table
 
 
 def _paper(iou: tuple[float, float], chamfer: tuple[float, float], normals: tuple[float, float]) -> dict:  # type: ignore[type-arg]
@@ -165,8 +165,13 @@ def write_report(
                   "camera; each planner plans the whole arm-hand configuration for that cloud, which is set "
                   "in pybullet (no motion planner), closed and lifted 15 cm. Penetration: a robot point "
                   "deeper than 3 mm inside the true mesh; path: the straight joint-space line from the "
-                  "parked arm.", "", trials_table(trials), "", "Successes per object:", "",
-                  objects_table(trials), ""]  # fmt: skip
+                  "parked arm.", "", trials_table(trials), ""]  # fmt: skip
+        if paired := paired_table(trials):
+            lines += ["On the same scenes (object, orientation, camera): the scenes where one planner "
+                      "succeeded and the other did not decide which is better; where McNemar's p is above "
+                      "0.05 these trials cannot order the two (docs/reference.md#trial-statistics).", "",
+                      paired, ""]  # fmt: skip
+        lines += ["Successes per object:", "", objects_table(trials), ""]
     for file, caption in figures:
         lines += [f"![{caption}]({file})", "", f"*{caption}*", ""]
     out.mkdir(parents=True, exist_ok=True)

@@ -1,5 +1,6 @@
 """The grasp trials' part of the report (cf. the paper's Fig. 7): success per method, per camera placement and
-per object, with planning times, penetration of the true object and path collision rates."""
+per object, with planning times, penetration of the true object and path collision rates; each success rate's
+95% interval and each two planners compared on the scenes both tried (`trial_stats`)."""
 
 from __future__ import annotations
 
@@ -14,9 +15,10 @@ import numpy as np
 
 from recongen.store.shards import StageReader
 from recontrain.evaluation.figures import save_figure
+from recontrain.planning.trial_stats import paired_comparison, wilson_interval
 
-COLUMNS = ("mesh_id", "method", "placement", "success", "accepted", "probability", "planning_seconds",
-           "penetrates", "penetration_depth", "path_collides")  # fmt: skip
+COLUMNS = ("mesh_id", "method", "placement", "orientation", "success", "accepted", "probability",
+           "planning_seconds", "penetrates", "penetration_depth", "path_collides")  # fmt: skip
 METHOD_LABELS = {"reconstruction": "Reconstruction-Grasping", "partial-view": "Partial-View-Grasping",
                  "heuristic": "heuristic planner (the data collection's)"}  # fmt: skip
 
@@ -31,10 +33,14 @@ def _rates(c: dict[str, np.ndarray], keep: np.ndarray) -> dict[str, Any]:
     if n == 0:
         return {"trials": 0}
     t = c["planning_seconds"][keep].astype(float)
+    successes = int(c["success"][keep].sum())
+    low, high = wilson_interval(successes, n)
     return {
         "trials": n,
-        "successes": int(c["success"][keep].sum()),
-        "success_rate": float(c["success"][keep].mean()),
+        "successes": successes,
+        "success_rate": successes / n,
+        "success_low": low,
+        "success_high": high,
         "accepted_rate": float(c["accepted"][keep].mean()),
         "mean_probability": float(np.mean(c["probability"][keep])),
         "planning_seconds_mean": float(t.mean()),
@@ -46,10 +52,12 @@ def _rates(c: dict[str, np.ndarray], keep: np.ndarray) -> dict[str, Any]:
 
 
 def summarise_trials(c: dict[str, np.ndarray]) -> dict[str, Any]:
-    """Per method: overall, per placement and per object rates (plain JSON types)."""
+    """Per method: overall, per placement and per object rates, and the comparison with each method after it
+    on the scenes both tried (plain JSON types)."""
     out: dict[str, Any] = {}
     objects, placements = dict.fromkeys(c["mesh_id"].tolist()), dict.fromkeys(c["placement"].tolist())
-    for method in dict.fromkeys(c["method"].tolist()):
+    methods = list(dict.fromkeys(c["method"].tolist()))
+    for i, method in enumerate(methods):
         m = c["method"] == method
         out[method] = {
             "all": _rates(c, m),
@@ -59,14 +67,15 @@ def summarise_trials(c: dict[str, np.ndarray]) -> dict[str, Any]:
                 o: {p: _rates(c, m & (c["mesh_id"] == o) & (c["placement"] == p)) for p in placements}
                 for o in objects
             },
+            "paired": {other: paired_comparison(c, method, other) for other in methods[i + 1 :]},
         }
     return out
 
 
 def trials_table(summary: dict[str, Any]) -> str:
     """Markdown: a row per method and camera placement, then all placements together."""
-    lines = ["| planner | camera | trials | success | accepted plans | mean h | planning s, mean (median) | "
-             "penetrates true object | mean depth (mm) | joint path collides |",
+    lines = ["| planner | camera | trials | success (successes; 95% interval) | accepted plans | mean h | "
+             "planning s, mean (median) | penetrates true object | mean depth (mm) | joint path collides |",
              "|---" * 10 + "|"]  # fmt: skip
     for method, s in summary.items():
         for where, r in [*s["placements"].items(), ("all", s["all"])]:
@@ -77,12 +86,39 @@ def trials_table(summary: dict[str, Any]) -> str:
             accepted, h = (f"{r['accepted_rate']:.0%}", f"{h:.2f}") if scored else ("-", "-")
             lines.append(
                 f"| {METHOD_LABELS.get(method, method)} | {where} | {r['trials']} | "
-                f"{r['success_rate']:.0%} ({r['successes']}) | {accepted} | "
+                f"{r['success_rate']:.0%} ({r['successes']}; {_interval(r)}) | {accepted} | "
                 f"{h} | {r['planning_seconds_mean']:.1f} "
                 f"({r['planning_seconds_median']:.1f}) | {r['penetration_rate']:.0%} | "
                 f"{r['penetration_depth_mean_mm']:.1f} | {r['path_collision_rate']:.0%} |"
             )
     return "\n".join(lines)
+
+
+def _interval(r: dict[str, Any]) -> str:
+    """'44-71%', or '' for rates from before the intervals were kept."""
+    return f"{r['success_low']:.0%}-{r['success_high']:.0%}".replace("%-", "-") if "success_low" in r else ""
+
+
+def paired_table(summary: dict[str, Any]) -> str:
+    """Markdown: each two planners on the scenes both tried, the scenes each won alone, the paired difference
+    with its 95% interval and the exact McNemar p-value; '' where there is one planner."""
+    lines = ["| planners (A against B) | scenes | both succeeded | A alone | B alone | "
+             "A - B (95% interval) | McNemar p |", "|---" * 7 + "|"]  # fmt: skip
+    for a, s in summary.items():
+        for b, p in (s.get("paired") or {}).items():
+            if not p["scenes"]:
+                continue
+            names = f"{METHOD_LABELS.get(a, a)} against {METHOD_LABELS.get(b, b)}"
+            diff = f"{p['difference']:+.0%}"
+            if "difference_low" in p:
+                diff += f" ({p['difference_low']:+.0%} to {p['difference_high']:+.0%})"
+            counts = f"{p['scenes']} | {p['both']} | {p['only_a']} | {p['only_b']}"
+            lines.append(f"| {names} | {counts} | {diff} | {_p_value(p['p_value'])} |")
+    return "\n".join(lines) if len(lines) > 2 else ""
+
+
+def _p_value(p: float) -> str:
+    return f"{p:.2f}" if p >= 0.01 else "< 0.01"
 
 
 def objects_table(summary: dict[str, Any]) -> str:
