@@ -4,7 +4,9 @@ nets' hand-frame probes added, and how often a grasp's label survives re-simulat
 by N(0, 2 mm) and N(0, 1 degree).
 
 The last is the ceiling any classifier works under: labels that flip under a nudge no sensor resolves are
-noise to it. Numbers: docs/experiments.md, "Grasp data: 5,000 attempts".
+noise to it. Cohen's kappa is that agreement less what two independent labels at the same success rates
+would reach by chance, so physics settings that change the success rate compare on it. Numbers:
+docs/experiments.md, "Grasp data: 5,000 attempts" and "Grasp labels under other physics settings".
 
     python benchmarks/grasp_labels.py --run runs/quickstart [--resim-meshes 12] [--resim-attempts 12]
 """
@@ -103,7 +105,11 @@ def nudged_agreement(run: Path, meshes: int, attempts: int) -> None:
                 collect.collect_grasps(mesh, collection, i, log)
     log_path.unlink(missing_ok=True)
     p = np.array(pairs, bool)
-    print(f"nudged re-simulation ({len(p)} pairs): label agreement {(p[:, 0] == p[:, 1]).mean():.3f}, "
+    agree = (p[:, 0] == p[:, 1]).mean()
+    first, second = p.mean(0)
+    chance = first * second + (1 - first) * (1 - second)  # agreement of two labels drawn independently
+    print(f"nudged re-simulation ({len(p)} pairs): success {first:.3f}, label agreement {agree:.3f}, "
+          f"Cohen's kappa {(agree - chance) / (1 - chance):.3f}, "
           f"P(success | it succeeded) {p[p[:, 0], 1].mean():.3f}, "
           f"P(success | it failed) {p[~p[:, 0], 1].mean():.3f}")  # fmt: skip
 
