@@ -22,6 +22,7 @@ from recongen.volume import DEFAULT_VOLUME, Volume
 from recontrain.data.datasets import GraspClouds
 from recontrain.evaluation.classifiers import calibration_curve, classifier_scores, within_object_roc_auc
 from recontrain.evaluation.metrics import mesh_metrics
+from recontrain.evaluation.object_bootstrap import object_bootstrap
 from recontrain.evaluation.reconstruct import load_trained, pointsdf_mesh, true_mesh, voxelcnn_mesh
 from recontrain.training.calibration import expected_calibration_error, logits_of
 
@@ -154,15 +155,19 @@ def evaluate_grasps(data: GraspClouds, models_dir: Path, device: torch.device) -
     at 0.5 (the paper's threshold) and at the threshold chosen on the validation split, ROC-AUC, the
     expected calibration error, the Brier score and the calibration curve; `roc_auc_within`: the mean of each
     test object's ROC-AUC, over `objects_within` objects; `groups`: F1 at 0.5 and both ROC-AUCs on each
-    collection's attempts alone."""
+    collection's attempts alone; `roc_auc_low` / `roc_auc_high` and, beside the blind baseline's,
+    `vs_reference_low` / `vs_reference_high` / `above_reference`: the test objects resampled
+    (`object_bootstrap`)."""
     out = {}
     mesh_ids = np.array(data.mesh_ids())
     groups = np.array([group_of(m) for m in mesh_ids])
     kinds = sorted(set(groups.tolist()))
+    scored: dict[str, np.ndarray] = {}
     for name in GRASP_MODELS:
         net = load_trained(name, models_dir, device)
         logits, labels = logits_of(name, net, data, device)
         probs = torch.sigmoid(net.calibrated(torch.from_numpy(logits).to(net.platt))).cpu().numpy()
+        scored[name] = probs
         threshold = float(net.threshold)
         at_threshold = classifier_scores(labels, probs, threshold)
         out[name] = {
@@ -176,6 +181,8 @@ def evaluate_grasps(data: GraspClouds, models_dir: Path, device: torch.device) -
             "calibration": calibration_curve(labels, probs),
             "groups": {g: _scores_of(labels[(m := groups == g)], probs[m], mesh_ids[m]) for g in kinds},
         }
+    for name, spread in object_bootstrap(labels, scored, mesh_ids, reference=GRASP_MODELS[-1]).items():
+        out[name] |= spread
     return out
 
 

@@ -65,22 +65,28 @@ GRASP_LABELS = {"grasp-blind": "geometry-blind baseline (config + extent)"}
 def grasp_table(grasps: dict[str, dict[str, Any]]) -> str:
     """One row per classifier, from its calibrated probabilities, then the reference of calling every attempt
     a success: what F1 at 0.5 is to be read against."""
-    lines = ["| classifier | F1 at 0.5 | precision | recall | F1 at its val threshold (t) | ROC-AUC | "
-             "ROC-AUC within an object (objects) | ECE | Brier | test attempts (successes) |",
-             "|---|---|---|---|---|---|---|---|---|---|"]  # fmt: skip
+    lines = ["| classifier | F1 at 0.5 | precision | recall | F1 at its val threshold (t) | ROC-AUC (95%) | "
+             "less the blind baseline's (95%; draws above) | ROC-AUC within an object (objects) | ECE | "
+             "Brier | test attempts (successes) |", "|---" * 11 + "|"]  # fmt: skip
+    blind = grasps.get("grasp-blind", {}).get("roc_auc")
     for name, s in grasps.items():
-        auc = _auc(s["roc_auc"])
+        auc, versus = _auc(s["roc_auc"]), ""
+        if s.get("roc_auc_low") is not None:
+            auc += f" ({s['roc_auc_low']:.2f}-{s['roc_auc_high']:.2f})"
+        if s.get("vs_reference_low") is not None and blind is not None and s["roc_auc"] is not None:
+            versus = (f"{s['roc_auc'] - blind:+.3f} ({s['vs_reference_low']:+.2f} to "
+                      f"{s['vs_reference_high']:+.2f}; {s['above_reference']:.0%})")  # fmt: skip
         within = f"{_auc(s['roc_auc_within'])} ({s['objects_within']})" if "roc_auc_within" in s else "n/a"
         tuned = f"{s['f1_at_threshold']:.3f} ({s['threshold']:.2f})" if "threshold" in s else "n/a"
         ece, brier = (f"{s[k]:.3f}" if k in s else "n/a" for k in ("ece", "brier"))
         lines.append(f"| {GRASP_LABELS.get(name, name)} | {s['f1']:.3f} | {s['precision']:.3f} | "
-                     f"{s['recall']:.3f} | {tuned} | {auc} | {within} | {ece} | {brier} | "
+                     f"{s['recall']:.3f} | {tuned} | {auc} | {versus} | {within} | {ece} | {brier} | "
                      f"{s['samples']} ({s['positives']}) |")  # fmt: skip
     if grasps:
         s = next(iter(grasps.values()))
         rate = success_rate(s)
         lines.append(f"| reference: every attempt called a success | {all_positive_f1(s):.3f} | {rate:.3f} | "
-                     f"1.000 | | 0.500 | 0.500 | | | {s['samples']} ({s['positives']}) |")  # fmt: skip
+                     f"1.000 | | 0.500 | | 0.500 | | | {s['samples']} ({s['positives']}) |")  # fmt: skip
     return "\n".join(lines)
 
 
@@ -156,7 +162,9 @@ def write_report(
         lines += ["## Grasp success classifiers (cf. Fig. 4)", "",
                   "From the calibrated probabilities. ROC-AUC within an object: each test object's attempts "
                   "ranked alone, averaged over the objects with both outcomes; what a planner choosing among "
-                  "the grasps of one cloud relies on.", "", grasp_table(grasps), ""]  # fmt: skip
+                  "the grasps of one cloud relies on. The 95% intervals resample the test objects, each with "
+                  "all its attempts, and score every classifier on the same draws "
+                  "(docs/reference.md#statistics).", "", grasp_table(grasps), ""]  # fmt: skip
         if by_group := grasp_group_table(grasps):
             lines += ["By the collection of the test object:", "", by_group, ""]
     if trials:
@@ -169,7 +177,7 @@ def write_report(
         if paired := paired_table(trials):
             lines += ["On the same scenes (object, orientation, camera): the scenes where one planner "
                       "succeeded and the other did not decide which is better; where McNemar's p is above "
-                      "0.05 these trials cannot order the two (docs/reference.md#trial-statistics).", "",
+                      "0.05 these trials cannot order the two (docs/reference.md#statistics).", "",
                       paired, ""]  # fmt: skip
         lines += ["Successes per object:", "", objects_table(trials), ""]
     for file, caption in figures:

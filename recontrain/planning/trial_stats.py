@@ -3,7 +3,7 @@ the scenes both tried (the exact McNemar test on the scenes where one succeeded 
 
 The planners run on the same scenes (object, resting orientation, camera), so their outcomes are paired: the
 scenes both win or both lose say nothing about which is better, and the test counts only the discordant ones
-(docs/reference.md#trial-statistics).
+(docs/reference.md#statistics).
 """
 
 from __future__ import annotations

@@ -23,7 +23,7 @@ def test_grasp_table_has_the_every_attempt_a_success_reference() -> None:
     assert rows[2].startswith("| grasp-voxelcnn-fixed | 0.000 |")
     assert "| n/a |" in rows[2]  # scores from before the within-object ROC-AUC
     assert rows[3].startswith(f"| reference: every attempt called a success | {all_positive_f1(s):.3f} |")
-    assert "| 0.500 | 0.500 |" in rows[3]
+    assert "| 0.500 | | 0.500 |" in rows[3]
     assert rows[3].endswith(f"| 200 ({int(labels.sum())}) |")
     within = grasp_table({"grasp-blind": {**s, "roc_auc_within": 0.6512, "objects_within": 7}})
     assert "| 0.651 (7) |" in within.splitlines()[2]
