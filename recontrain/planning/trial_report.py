@@ -86,7 +86,7 @@ def trials_table(summary: dict[str, Any]) -> str:
             accepted, h = (f"{r['accepted_rate']:.0%}", f"{h:.2f}") if scored else ("-", "-")
             lines.append(
                 f"| {METHOD_LABELS.get(method, method)} | {where} | {r['trials']} | "
-                f"{r['success_rate']:.0%} ({r['successes']}; {_interval(r)}) | {accepted} | "
+                f"{r['success_rate']:.0%} ({r['successes']}{_interval(r)}) | {accepted} | "
                 f"{h} | {r['planning_seconds_mean']:.1f} "
                 f"({r['planning_seconds_median']:.1f}) | {r['penetration_rate']:.0%} | "
                 f"{r['penetration_depth_mean_mm']:.1f} | {r['path_collision_rate']:.0%} |"
@@ -95,8 +95,10 @@ def trials_table(summary: dict[str, Any]) -> str:
 
 
 def _interval(r: dict[str, Any]) -> str:
-    """'44-71%', or '' for rates from before the intervals were kept."""
-    return f"{r['success_low']:.0%}-{r['success_high']:.0%}".replace("%-", "-") if "success_low" in r else ""
+    """'; 44-71%' to follow the successes, or '' for rates from before the intervals were kept."""
+    if "success_low" not in r:
+        return ""
+    return f"; {r['success_low']:.0%}-{r['success_high']:.0%}".replace("%-", "-")
 
 
 def paired_table(summary: dict[str, Any]) -> str:
