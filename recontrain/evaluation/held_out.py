@@ -156,8 +156,8 @@ def evaluate_grasps(data: GraspClouds, models_dir: Path, device: torch.device) -
     expected calibration error, the Brier score and the calibration curve; `roc_auc_within`: the mean of each
     test object's ROC-AUC, over `objects_within` objects; `groups`: F1 at 0.5 and both ROC-AUCs on each
     collection's attempts alone; `roc_auc_low` / `roc_auc_high` and, beside the blind baseline's,
-    `vs_reference_low` / `vs_reference_high` / `above_reference`: the test objects resampled
-    (`object_bootstrap`)."""
+    `vs_reference` (its lead) / `vs_reference_low` / `vs_reference_high` / `above_reference`: the test
+    objects resampled (`object_bootstrap`)."""
     out = {}
     mesh_ids = np.array(data.mesh_ids())
     groups = np.array([group_of(m) for m in mesh_ids])

@@ -68,13 +68,12 @@ def grasp_table(grasps: dict[str, dict[str, Any]]) -> str:
     lines = ["| classifier | F1 at 0.5 | precision | recall | F1 at its val threshold (t) | ROC-AUC (95%) | "
              "less the blind baseline's (95%; draws above) | ROC-AUC within an object (objects) | ECE | "
              "Brier | test attempts (successes) |", "|---" * 11 + "|"]  # fmt: skip
-    blind = grasps.get("grasp-blind", {}).get("roc_auc")
     for name, s in grasps.items():
         auc, versus = _auc(s["roc_auc"]), ""
         if s.get("roc_auc_low") is not None:
             auc += f" ({s['roc_auc_low']:.2f}-{s['roc_auc_high']:.2f})"
-        if s.get("vs_reference_low") is not None and blind is not None and s["roc_auc"] is not None:
-            versus = (f"{s['roc_auc'] - blind:+.3f} ({s['vs_reference_low']:+.2f} to "
+        if s.get("vs_reference") is not None and s.get("vs_reference_low") is not None:
+            versus = (f"{s['vs_reference']:+.3f} ({s['vs_reference_low']:+.2f} to "
                       f"{s['vs_reference_high']:+.2f}; {s['above_reference']:.0%})")  # fmt: skip
         within = f"{_auc(s['roc_auc_within'])} ({s['objects_within']})" if "roc_auc_within" in s else "n/a"
         tuned = f"{s['f1_at_threshold']:.3f} ({s['threshold']:.2f})" if "threshold" in s else "n/a"

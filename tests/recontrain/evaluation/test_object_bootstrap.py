@@ -46,6 +46,8 @@ def test_differences_keep_the_pairing_of_the_draws() -> None:
     assert (same["vs_reference_low"], same["vs_reference_high"], same["above_reference"]) == (0.0, 0.0, 0.0)
     better = object_bootstrap(labels, {"net": scores + 3 * labels, "blind": scores}, ids, "blind", draws=200)
     assert better["net"]["vs_reference_low"] > 0 and better["net"]["above_reference"] == 1.0
+    whole = rank_roc_auc(labels, scores + 3 * labels) - rank_roc_auc(labels, scores)
+    assert better["net"]["vs_reference"] == pytest.approx(whole)
     assert set(better["blind"]) == {"roc_auc_low", "roc_auc_high"}
 
 
@@ -54,10 +56,10 @@ def test_the_grasp_table_gives_the_interval_and_the_lead_over_the_blind_net() ->
     labels = rng.random(100) < 0.4
     net = asdict(classifier_scores(labels, 0.3 + 0.4 * labels * rng.random(100)))
     blind = asdict(classifier_scores(labels, rng.random(100)))
-    net |= {"roc_auc_low": 0.7, "roc_auc_high": 0.81, "vs_reference_low": 0.01, "vs_reference_high": 0.3,
-            "above_reference": 0.97}  # fmt: skip
+    lead = net["roc_auc"] - blind["roc_auc"]
+    net |= {"roc_auc_low": 0.7, "roc_auc_high": 0.81, "vs_reference": lead, "vs_reference_low": 0.01,
+            "vs_reference_high": 0.3, "above_reference": 0.97}  # fmt: skip
     blind |= {"roc_auc_low": 0.4, "roc_auc_high": 0.6}
     rows = grasp_table({"grasp-pointsdf-fixed": net, "grasp-blind": blind}).splitlines()
-    lead = net["roc_auc"] - blind["roc_auc"]
     assert f"| {net['roc_auc']:.3f} (0.70-0.81) | {lead:+.3f} (+0.01 to +0.30; 97%) |" in rows[2]
     assert f"| {blind['roc_auc']:.3f} (0.40-0.60) |  |" in rows[3]
