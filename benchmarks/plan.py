@@ -8,7 +8,8 @@ fewer penetrations for Reconstruction-Grasping.
 
     python benchmarks/plan.py --run runs/quickstart [--plans 6] [--no-baseline]
 
-Both planners plan with the run's trial settings (`trial.alpha`, `trial.solve_beta`, ...), as its trials do.
+Both planners plan with the run's trial settings (`trial.alpha`, `trial.solve_beta`, `trial.rehearse`, ...),
+as its trials do; the naive baseline has no lattice to mesh, so it never rehearses.
 """
 
 from __future__ import annotations
@@ -50,8 +51,11 @@ def main() -> None:
     robot = ArmHand()
     base = np.eye(4)
     base[:3, 3] = KUKA_BASE
-    planners = Planners(args.run / "models", robot, base)
-    settings = plan_settings(RunDir(args.run).load_config())
+    cfg = RunDir(args.run).load_config()
+    planners = Planners(
+        args.run / "models", robot, base, heuristic=cfg.grasps.planner, physics=cfg.grasps.physics
+    )
+    settings = plan_settings(cfg)
     catalog = {m.mesh_id: m for m in read_catalog(args.run / "meshes")}
     scenes = grasp_scenes(args.run / "grasps", catalog)[: args.plans]
     print(f"{len(scenes)} held-out objects from {args.run}; torch threads {torch.get_num_threads()}")

@@ -331,6 +331,10 @@ class TrialConfig:
     solve_beta: float = -2.0
     """Where the solver's hinge max(solve_beta - s, 0)^2 stops raising s; the acceptance rule's cost keeps
     Eq. 4's beta = -2 (the paper's, and the default: the solver minimises Eq. 4 itself)."""
+    rehearse: bool = False
+    """Reconstruction-Grasping sets each plan that meets the acceptance rule, closes and lifts it in pybullet
+    on the reconstructed object (the learned SDF's surface, placed where it was seen) and goes on to the next
+    seed if that fails; the first plan meeting the rule is kept if none passes (the paper's: False)."""
 
     def check(self, key: str, cfg: PipelineConfig) -> None:
         if not self.placements or any(p not in PLACEMENTS for p in self.placements):

@@ -34,7 +34,14 @@ def _planners(run: RunDir) -> Planners:
     base = np.eye(4)
     base[:3, 3] = KUKA_BASE
     cfg = run.load_config()
-    return Planners(run.root / "models", ArmHand(), base, pick_device(cfg.train.device), cfg.grasps.planner)
+    return Planners(
+        run.root / "models",
+        ArmHand(),
+        base,
+        pick_device(cfg.train.device),
+        cfg.grasps.planner,
+        cfg.grasps.physics,
+    )
 
 
 def _methods(method: str) -> list[str]:

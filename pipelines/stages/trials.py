@@ -17,7 +17,7 @@ from pipelines.engine.rundir import RunDir
 from pipelines.engine.stage import ShardOutput, ShardSkipped, ShardTask, Stage, progress_reporter, shard_attrs
 from pipelines.stages.grasps import graspable_mesh
 from pipelines.stages.views import plan_per_mesh, view_settings
-from recongen.grasps.settings import ObjectLoadError, PlannerSettings
+from recongen.grasps.settings import ObjectLoadError, PhysicsSettings, PlannerSettings
 from recongen.meshes.catalog import read_catalog_shard
 from recongen.robots import KUKA_BASE
 from recongen.store.mcap_log import McapLog
@@ -39,21 +39,25 @@ def trial_objects(run: RunDir, objects: int, split: str = "test") -> list[dict[s
 
 
 @cache
-def _planners(models: str, stamp: tuple[float, ...], heuristic: PlannerSettings) -> Any:
+def _planners(
+    models: str, stamp: tuple[float, ...], heuristic: PlannerSettings, physics: PhysicsSettings
+) -> Any:
     """The run's planners, loaded once per worker process (and again if a model file changes)."""
     from recontrain.planning.planners import Planners
     from recontrain.planning.robot_model import ArmHand
 
     base = np.eye(4)
     base[:3, 3] = KUKA_BASE
-    return Planners(Path(models), ArmHand(), base, heuristic=heuristic)
+    return Planners(Path(models), ArmHand(), base, heuristic=heuristic, physics=physics)
 
 
 def planners_of(run: RunDir, cfg: PipelineConfig) -> Any:
     """The run's planners; the heuristic one with the settings that collected its grasps."""
     models = run.root / "models"
     files = [models / n / ("prior.npz" if n == "prior" else "best.pt") for n in PLANNER_MODELS]
-    return _planners(str(models), tuple(f.stat().st_mtime for f in files), cfg.grasps.planner)
+    return _planners(
+        str(models), tuple(f.stat().st_mtime for f in files), cfg.grasps.planner, cfg.grasps.physics
+    )
 
 
 def plan_settings(cfg: PipelineConfig, trial: TrialConfig | None = None) -> Any:
@@ -62,7 +66,7 @@ def plan_settings(cfg: PipelineConfig, trial: TrialConfig | None = None) -> Any:
 
     t = trial or cfg.trial
     return PlanSettings(max_seeds=t.max_seeds, volume=volume_of(cfg), seed_grasps=t.seed_grasps,
-                        alpha=t.alpha, solve_beta=t.solve_beta,
+                        alpha=t.alpha, solve_beta=t.solve_beta, rehearse=t.rehearse,
                         hull_slack=t.hull_slack if t.carve_hull else None)  # fmt: skip
 
 

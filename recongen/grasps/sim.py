@@ -124,11 +124,17 @@ class GraspSim:
     # ------------------------------------------------------------------ scene
 
     def load_object(
-        self, vertices: np.ndarray, volume: float, yaw: float, faces: np.ndarray | None = None
+        self,
+        vertices: np.ndarray,
+        volume: float | None,
+        yaw: float,
+        faces: np.ndarray | None = None,
+        at: tuple[float, float] = (0.0, 0.0),
     ) -> tuple[np.ndarray, np.ndarray]:
-        """Place the mesh (metres, its own frame) on the table at a yaw, let it settle; returns its pose.
-        With `faces` and `physics.collision = "parts"`, its collision shape is the compound of its connected
-        parts' hulls; else the hull of all its vertices."""
+        """Place the mesh (metres, its own frame) on the table at a yaw, its origin over `at`, let it settle;
+        returns its pose. With `faces` and `physics.collision = "parts"`, its collision shape is the compound
+        of its connected parts' hulls; else the hull of all its vertices. Its mass is `volume` (None: the
+        hull's) times the density."""
         c = {"physicsClientId": self.cid}
         try:  # pybullet makes dynamic mesh bodies convex; give it hulls, which it cannot get wrong
             hull = trimesh.convex.convex_hull(np.asarray(vertices, dtype=np.float64))
@@ -147,9 +153,20 @@ class GraspSim:
             raise ObjectLoadError("pybullet cannot load the mesh: no collision shape of positive volume")
         quat = Rotation.from_euler("z", yaw).as_quat()
         lowest = (Rotation.from_quat(quat).apply(hull.vertices))[:, 2].min()
-        mass = max(volume * self.physics.object_density, 0.01)
-        self._placed = (shape, mass, (0.0, 0.0, -lowest + 0.001), quat)
+        mass = max((hull.volume if volume is None else volume) * self.physics.object_density, 0.01)
+        self._placed = (shape, mass, (at[0], at[1], -lowest + 0.001), quat)
         return self._place()
+
+    def load_shape_at(self, world_vertices: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Place a shape known by its vertices in the world (metres) where they are, as their convex hull,
+        lowered or raised to rest on the table, and let it settle: a reconstruction, whose pose is where it
+        was seen. Its mass is the hull's volume times the density."""
+        v = np.asarray(world_vertices, dtype=np.float64)
+        try:  # the body's origin, and so its centre of mass, at the hull's
+            centre = trimesh.convex.convex_hull(v).center_mass
+        except Exception:  # qhull's own types: load_object says what is wrong with the shape
+            centre = v.mean(0)
+        return self.load_object(v - centre, None, 0.0, at=(float(centre[0]), float(centre[1])))
 
     def _place(self) -> tuple[np.ndarray, np.ndarray]:
         """Drop a new body of the loaded object on the table, the robot parked, and let it settle; the

@@ -172,7 +172,9 @@ def write_report(
                   "camera; each planner plans the whole arm-hand configuration for that cloud, which is set "
                   "in pybullet (no motion planner), closed and lifted 15 cm. Penetration: a robot point "
                   "deeper than 3 mm inside the true mesh; path: the straight joint-space line from the "
-                  "parked arm.", "", trials_table(trials), ""]  # fmt: skip
+                  "parked arm. Lifted in rehearsal: of the plans tried first on the reconstructed object "
+                  "in pybullet (`trial.rehearse`), the share that lifted it.", "",
+                  trials_table(trials), ""]  # fmt: skip
         if paired := paired_table(trials):
             lines += ["On the same scenes (object, orientation, camera): the scenes where one planner "
                       "succeeded and the other did not decide which is better; where McNemar's p is above "

@@ -26,7 +26,7 @@ def learned_sdf(
     lattice: int = 0,
     volume: Volume = DEFAULT_VOLUME,
     hull_slack: float | None = None,
-) -> tuple[WorldSdf, WorldSdf | None]:
+) -> tuple[WorldSdf, SampledSdf | None]:
     """PointSDF's SDF of one cloud, in metres, and (lattice > 0) a cheap stand-in for it: the network sampled
     once on a lattice^3 grid over the reconstruction volume, which finds each link's nearest points where the
     network itself is then asked. Outside the volume the network never saw a label, so a point there is
@@ -67,7 +67,7 @@ def learned_sdf(
     with torch.no_grad():
         values = net.decode(embedding, cloud, nodes.to(device))[0].cpu().to(torch.float64)
         values = carved(nodes[0].to(torch.float64), values).reshape(lattice, lattice, lattice)
-    return sdf, _sampled(values, volume, frame, align_corners=True)
+    return sdf, SampledSdf(values, volume, frame, align_corners=True)
 
 
 def visual_hull_distance(
@@ -108,20 +108,31 @@ def beyond_volume(inner: torch.Tensor, outside: torch.Tensor) -> torch.Tensor:
     return torch.where(inner > 0, lifted, inner + outside)
 
 
-def _sampled(grid: torch.Tensor, volume: Volume, frame: ObjectFrame, align_corners: bool) -> WorldSdf:
+class SampledSdf:
     """A world-frame SDF in metres from object-frame values on a grid [R, R, R] ([x, y, z] storage) that
-    spans the volume: trilinear inside, outside from the value on the volume's face (`beyond_volume`)."""
-    grid = grid.to(torch.float64)[None, None]
-    center = torch.as_tensor(volume.center, dtype=torch.float64)
+    spans the volume: trilinear inside, outside from the value on the volume's face (`beyond_volume`). The
+    grid stays readable (`values`, object units), so the planner can mesh what it stands in for."""
 
-    def sdf(world: torch.Tensor) -> torch.Tensor:
-        p = frame.to_object(world)
+    def __init__(self, values: torch.Tensor, volume: Volume, frame: ObjectFrame, align_corners: bool):
+        self.values, self.volume, self.frame, self.align_corners = (
+            values.to(torch.float64),
+            volume,
+            frame,
+            align_corners,
+        )
+        self._grid = self.values[None, None]
+        self._center = torch.as_tensor(volume.center, dtype=torch.float64)
+
+    def __call__(self, world: torch.Tensor) -> torch.Tensor:
+        p = self.frame.to_object(world)
         # grid_sample's (x, y, z) index the last three axes from the back: [x, y, z] storage is (D, H, W)
-        g = ((p - center.to(p)) / volume.half).flip(-1).reshape(1, 1, 1, -1, 3).to(grid)
-        value = F.grid_sample(grid, g, mode="bilinear", padding_mode="border", align_corners=align_corners)
-        return beyond_volume(value.reshape(p.shape[:-1]).to(world), volume.distance(p)) / frame.scale
-
-    return sdf
+        g = ((p - self._center.to(p)) / self.volume.half).flip(-1).reshape(1, 1, 1, -1, 3).to(self._grid)
+        value = F.grid_sample(
+            self._grid, g, mode="bilinear", padding_mode="border", align_corners=self.align_corners
+        )
+        return (
+            beyond_volume(value.reshape(p.shape[:-1]).to(world), self.volume.distance(p)) / self.frame.scale
+        )
 
 
 def partial_view_sdf(points: np.ndarray, frame: ObjectFrame) -> WorldSdf:
@@ -133,4 +144,4 @@ def partial_view_sdf(points: np.ndarray, frame: ObjectFrame) -> WorldSdf:
     outside = ndimage.distance_transform_edt(~occ)
     inside = ndimage.distance_transform_edt(occ)
     spans = Volume((0.0, 0.0, 0.0), grid * voxel / 2)  # the voxel grid, centred on the cloud
-    return _sampled(torch.as_tensor((outside - inside) * voxel), spans, frame, align_corners=False)
+    return SampledSdf(torch.as_tensor((outside - inside) * voxel), spans, frame, align_corners=False)

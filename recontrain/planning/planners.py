@@ -15,12 +15,13 @@ import torch
 import torch.nn.functional as F
 from threadpoolctl import threadpool_limits
 
-from recongen.grasps.settings import PlannerSettings
+from recongen.grasps.settings import PhysicsSettings, PlannerSettings
 from recontrain.evaluation.reconstruct import load_trained
 from recontrain.models.prior import TorchPrior
-from recontrain.planning.collision import learned_sdf, partial_view_sdf
+from recontrain.planning.collision import SampledSdf, learned_sdf, partial_view_sdf
 from recontrain.planning.frames import ObjectFrame
 from recontrain.planning.heuristic import heuristic_plan
+from recontrain.planning.rehearsal import Rehearsal
 from recontrain.planning.robot_model import ArmHand
 from recontrain.planning.seeding import prior_seeds
 from recontrain.planning.synthesis import GraspProblem, Plan, PlanSettings
@@ -49,11 +50,15 @@ class Planners:
         base: np.ndarray,
         device: torch.device | None = None,
         heuristic: PlannerSettings | None = None,
+        physics: PhysicsSettings | None = None,
     ):
         self.device = device or torch.device("cpu")
         self.robot, self.base = robot, base
         self.heuristic = heuristic or PlannerSettings()
         """The data collection's planner settings, for the heuristic planner."""
+        self.physics = physics or PhysicsSettings()
+        """The world's physics, for rehearsals (`PlanSettings.rehearse`)."""
+        self._rehearsal: Rehearsal | None = None
         self.pointsdf = load_trained("pointsdf", models_dir, self.device)
         self.classifiers = {m: load_trained(n, models_dir, self.device) for m, n in METHODS.items()}
         self.prior = TorchPrior.load(models_dir / "prior" / "prior.npz")
@@ -73,9 +78,12 @@ class Planners:
             logit = net.from_embedding(emb, extent, c, one, cloud)
             return F.logsigmoid(net.calibrated(logit)).to(config)  # the acceptance rule reads a probability
 
+        rehearse = None
         if method == "reconstruction":
             sdf, coarse = learned_sdf(self.pointsdf, obs.points, obs.frame, self.device, settings.sdf_grid,
                                       settings.volume, settings.hull_slack)  # fmt: skip
+            if settings.rehearse and coarse is not None:
+                rehearse = self.rehearsal_on(coarse)
         else:
             sdf, coarse = partial_view_sdf(obs.points, obs.frame), None
         peak = self.prior.peak()
@@ -86,8 +94,23 @@ class Planners:
             return self.prior(config) - peak
 
         return GraspProblem(
-            self.robot, self.base, obs.frame, sdf, log_h, log_g, settings, object_coarse=coarse
+            self.robot,
+            self.base,
+            obs.frame,
+            sdf,
+            log_h,
+            log_g,
+            settings,
+            object_coarse=coarse,
+            rehearse=rehearse,
         )
+
+    def rehearsal_on(self, lattice: SampledSdf) -> Rehearsal | None:
+        """The worker's rehearsal world with this reconstruction staged; None when it has no surface to
+        stage (the plan is then taken on the acceptance rule alone)."""
+        if self._rehearsal is None:
+            self._rehearsal = Rehearsal(self.physics)
+        return self._rehearsal if not self._rehearsal.stage(lattice) else None
 
     def plan(
         self, method: str, obs: Observation, rng: np.random.Generator, settings: PlanSettings | None = None

@@ -68,6 +68,10 @@ class PlanSettings:
     None: the network alone (`collision.visual_hull_distance`)."""
     volume: Volume = DEFAULT_VOLUME
     """Where the learned SDF holds (the views stage's reconstruction volume); the distance to it outside."""
+    rehearse: bool = False
+    """Reconstruction-Grasping: a plan meeting the acceptance rule is also closed and lifted in simulation on
+    the reconstructed object (`rehearsal.Rehearsal`); if that fails the next seed is solved, and the first
+    plan meeting the rule is kept when none passes."""
 
 
 @dataclass
@@ -85,6 +89,8 @@ class Plan:
     diagnostics: list[dict[str, object]] = field(default_factory=list)
     """Per seed: SLSQP's status, message, iterations, the start and end cost of what it minimised (the hinge
     at `solve_beta`), then Eq. 4's cost and the rest of the acceptance rule at its solution."""
+    rehearsal: str = "off"
+    """The plan's rehearsal on the reconstruction: '' when it lifted it, else why not; 'off' when none ran."""
 
 
 class GraspProblem:
@@ -101,10 +107,14 @@ class GraspProblem:
         settings: PlanSettings = PlanSettings(),
         table_top: float = 0.0,
         object_coarse: WorldSdf | None = None,
+        rehearse: Callable[[np.ndarray], str] | None = None,
     ):
         """`object_coarse`: a cheap stand-in for `object_sdf` (say, sampled on a grid) that picks each link's
-        few candidate nearest points, where the exact SDF is then evaluated; None evaluates it everywhere."""
+        few candidate nearest points, where the exact SDF is then evaluated; None evaluates it everywhere.
+        `rehearse`: a configuration [23] -> '' if it lifts the modelled object in simulation, else why not;
+        asked of each solution that meets the acceptance rule (`PlanSettings.rehearse`)."""
         self.robot, self.frame, self.s = robot, frame, settings
+        self.rehearse = rehearse
         self.object_coarse = object_coarse
         self.base = torch.as_tensor(base, dtype=torch.float64)
         self.object_sdf, self.log_h, self.log_g, self.table_top = object_sdf, log_h, log_g, table_top
@@ -241,8 +251,9 @@ class GraspProblem:
 
     def plan(self, seeds: list[np.ndarray]) -> Plan:
         """Solve from each seed in turn until one is accepted (h above the threshold, cost below the bound and
-        no collision); else the best feasible solution found, marked not accepted."""
-        t0, best, diagnostics = time.perf_counter(), None, []
+        no collision) and, with `rehearse`, lifts the modelled object in its rehearsal; else the first
+        accepted one, else the best feasible solution found, marked not accepted."""
+        t0, best, first_accepted, diagnostics = time.perf_counter(), None, None, []
         for i, seed in enumerate(seeds[: self.s.max_seeds]):
             x, info = self.solve(np.clip(seed, self.robot.lower, self.robot.upper))
             with torch.no_grad():
@@ -259,10 +270,18 @@ class GraspProblem:
                      "table_nearest_link": link_table, "not_accepted": why}  # fmt: skip
             diagnostics.append(info)
             plan = Plan(x, cost, h, t["log_g"][0].item(), d_object, d_table, accepted, 0.0, i + 1)
+            if accepted and self.rehearse is not None:
+                plan.rehearsal = self.rehearse(x)
+                info["rehearsal"] = plan.rehearsal or "lifted"
+                if plan.rehearsal:  # met the rule but dropped the object: keep it in hand, try the next seed
+                    first_accepted = first_accepted or plan
+                    continue
             if best is None or accepted or self._rank(plan) > self._rank(best):
                 best = plan
             if accepted:
                 break
+        else:  # no seed both met the rule and passed its rehearsal
+            best = first_accepted if first_accepted is not None else best
         if best is None:
             raise ValueError("grasp synthesis needs at least one seed")
         best.seconds, best.diagnostics, best.seeds_tried = (

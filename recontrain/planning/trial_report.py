@@ -24,8 +24,16 @@ METHOD_LABELS = {"reconstruction": "Reconstruction-Grasping", "partial-view": "P
 
 
 def trial_columns(stage_dir: Path) -> dict[str, np.ndarray]:
-    """The columns the summary needs, over every done trials shard."""
-    return StageReader(stage_dir).columns(list(COLUMNS))
+    """The columns the summary needs, over every done trials shard; `rehearsal` is 'off' in shards made
+    before rehearsals were recorded."""
+    parts: dict[str, list[np.ndarray]] = {n: [] for n in (*COLUMNS, "rehearsal")}
+    for shard in StageReader(stage_dir):
+        for n in COLUMNS:
+            parts[n].append(shard[n])
+        rows = len(parts["method"][-1])
+        saved = "rehearsal" in shard.keys()  # noqa: SIM118 - ShardFile is not a dict
+        parts["rehearsal"].append(shard["rehearsal"] if saved else np.full(rows, "off"))
+    return {n: np.concatenate(p) if p else np.empty(0) for n, p in parts.items()}
 
 
 def _rates(c: dict[str, np.ndarray], keep: np.ndarray) -> dict[str, Any]:
@@ -48,6 +56,22 @@ def _rates(c: dict[str, np.ndarray], keep: np.ndarray) -> dict[str, Any]:
         "penetration_rate": float(c["penetrates"][keep].mean()),
         "penetration_depth_mean_mm": float(c["penetration_depth"][keep].mean() * 1000),
         "path_collision_rate": float(c["path_collides"][keep].mean()),
+        **_rehearsals(c, keep),
+    }
+
+
+def _rehearsals(c: dict[str, np.ndarray], keep: np.ndarray) -> dict[str, Any]:
+    """The share of plans rehearsed on the reconstruction and, of those, the share that lifted it; and the
+    trial success of the plans that did and did not (nothing where none was rehearsed)."""
+    said = c.get("rehearsal")
+    if said is None or not (ran := keep & (said != "off")).any():
+        return {}
+    lifted, dropped = ran & (said == ""), ran & (said != "")
+    return {
+        "rehearsed_rate": float(ran.sum() / keep.sum()),
+        "rehearsal_lifted_rate": float(lifted.sum() / ran.sum()),
+        "success_if_lifted": float(c["success"][lifted].mean()) if lifted.any() else None,
+        "success_if_dropped": float(c["success"][dropped].mean()) if dropped.any() else None,
     }
 
 
@@ -74,9 +98,9 @@ def summarise_trials(c: dict[str, np.ndarray]) -> dict[str, Any]:
 
 def trials_table(summary: dict[str, Any]) -> str:
     """Markdown: a row per method and camera placement, then all placements together."""
-    lines = ["| planner | camera | trials | success (successes; 95% interval) | accepted plans | mean h | "
-             "planning s, mean (median) | penetrates true object | mean depth (mm) | joint path collides |",
-             "|---" * 10 + "|"]  # fmt: skip
+    lines = ["| planner | camera | trials | success (successes; 95% interval) | accepted plans | lifted in "
+             "rehearsal | mean h | planning s, mean (median) | penetrates true object | mean depth (mm) | "
+             "joint path collides |", "|---" * 11 + "|"]  # fmt: skip
     for method, s in summary.items():
         for where, r in [*s["placements"].items(), ("all", s["all"])]:
             if not r["trials"]:
@@ -84,9 +108,10 @@ def trials_table(summary: dict[str, Any]) -> str:
             h = r["mean_probability"]  # NaN (null in metrics.json) for the heuristic, which scores nothing
             scored = h is not None and np.isfinite(h)
             accepted, h = (f"{r['accepted_rate']:.0%}", f"{h:.2f}") if scored else ("-", "-")
+            lifted = f"{r['rehearsal_lifted_rate']:.0%}" if "rehearsal_lifted_rate" in r else "-"
             lines.append(
                 f"| {METHOD_LABELS.get(method, method)} | {where} | {r['trials']} | "
-                f"{r['success_rate']:.0%} ({r['successes']}{_interval(r)}) | {accepted} | "
+                f"{r['success_rate']:.0%} ({r['successes']}{_interval(r)}) | {accepted} | {lifted} | "
                 f"{h} | {r['planning_seconds_mean']:.1f} "
                 f"({r['planning_seconds_median']:.1f}) | {r['penetration_rate']:.0%} | "
                 f"{r['penetration_depth_mean_mm']:.1f} | {r['path_collision_rate']:.0%} |"

@@ -101,7 +101,8 @@ def run_trials(
                     "object_pose": np.concatenate([obj_pos, obj_quat]), "arm_joints": plan.q[:7],
                     "hand_joints": plan.q[7:], "accepted": plan.accepted, "probability": plan.probability,
                     "cost": plan.cost, "log_prior": plan.log_prior, "seeds_tried": plan.seeds_tried,
-                    "planning_seconds": plan.seconds, "predicted_clearance": plan.min_object_distance,
+                    "planning_seconds": plan.seconds, "rehearsal": plan.rehearsal,
+                    "predicted_clearance": plan.min_object_distance,
                     "table_clearance": plan.min_table_distance, **result,
                 }  # fmt: skip
                 for key, value in row.items():

@@ -158,3 +158,45 @@ def test_seeds_from_the_prior_put_the_palm_at_the_sampled_config(robot: ArmHand)
     assert len(best) == 3 and np.all(np.diff(heights) <= 1e-12)
     pool = prior_seeds(prior, robot, frame, _base(), 24, np.random.default_rng(2), component=None)
     assert heights[0] >= height(torch.tensor(np.stack(pool))).numpy().max() - 1e-9
+
+
+def _accepted_everywhere(robot: ArmHand, rehearse) -> GraspProblem:  # type: ignore[no-untyped-def]
+    """No object near, h = 0.9 everywhere: every seed's solution meets the acceptance rule where it starts."""
+    far = torch.tensor([3.0, 0.0, 0.5], dtype=torch.float64)
+    frame = ObjectFrame(np.eye(3), np.zeros(3), np.array([0.6, 0.0, 0.3]), 8.0)
+    return GraspProblem(
+        robot, _base(), frame, lambda p: torch.linalg.norm(p - far, dim=-1) - 0.05,
+        lambda c: 0 * c.sum(-1) + float(np.log(0.9)), lambda c: torch.zeros(len(c)),
+        PlanSettings(alpha=0.0, margin=0.002), rehearse=rehearse,
+    )  # fmt: skip
+
+
+SEEDS = [SEED, SEED + np.r_[0.1, np.zeros(22)], SEED + np.r_[-0.1, np.zeros(22)]]
+
+
+def test_a_plan_dropped_in_its_rehearsal_gives_way_to_the_next_seed(robot: ArmHand) -> None:
+    tried: list[np.ndarray] = []
+
+    def rehearse(q: np.ndarray) -> str:
+        tried.append(q)
+        return "object not lifted" if len(tried) == 1 else ""
+
+    plan = _accepted_everywhere(robot, rehearse).plan(SEEDS)
+    assert plan.accepted and plan.rehearsal == "" and plan.seeds_tried == 2
+    assert np.array_equal(plan.q, tried[1])
+    assert [d["rehearsal"] for d in plan.diagnostics] == ["object not lifted", "lifted"]
+
+
+def test_with_no_plan_passing_its_rehearsal_the_first_accepted_one_is_kept(robot: ArmHand) -> None:
+    tried: list[np.ndarray] = []
+
+    def rehearse(q: np.ndarray) -> str:
+        tried.append(q)
+        return "only 1 finger(s) touching"
+
+    plan = _accepted_everywhere(robot, rehearse).plan(SEEDS)
+    assert plan.accepted and plan.rehearsal == "only 1 finger(s) touching" and plan.seeds_tried == 3
+    assert np.array_equal(plan.q, tried[0])
+    unrehearsed = _accepted_everywhere(robot, None).plan(SEEDS)
+    assert unrehearsed.seeds_tried == 1 and unrehearsed.rehearsal == "off"
+    assert np.array_equal(unrehearsed.q, plan.q)

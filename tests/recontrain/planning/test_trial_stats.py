@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 from scipy.stats import binomtest
 
-from recontrain.planning.trial_report import paired_table, summarise_trials
+from recontrain.planning.trial_report import paired_table, summarise_trials, trials_table
 from recontrain.planning.trial_stats import mcnemar_exact_p, paired_comparison, wilson_interval
 
 
@@ -66,3 +66,18 @@ def test_the_report_gives_each_planners_interval_and_each_pair() -> None:
     table = paired_table(summary).splitlines()
     assert len(table) == 2 + 3  # header, rule, one row per two planners
     assert table[2].startswith("| Reconstruction-Grasping against Partial-View-Grasping | 8 | 0 | 4 | 4 |")
+
+
+def test_the_report_counts_the_plans_that_lifted_the_reconstruction_in_rehearsal() -> None:
+    rows = [(f"obj{k}", 0, "high", m, m == "partial-view" or k < 3)
+            for m in ("reconstruction", "partial-view") for k in range(6)]  # fmt: skip
+    trials = _trials(rows)
+    said = ["", "", "object not lifted", "", "off", "only 1 finger(s) touching"]
+    trials["rehearsal"] = np.array([*said, *["off"] * 6], dtype=object)
+    summary = summarise_trials(trials)
+    r = summary["reconstruction"]["all"]
+    assert r["rehearsed_rate"] == pytest.approx(5 / 6) and r["rehearsal_lifted_rate"] == pytest.approx(3 / 5)
+    assert r["success_if_lifted"] == pytest.approx(2 / 3) and r["success_if_dropped"] == pytest.approx(1 / 2)
+    assert "rehearsed_rate" not in summary["partial-view"]["all"]  # nothing rehearsed: nothing said
+    rows_all = [line for line in trials_table(summary).splitlines() if "| all |" in line]
+    assert "| 60% |" in rows_all[0] and "| 100% | - |" in rows_all[1]

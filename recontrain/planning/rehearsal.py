@@ -1,0 +1,70 @@
+"""A plan rehearsed before the robot runs it: the planned configuration set, closed and lifted in pybullet on
+the reconstructed object, placed where the camera saw it. Only a planner with a whole shape can do this:
+Reconstruction-Grasping has the learned SDF's surface, back included; the partial view has one side.
+
+The shape is the marching-cubes surface of the learned SDF's coarse lattice (`collision.SampledSdf`, which the
+planner samples once a plan anyway), as one convex hull: the grasps stage simulates each connected part of
+a true object as its hull, and a reconstruction is one part. The rehearsal's physics are the trials' own, so
+it knows the world's friction, torques and mass density exactly; what it does not know is the object's shape
+(docs/experiments.md, "Plans rehearsed on the reconstruction").
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from skimage import measure
+
+from recongen.grasps.settings import ObjectLoadError, PhysicsSettings
+from recontrain.planning.collision import SampledSdf
+
+TABLE_CLEARANCE = 0.002
+"""Metres: surface below this height is the learned SDF running into the table, which it never saw."""
+
+
+def lattice_surface(lattice: SampledSdf) -> np.ndarray:
+    """World-frame vertices [V, 3] (metres) of the zero level set of a sampled SDF; empty when it has none."""
+    values = lattice.values.cpu().numpy()
+    if values.min() >= 0 or values.max() <= 0:
+        return np.zeros((0, 3))
+    n, lo, side = values.shape[0], lattice.volume.lo, 2 * lattice.volume.half
+    step = side / (n - 1) if lattice.align_corners else side / n
+    vertices, _, _, _ = measure.marching_cubes(values, 0.0, spacing=(step,) * 3)
+    offset = lo if lattice.align_corners else lo + step / 2
+    f = lattice.frame
+    camera = (vertices + offset) / f.scale + f.center  # object units -> the camera frame, metres
+    return camera @ np.asarray(f.r_wc).T + np.asarray(f.eye)
+
+
+class Rehearsal:
+    """One pybullet world for rehearsals, reused by every plan of a worker: `stage` a reconstruction, then
+    `__call__` each candidate configuration on it."""
+
+    def __init__(self, physics: PhysicsSettings):
+        from recongen.grasps.sim import GraspSim  # pybullet only where plans are rehearsed
+
+        self.sim = GraspSim(physics, "arm")
+        self.staged = False
+
+    def stage(self, lattice: SampledSdf) -> str:
+        """Place the lattice's surface on the table; '' or why there is nothing to rehearse on."""
+        self.staged = False
+        world = lattice_surface(lattice)
+        world = world[world[:, 2] > TABLE_CLEARANCE]
+        if len(world) < 4:
+            return "no reconstructed surface above the table"
+        try:
+            self.sim.load_shape_at(world)
+        except ObjectLoadError as err:
+            return str(err)
+        self.staged = True
+        return ""
+
+    def __call__(self, q: np.ndarray) -> str:
+        """'' when the configuration [23] lifts the staged shape, else why not (the trial's words)."""
+        if not self.staged:
+            raise RuntimeError("stage a reconstruction before rehearsing on it")
+        outcome = self.sim.attempt_configuration(np.asarray(q[:7], float), np.asarray(q[7:], float))
+        return "" if outcome.label else outcome.reason
+
+    def close(self) -> None:
+        self.sim.close()

@@ -1,0 +1,83 @@
+"""Rehearsals: a reconstruction's lattice meshed where the camera saw it, set on the table in pybullet, and a
+planned configuration closed and lifted on it before the robot runs it."""
+
+from __future__ import annotations
+
+import numpy as np
+import pybullet as pb
+import pytest
+import torch
+from scipy.spatial.transform import Rotation
+
+from recongen.grasps.planner import _frame
+from recongen.grasps.settings import PhysicsSettings
+from recongen.volume import DEFAULT_VOLUME
+from recontrain.planning.collision import SampledSdf
+from recontrain.planning.frames import ObjectFrame
+from recontrain.planning.rehearsal import Rehearsal, lattice_surface
+
+HALF = np.array([0.025, 0.025, 0.04])  # a 5 x 5 x 8 cm box
+CENTRE = np.array([0.01, -0.02, 0.04])  # resting on the table
+EYE, R_WC = np.array([0.0, -0.3, 0.5]), Rotation.from_euler("x", -145, degrees=True).as_matrix()
+FRAME = ObjectFrame(R_WC, EYE, (CENTRE - EYE) @ R_WC, 8.0)  # a camera looking down at the box, as the trials'
+
+
+def _box_lattice(n: int = 16, centre: np.ndarray = CENTRE) -> SampledSdf:
+    """The box's SDF (object units) on an n^3 lattice over the volume, in FRAME's object frame."""
+    axes = [np.linspace(DEFAULT_VOLUME.lo[k], DEFAULT_VOLUME.hi[k], n) for k in range(3)]
+    nodes = np.stack(np.meshgrid(*axes, indexing="ij"), -1).reshape(-1, 3)
+    world = (nodes / FRAME.scale + FRAME.center) @ FRAME.r_wc.T + FRAME.eye
+    q = np.abs(world - centre) - HALF
+    box = np.linalg.norm(np.maximum(q, 0), axis=-1) + np.minimum(q.max(-1), 0)
+    values = torch.tensor((box * FRAME.scale).reshape(n, n, n))
+    return SampledSdf(values, DEFAULT_VOLUME, FRAME, align_corners=True)
+
+
+@pytest.fixture(scope="module")
+def rehearsal():
+    r = Rehearsal(PhysicsSettings())
+    yield r
+    r.close()
+
+
+def test_the_lattice_surface_lies_on_the_box_in_the_world() -> None:
+    vertices = lattice_surface(_box_lattice(24))
+    q = np.abs(vertices - CENTRE) - HALF
+    distance = np.abs(np.linalg.norm(np.maximum(q, 0), axis=-1) + np.minimum(q.max(-1), 0))
+    cell = 2 * DEFAULT_VOLUME.half / 23 / FRAME.scale  # metres between lattice points
+    assert len(vertices) > 100 and distance.max() < cell  # marching cubes cuts the box's edges by < a cell
+    assert np.abs(vertices.mean(0) - CENTRE).max() < 0.005
+
+
+def test_a_staged_reconstruction_rests_on_the_table_where_it_was_seen(rehearsal: Rehearsal) -> None:
+    assert rehearsal.stage(_box_lattice()) == ""
+    position, _ = pb.getBasePositionAndOrientation(rehearsal.sim.object, physicsClientId=rehearsal.sim.cid)
+    assert np.allclose(position[:2], CENTRE[:2], atol=0.005)
+    assert position[2] == pytest.approx(CENTRE[2], abs=0.01)  # the hull's bottom on the table
+
+
+def test_rehearsals_report_what_the_trial_would(rehearsal: Rehearsal) -> None:
+    sim = rehearsal.sim
+    assert rehearsal.stage(_box_lattice()) == ""
+    down = Rotation.from_matrix(_frame(np.array([0, 0, -1.0]), np.array([1.0, 0, 0]))).as_quat()
+
+    def arm_at(z: float) -> np.ndarray:
+        sim._park()
+        assert sim._set_palm(np.array([CENTRE[0], CENTRE[1], z]), down) == ""
+        return np.array([pb.getJointState(sim.kuka, j, physicsClientId=sim.cid)[0] for j in sim.arm_joints])
+
+    inside, above = arm_at(0.04), arm_at(0.30)
+    assert (
+        rehearsal(np.concatenate([inside, np.zeros(16)]))
+        == "planned configuration: hand penetrates the object"
+    )
+    assert rehearsal(np.concatenate([above, np.zeros(16)])) == "object not lifted"
+
+
+def test_nothing_to_rehearse_on_without_a_surface(rehearsal: Rehearsal) -> None:
+    empty = SampledSdf(torch.ones(8, 8, 8), DEFAULT_VOLUME, FRAME, align_corners=True)
+    assert rehearsal.stage(empty) == "no reconstructed surface above the table"
+    with pytest.raises(RuntimeError, match="stage a reconstruction"):
+        rehearsal(np.zeros(23))
+    below = _box_lattice(centre=np.array([0.0, 0.0, -0.06]))  # all of it under the table top
+    assert rehearsal.stage(below) == "no reconstructed surface above the table"
