@@ -323,9 +323,11 @@ def plan_cmd(
     for r in results:
         truth = r.get("penetrates_true_object")  # known only for a simulated object
         touches = "" if truth is None else f", penetrates the true object: {truth}"
+        said = r.get("rehearsal", "off")
+        rehearsed = "" if said == "off" else f", rehearsal: {said or 'lifted'}"
         out.print(
             f"{r['method']}: accepted {r['accepted']}, h {r['probability']:.3f}, cost {r['cost']:.3f}, "
-            f"{r['seeds_tried']} seeds, {r['seconds']:.1f} s, clear of the table by "
+            f"{r['seeds_tried']} seeds{rehearsed}, {r['seconds']:.1f} s, clear of the table by "
             f"{r['min_table_distance_m'] * 1000:.1f} mm{touches} -> {r['file']}",
             highlight=False,
             soft_wrap=True,

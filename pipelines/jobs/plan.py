@@ -66,6 +66,7 @@ def _record(p: Plan, method: str) -> dict[str, Any]:
         "method": method, "accepted": p.accepted, "probability": p.probability, "cost": p.cost,
         "log_prior": p.log_prior, "seconds": p.seconds, "seeds_tried": p.seeds_tried,
         "min_object_distance_m": p.min_object_distance, "min_table_distance_m": p.min_table_distance,
+        "rehearsal": p.rehearsal,
         "arm_joints": p.q[:7].tolist(),
         "hand_joints": dict(zip(ALLEGRO_JOINTS, p.q[7:].tolist(), strict=True)), "solver": p.diagnostics,
     }  # fmt: skip

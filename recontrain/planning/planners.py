@@ -106,8 +106,8 @@ class Planners:
         )
 
     def rehearsal_on(self, lattice: SampledSdf) -> Rehearsal | None:
-        """The worker's rehearsal world with this reconstruction staged; None when it has no surface to
-        stage (the plan is then taken on the acceptance rule alone)."""
+        """The planners' rehearsal with this reconstruction staged in a new world; None when it has no
+        surface to stage (the plan is then taken on the acceptance rule alone)."""
         if self._rehearsal is None:
             self._rehearsal = Rehearsal(self.physics)
         return self._rehearsal if not self._rehearsal.stage(lattice) else None

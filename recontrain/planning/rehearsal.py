@@ -11,11 +11,16 @@ it knows the world's friction, torques and mass density exactly; what it does no
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import numpy as np
 from skimage import measure
 
 from recongen.grasps.settings import ObjectLoadError, PhysicsSettings
 from recontrain.planning.collision import SampledSdf
+
+if TYPE_CHECKING:
+    from recongen.grasps.sim import GraspSim
 
 TABLE_CLEARANCE = 0.002
 """Metres: surface below this height is the learned SDF running into the table, which it never saw."""
@@ -36,18 +41,23 @@ def lattice_surface(lattice: SampledSdf) -> np.ndarray:
 
 
 class Rehearsal:
-    """One pybullet world for rehearsals, reused by every plan of a worker: `stage` a reconstruction, then
-    `__call__` each candidate configuration on it."""
+    """Rehearsals for one plan at a time: `stage` a reconstruction in a new pybullet world, then `__call__`
+    each candidate configuration on it."""
 
     def __init__(self, physics: PhysicsSettings):
-        from recongen.grasps.sim import GraspSim  # pybullet only where plans are rehearsed
-
-        self.sim = GraspSim(physics, "arm")
+        self.physics = physics
+        self.sim: GraspSim | None = None
         self.staged = False
 
     def stage(self, lattice: SampledSdf) -> str:
-        """Place the lattice's surface on the table; '' or why there is nothing to rehearse on."""
+        """Place the lattice's surface on the table of a new world; '' or why there is nothing to rehearse
+        on. A new world each plan: in one kept across plans, a rehearsal's outcome could depend on the
+        shapes staged before it (one of 48 quickstart plans did), and a trial shard would not repeat."""
+        from recongen.grasps.sim import GraspSim  # pybullet only where plans are rehearsed
+
         self.staged = False
+        self.close()
+        self.sim = GraspSim(self.physics, "arm")
         world = lattice_surface(lattice)
         world = world[world[:, 2] > TABLE_CLEARANCE]
         if len(world) < 4:
@@ -61,10 +71,12 @@ class Rehearsal:
 
     def __call__(self, q: np.ndarray) -> str:
         """'' when the configuration [23] lifts the staged shape, else why not (the trial's words)."""
-        if not self.staged:
+        if not self.staged or self.sim is None:
             raise RuntimeError("stage a reconstruction before rehearsing on it")
         outcome = self.sim.attempt_configuration(np.asarray(q[:7], float), np.asarray(q[7:], float))
         return "" if outcome.label else outcome.reason
 
     def close(self) -> None:
-        self.sim.close()
+        if self.sim is not None:
+            self.sim.close()
+            self.sim = None
