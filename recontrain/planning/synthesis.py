@@ -274,7 +274,7 @@ class GraspProblem:
                 plan.rehearsal = self.rehearse(x)
                 info["rehearsal"] = plan.rehearsal or "lifted"
                 if plan.rehearsal:  # met the rule but dropped the object: keep it in hand, try the next seed
-                    first_accepted = first_accepted or plan
+                    first_accepted = plan if first_accepted is None else first_accepted
                     continue
             if best is None or accepted or self._rank(plan) > self._rank(best):
                 best = plan
