@@ -150,10 +150,14 @@ class StageReader:
         """One row column concatenated over every done shard."""
         return self.columns([name])[name]
 
-    def columns(self, names: list[str]) -> dict[str, np.ndarray]:
-        """Several row columns, each concatenated over every done shard, opening each shard once."""
+    def columns(self, names: list[str], missing: dict[str, Any] | None = None) -> dict[str, np.ndarray]:
+        """Several row columns, each concatenated over every done shard, opening each shard once; a column
+        named in `missing` is that value on every row of a shard written before the column existed."""
+        missing = missing or {}
         parts: dict[str, list[np.ndarray]] = {n: [] for n in names}
         for shard in self:
+            present = set(shard.keys()) if missing else set()
             for n in names:
-                parts[n].append(shard[n])
+                absent = n in missing and n not in present
+                parts[n].append(np.full(len(shard), missing[n], dtype=object) if absent else shard[n])
         return {n: np.concatenate(p) if p else np.empty(0) for n, p in parts.items()}

@@ -47,7 +47,6 @@ class Rehearsal:
     def __init__(self, physics: PhysicsSettings):
         self.physics = physics
         self.sim: GraspSim | None = None
-        self.staged = False
 
     def stage(self, lattice: SampledSdf) -> str:
         """Place the lattice's surface on the table of a new world; '' or why there is nothing to rehearse
@@ -55,23 +54,21 @@ class Rehearsal:
         shapes staged before it (one of 48 quickstart plans did), and a trial shard would not repeat."""
         from recongen.grasps.sim import GraspSim  # pybullet only where plans are rehearsed
 
-        self.staged = False
         self.close()
-        self.sim = GraspSim(self.physics, "arm")
         world = lattice_surface(lattice)
         world = world[world[:, 2] > TABLE_CLEARANCE]
         if len(world) < 4:
             return "no reconstructed surface above the table"
+        self.sim = GraspSim(self.physics, "arm")
         try:
             self.sim.load_shape_at(world)
         except ObjectLoadError as err:
             return str(err)
-        self.staged = True
         return ""
 
     def __call__(self, q: np.ndarray) -> str:
         """'' when the configuration [23] lifts the staged shape, else why not (the trial's words)."""
-        if not self.staged or self.sim is None:
+        if self.sim is None or self.sim.object is None:
             raise RuntimeError("stage a reconstruction before rehearsing on it")
         outcome = self.sim.attempt_configuration(np.asarray(q[:7], float), np.asarray(q[7:], float))
         return "" if outcome.label else outcome.reason

@@ -26,14 +26,7 @@ METHOD_LABELS = {"reconstruction": "Reconstruction-Grasping", "partial-view": "P
 def trial_columns(stage_dir: Path) -> dict[str, np.ndarray]:
     """The columns the summary needs, over every done trials shard; `rehearsal` is 'off' in shards made
     before rehearsals were recorded."""
-    parts: dict[str, list[np.ndarray]] = {n: [] for n in (*COLUMNS, "rehearsal")}
-    for shard in StageReader(stage_dir):
-        for n in COLUMNS:
-            parts[n].append(shard[n])
-        rows = len(parts["method"][-1])
-        saved = "rehearsal" in shard.keys()  # noqa: SIM118 - ShardFile is not a dict
-        parts["rehearsal"].append(shard["rehearsal"] if saved else np.full(rows, "off"))
-    return {n: np.concatenate(p) if p else np.empty(0) for n, p in parts.items()}
+    return StageReader(stage_dir).columns([*COLUMNS, "rehearsal"], missing={"rehearsal": "off"})
 
 
 def _rates(c: dict[str, np.ndarray], keep: np.ndarray) -> dict[str, Any]:

@@ -90,3 +90,18 @@ def test_stage_reader_reads_only_done_shards(tmp_path: Path) -> None:
     reader = StageReader(tmp_path)
     assert len(reader) == 2
     assert reader.column("vertex_count").tolist() == [8, 10]
+
+
+def test_a_column_newer_than_a_shard_reads_as_its_stand_in_there(tmp_path: Path) -> None:
+    for i in range(2):
+        path = tmp_path / f"shard-{i:05d}.h5"
+        write_shard(path, "meshes", {**ATTRS, "shard_index": i}, mesh_columns())
+        if i == 0:  # written before the column existed
+            with h5py.File(path, "a") as f:
+                del f["area"]
+        write_record(tmp_path, ShardRecord(i, "done", 1, sha256_file(path), path.stat().st_size))
+    reader = StageReader(tmp_path)
+    read = reader.columns(["area", "scale"], missing={"area": "unknown"})
+    assert read["area"].tolist() == ["unknown", 0.06] and read["scale"].tolist() == [0.1, 0.1]
+    with pytest.raises(KeyError):
+        reader.columns(["area"])
