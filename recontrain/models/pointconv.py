@@ -10,7 +10,7 @@ from __future__ import annotations
 import itertools
 import math
 from dataclasses import dataclass
-from typing import Literal, NamedTuple, get_args
+from typing import Any, Literal, NamedTuple, get_args
 
 import torch
 from torch import nn
@@ -62,14 +62,30 @@ def full_density(xyz: torch.Tensor, bandwidth: float) -> torch.Tensor:
     return (torch.exp(-d2 / (2 * bandwidth)) / math.sqrt(2 * math.pi * bandwidth)).mean(-1)
 
 
-def _mlp(channels: list[int], dims: int = 1) -> nn.Sequential:
-    """Shared 1x1 layers with batch norm and ReLU over the channel axis (last axis moved first)."""
-    norm = nn.BatchNorm1d if dims == 1 else nn.BatchNorm2d
-    conv = nn.Conv1d if dims == 1 else nn.Conv2d
-    layers: list[nn.Module] = []
-    for c_in, c_out in itertools.pairwise(channels):
-        layers += [conv(c_in, c_out, 1), norm(c_out), nn.ReLU(inplace=True)]
-    return nn.Sequential(*layers)
+class PointwiseMLP(nn.Sequential):
+    """Layers shared by every point of [..., C] (a 1x1 convolution's maths), run on the [N, C] rows: Linear,
+    batch norm over all the points, ReLU. The channels stay last, so no permute between layers, and nn.Linear
+    on [N, C] outruns a 1x1 Conv2d over [B, C, S, K] in float32 (docs/experiments.md, "PointConv with the
+    channels last")."""
+
+    def __init__(self, channels: list[int], last: nn.Module | None = None):
+        layers: list[nn.Module] = []
+        for i, (c_in, c_out) in enumerate(itertools.pairwise(channels)):
+            layers.append(nn.Linear(c_in, c_out))
+            if last is None or i < len(channels) - 2:
+                layers += [nn.BatchNorm1d(c_out), nn.ReLU(inplace=True)]
+        super().__init__(*layers, *([last] if last is not None else []))
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        """[..., C_in] -> [..., C_out]."""
+        return super().forward(x.reshape(-1, x.shape[-1])).reshape(*x.shape[:-1], -1)
+
+    def _load_from_state_dict(self, state_dict: dict, prefix: str, *args: Any, **kwargs: Any) -> None:
+        # checkpoints written before these layers hold 1x1 Conv2d weights [C_out, C_in, 1, 1]: the same maths
+        for key in [k for k in state_dict if k.startswith(prefix) and k.endswith(".weight")]:
+            if state_dict[key].dim() == 4:
+                state_dict[key] = state_dict[key].flatten(1)
+        super()._load_from_state_dict(state_dict, prefix, *args, **kwargs)
 
 
 @dataclass(frozen=True)
@@ -104,11 +120,9 @@ class PointConvLayer(nn.Module):
     def __init__(self, spec: LayerSpec, in_channels: int, full_density: bool = False):
         super().__init__()
         self.spec, self.full_density = spec, full_density
-        self.mlp = _mlp([in_channels + 3, *spec.mlp[:-1]], dims=2)
-        self.density_net = nn.Sequential(
-            nn.Conv2d(1, 16, 1), nn.BatchNorm2d(16), nn.ReLU(inplace=True), nn.Conv2d(16, 1, 1), nn.Sigmoid()
-        )
-        self.weight_net = _mlp([3, 32, self.WEIGHT_CHANNELS], dims=2)
+        self.mlp = PointwiseMLP([in_channels + 3, *spec.mlp[:-1]])
+        self.density_net = PointwiseMLP([1, 16, 1], last=nn.Sigmoid())
+        self.weight_net = PointwiseMLP([3, 32, self.WEIGHT_CHANNELS])
         c = spec.mlp[-2] if len(spec.mlp) > 1 else in_channels + 3
         self.linear = nn.Linear(c * self.WEIGHT_CHANNELS, spec.mlp[-1])
         self.norm = nn.BatchNorm1d(spec.mlp[-1])
@@ -133,17 +147,15 @@ class PointConvLayer(nn.Module):
         centroids = gather(xyz, g.centroids.long())
         idx = g.neighbours.long()
         rel = gather(xyz, idx) - centroids[:, :, None]  # [B, S, K, 3]
-        grouped = torch.cat([rel, gather(features, idx)], dim=-1).permute(0, 3, 1, 2)  # [B, C+3, S, K]
-        grouped = self.mlp(grouped)
+        grouped = self.mlp(torch.cat([rel, gather(features, idx)], dim=-1))  # [B, S, K, C]
         inverse = 1.0 / g.density  # [B, S, K]
         inverse = inverse / inverse.amax(-1, keepdim=True)  # normalised by the neighbourhood's max
-        scale = self.density_net(inverse[:, None])  # [B, 1, S, K]
-        weights = self.weight_net(rel.permute(0, 3, 1, 2))  # [B, W, S, K]
+        scale = self.density_net(inverse[..., None])  # [B, S, K, 1]
+        weights = self.weight_net(rel)  # [B, S, K, W]
         # sum_k f[c, k] * scale[k] * w[m, k]: one matmul per centroid instead of a [C, W, K] tensor
-        f = (grouped * scale).permute(0, 2, 1, 3)  # [B, S, C, K]
-        out = torch.matmul(f, weights.permute(0, 2, 3, 1))  # [B, S, C, W]
+        out = torch.matmul((grouped * scale).transpose(2, 3), weights)  # [B, S, C, W]
         out = self.linear(out.flatten(2))  # [B, S, C_out]
-        out = torch.relu(self.norm(out.transpose(1, 2)).transpose(1, 2))
+        out = torch.relu(self.norm(out.flatten(0, 1)).reshape(out.shape))
         return centroids, out
 
 

@@ -13,6 +13,7 @@ from __future__ import annotations
 import math
 
 import torch
+import torch.nn.functional as F
 from torch import nn
 
 from recontrain.models.pointconv import LayerGeometry, PointConvEncoder, gather, knn
@@ -23,6 +24,20 @@ QUERY_CHUNK = 16_384  # queries per k-nearest search: bounds the [Q, N] distance
 
 def _dense(c_in: int, c_out: int) -> nn.Sequential:
     return nn.Sequential(nn.Linear(c_in, c_out), nn.BatchNorm1d(c_out), nn.ReLU(inplace=True))
+
+
+def linear_of_cat(linear: nn.Linear, parts: list[torch.Tensor]) -> torch.Tensor:
+    """`linear(torch.cat(parts, -1))` for parts that broadcast against one another, part by part: a cloud's
+    part [B, 1, C] then costs B rows of the matmul, not B x Q (docs/experiments.md, "PointSDF's embedding once
+    per cloud")."""
+    out, start = None, 0
+    for part in parts:
+        w = linear.weight[:, start : start + part.shape[-1]]
+        start += part.shape[-1]
+        out = F.linear(part, w, linear.bias) if out is None else out + F.linear(part, w)
+    if start != linear.in_features:
+        raise ValueError(f"parts of {start} channels for a Linear of {linear.in_features}")
+    return out
 
 
 def repeats(points: torch.Tensor) -> torch.Tensor:
@@ -104,10 +119,18 @@ class PointSDF(nn.Module):
         """embedding [B, E] of the clouds points [B, N, 3], queries [B, Q, 3] -> SDF [B, Q]."""
         b, q, _ = queries.shape
         x = torch.cat([queries, self.local(points, queries)], dim=-1) if self.local else queries
-        z = torch.cat([embedding[:, None].expand(b, q, -1), self.query(x)], dim=-1).reshape(b * q, -1)
-        h = self.first(z)
-        h = self.second(torch.cat([h, z], dim=-1))
+        feats, cloud = self.query(x), embedding[:, None]  # [B, Q, 256], [B, 1, E]
+        # the layers that take the embedding take it once per cloud; as if concatenated to each query
+        h = self.first[1:](self._dense_of_cat(self.first[0], [cloud, feats]))
+        h = self.second[1:](self._dense_of_cat(self.second[0], [h.reshape(b, q, -1), cloud, feats]))
         return torch.tanh(self.out(h)).reshape(b, q)
+
+    @staticmethod
+    def _dense_of_cat(dense: nn.Sequential, parts: list[torch.Tensor]) -> torch.Tensor:
+        """A `_dense` block on the concatenated parts [B, Q or 1, C_i] -> [B x Q, C_out]."""
+        linear, norm, relu = dense
+        y = linear_of_cat(linear, parts)
+        return relu(norm(y.reshape(-1, y.shape[-1])))
 
     def forward(
         self, points: torch.Tensor, queries: torch.Tensor, geometry: list[LayerGeometry] | None = None

@@ -186,3 +186,16 @@ def test_prior_saved_by_the_train_job_loads_with_the_same_density(tmp_path: Path
     assert len(mixture) == 2000
     near = np.argmin(np.linalg.norm(mixture[:, None] - gmm.means_[None], axis=2), axis=1)
     assert np.allclose(np.bincount(near, minlength=2) / 2000, gmm.weights_, atol=0.04)
+
+
+def test_pointsdf_takes_the_embedding_once_per_cloud_as_if_concatenated_to_each_query() -> None:
+    torch.manual_seed(0)
+    net = PointSDF(PointConvEncoder(SMALL, embedding=32), dropout=0.0, local_neighbours=4).eval()
+    points, queries, _ = sphere_batch(b=3, q=20)
+    with torch.no_grad():
+        emb = net.encoder(points)
+        x = torch.cat([queries, net.local(points, queries)], dim=-1)
+        z = torch.cat([emb[:, None].expand(3, 20, -1), net.query(x)], dim=-1).reshape(60, -1)
+        h = net.first(z)
+        expected = torch.tanh(net.out(net.second(torch.cat([h, z], dim=-1)))).reshape(3, 20)
+        torch.testing.assert_close(net.decode(emb, points, queries), expected, atol=1e-5, rtol=1e-5)

@@ -5,6 +5,7 @@ import torch
 from recontrain.models.pointconv import (
     LayerSpec,
     PointConvEncoder,
+    PointwiseMLP,
     farthest_point_sample,
     gather,
     group_density,
@@ -77,3 +78,20 @@ def test_cpu_and_cuda_agree() -> None:
     on_cpu = enc(x)
     on_gpu = enc.cuda()(x.cuda()).cpu()
     torch.testing.assert_close(on_cpu, on_gpu, atol=1e-4, rtol=1e-3)
+
+
+def test_pointwise_layers_are_a_1x1_convolution_and_load_its_weights() -> None:
+    torch.manual_seed(0)
+    mlp = PointwiseMLP([5, 8, 4]).eval()
+    x = torch.randn(2, 7, 3, 5)  # [B, S, K, C]
+    conv = torch.nn.Sequential(
+        torch.nn.Conv2d(5, 8, 1), torch.nn.BatchNorm2d(8), torch.nn.ReLU(),
+        torch.nn.Conv2d(8, 4, 1), torch.nn.BatchNorm2d(4), torch.nn.ReLU(),
+    ).eval()  # fmt: skip
+    for m in conv.modules():
+        if isinstance(m, torch.nn.BatchNorm2d):  # statistics other than the defaults, so they are compared
+            m.running_mean.uniform_(-0.5, 0.5)
+            m.running_var.uniform_(0.5, 2.0)
+    mlp.load_state_dict(conv.state_dict())  # a checkpoint written with 1x1 Conv2d layers
+    expected = conv(x.permute(0, 3, 1, 2)).permute(0, 2, 3, 1)
+    torch.testing.assert_close(mlp(x), expected, atol=1e-6, rtol=1e-5)
