@@ -65,8 +65,8 @@ def full_density(xyz: torch.Tensor, bandwidth: float) -> torch.Tensor:
 class PointwiseMLP(nn.Sequential):
     """Layers shared by every point of [..., C] (a 1x1 convolution's maths), run on the [N, C] rows: Linear,
     batch norm over all the points, ReLU. The channels stay last, so no permute between layers, and nn.Linear
-    on [N, C] outruns a 1x1 Conv2d over [B, C, S, K] in float32 (docs/experiments.md, "PointConv with the
-    channels last")."""
+    on [N, C] outruns a 1x1 Conv2d over [B, C, S, K] in float32 (docs/experiments.md, "Float32 training
+    steps: the channels last, the embedding once per cloud")."""
 
     def __init__(self, channels: list[int], last: nn.Module | None = None):
         layers: list[nn.Module] = []

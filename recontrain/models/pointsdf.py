@@ -28,8 +28,8 @@ def _dense(c_in: int, c_out: int) -> nn.Sequential:
 
 def linear_of_cat(linear: nn.Linear, parts: list[torch.Tensor]) -> torch.Tensor:
     """`linear(torch.cat(parts, -1))` for parts that broadcast against one another, part by part: a cloud's
-    part [B, 1, C] then costs B rows of the matmul, not B x Q (docs/experiments.md, "PointSDF's embedding once
-    per cloud")."""
+    part [B, 1, C] then costs B rows of the matmul, not B x Q (docs/experiments.md, "Float32 training steps:
+    the channels last, the embedding once per cloud")."""
     out, start = None, 0
     for part in parts:
         w = linear.weight[:, start : start + part.shape[-1]]
