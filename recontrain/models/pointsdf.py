@@ -57,9 +57,8 @@ class _Neighbourhood(nn.Module):
     def __init__(self, k: int, width: int, dims: slice):
         super().__init__()
         self.k, self.dims = k, dims  # dims: the coordinates that pick the neighbours
-        # ReLUs not in place, here and in the query branch: on a view of a Linear's N-D output an in-place
-        # op makes autograd copy the whole base back (docs/experiments.md, "Training steps: freed memory
-        # kept, then reverted")
+        # Linear, ReLU, Linear, ReLU, then the max: `forward` applies them by hand, in an order with the same
+        # values; the Sequential keeps the checkpoints' layout
         self.mlp = nn.Sequential(nn.Linear(4, width), nn.ReLU(), nn.Linear(width, width), nn.ReLU())
 
     def forward(self, points: torch.Tensor, queries: torch.Tensor, repeated: torch.Tensor) -> torch.Tensor:
@@ -70,7 +69,16 @@ class _Neighbourhood(nn.Module):
         chunks = queries.split(QUERY_CHUNK, 1)
         idx = torch.cat([knn(q[..., d], points[..., d], k, last=repeated) for q in chunks], dim=1)
         rel = gather(points, idx) - queries[:, :, None]  # [B, Q, k, 3]: differentiable in the queries
-        return self.mlp(torch.cat([rel, rel[..., d].norm(dim=-1, keepdim=True)], dim=-1)).amax(2)
+        first, _, second, _ = self.mlp
+        # in place on the Linear's own [B Q k, C] output: on a view of an N-D output autograd would copy the
+        # whole base back (docs/experiments.md, "Training steps: freed memory kept, then reverted")
+        x = torch.cat([rel, rel[..., d].norm(dim=-1, keepdim=True)], dim=-1)
+        h = torch.relu_(first(x.flatten(0, 2)))
+        h = F.linear(h, second.weight).reshape(*rel.shape[:3], -1)
+        # max_k relu(h_k + b) = relu(max_k h_k + b): the bias and the last ReLU on the [B, Q] maxima only,
+        # and max's backward a scatter to the argmax (docs/experiments.md, "Local features: the last ReLU
+        # after the max")
+        return F.relu(h.max(2).values + second.bias)
 
 
 class LocalFeatures(nn.Module):
@@ -107,6 +115,7 @@ class PointSDF(nn.Module):
         e = self.encoder.embedding_size
         self.local = LocalFeatures(local_neighbours) if local_neighbours > 0 else None
         width = 3 + (self.local.width if self.local else 0)  # xyz, and what the cloud shows around it
+        # ReLUs not in place: they act on a Linear's 3-D output (see `_Neighbourhood.forward`)
         self.query = nn.Sequential(
             nn.Linear(width, 512), nn.ReLU(), nn.Dropout(dropout),
             nn.Linear(512, 256), nn.ReLU(), nn.Dropout(dropout),

@@ -11,8 +11,8 @@ import torch
 import torch.nn.functional as F
 
 from recontrain.models.grasp_net import GraspNet
-from recontrain.models.pointconv import LayerSpec, PointConvEncoder
-from recontrain.models.pointsdf import PointSDF
+from recontrain.models.pointconv import LayerSpec, PointConvEncoder, gather, knn
+from recontrain.models.pointsdf import PointSDF, repeats
 from recontrain.models.prior import TorchPrior, fit_prior
 from recontrain.models.voxelcnn import VoxelCNN
 from recontrain.training.batch_norm import recalibrate_batch_norm
@@ -199,3 +199,20 @@ def test_pointsdf_takes_the_embedding_once_per_cloud_as_if_concatenated_to_each_
         h = net.first(z)
         expected = torch.tanh(net.out(net.second(torch.cat([h, z], dim=-1)))).reshape(3, 20)
         torch.testing.assert_close(net.decode(emb, points, queries), expected, atol=1e-5, rtol=1e-5)
+
+
+def test_local_features_equal_their_mlp_then_max_over_the_neighbours_and_its_gradient() -> None:
+    torch.manual_seed(0)
+    near = PointSDF(PointConvEncoder(SMALL, embedding=32), dropout=0.0, local_neighbours=6).local.near
+    points, queries, _ = sphere_batch(b=2, q=30)
+    points = torch.cat([points, points[:, :3]], dim=1)  # repeated points, as a view drawn with replacement
+    queries.requires_grad_()
+    rep = repeats(points)
+    idx = knn(queries, points, 6, last=rep)
+    rel = gather(points, idx) - queries[:, :, None]
+    expected = near.mlp(torch.cat([rel, rel.norm(dim=-1, keepdim=True)], dim=-1)).amax(2)
+    (want,) = torch.autograd.grad(expected.square().sum(), queries)
+    got = near(points, queries, rep)
+    (grad,) = torch.autograd.grad(got.square().sum(), queries)
+    torch.testing.assert_close(got, expected, atol=1e-6, rtol=1e-6)
+    torch.testing.assert_close(grad, want, atol=1e-5, rtol=1e-5)
