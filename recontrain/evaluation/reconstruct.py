@@ -15,6 +15,7 @@ from recongen.meshes.scene import MeshScene
 from recongen.volume import DEFAULT_VOLUME, Volume
 from recontrain.evaluation.mise import Extraction, SdfFn, mise, occupancy_mesh
 from recontrain.models.factory import architecture_of, build_network
+from recontrain.models.pointconv import LayerGeometry
 
 
 def load_trained(name: str, models_dir: Path, device: torch.device, checkpoint: str = "best.pt") -> nn.Module:
@@ -31,11 +32,19 @@ def load_trained(name: str, models_dir: Path, device: torch.device, checkpoint: 
 class PointSDFField:
     """The learned SDF of one cloud: the embedding computed once, then any number of query batches."""
 
-    def __init__(self, net: nn.Module, points: np.ndarray, device: torch.device, batch: int = 65_536):
+    def __init__(
+        self,
+        net: nn.Module,
+        points: np.ndarray,
+        device: torch.device,
+        batch: int = 65_536,
+        geometry: list[LayerGeometry] | None = None,
+    ):
+        """`geometry`: the encoder's `geometry` of these points, where a caller keeps it across networks."""
         self.net, self.device, self.batch = net, device, batch
         self.points = torch.as_tensor(points, dtype=torch.float32, device=device)[None]
         with torch.no_grad():
-            self.embedding = net.encoder(self.points)
+            self.embedding = net.encoder(self.points, geometry)
 
     @torch.no_grad()
     def __call__(self, queries: np.ndarray) -> np.ndarray:

@@ -20,6 +20,7 @@ from recongen.volume import DEFAULT_VOLUME, Volume
 from recontrain.evaluation.held_out import TestView, group_of, summarise
 from recontrain.evaluation.metrics import IOU_BOX, normalising_transform, occupancy_iou
 from recontrain.evaluation.reconstruct import PointSDFField, true_mesh
+from recontrain.models.pointconv import LayerGeometry
 
 SCORE_POINTS = 10_000
 """Uniform points per view, a tenth of the metric's, which rank epochs about as well
@@ -48,6 +49,7 @@ class SignIoU:
         volume: Volume = DEFAULT_VOLUME,
     ):
         self.views: list[ScoredView] = []
+        self._geometries: dict[tuple[object, ...], list[LayerGeometry]] = {}
         box = np.random.default_rng(seed).uniform(-IOU_BOX, IOU_BOX, (points, 3))
         for v in views:
             gt = true_mesh(v.mesh, v.mesh_to_object)
@@ -61,13 +63,23 @@ class SignIoU:
         rows = []
         was_training = net.training
         net.eval()
-        for s in self.views:
-            pred = (PointSDFField(net, s.view.points, device)(s.queries) <= 0) & s.in_volume
+        for i, s in enumerate(self.views):
+            field = PointSDFField(net, s.view.points, device, geometry=self._geometry(net, i, device))
+            pred = (field(s.queries) <= 0) & s.in_volume
             mesh_id = s.view.mesh.mesh_id
             rows.append({"model": "pointsdf", "mesh_id": mesh_id, "group": group_of(mesh_id),
                          "iou": occupancy_iou(pred, s.inside)})  # fmt: skip
         net.train(was_training)
         return {g: stats["iou"]["mean"] for g, stats in summarise(rows)["pointsdf"].items()} if rows else {}
+
+    def _geometry(self, net: nn.Module, i: int, device: torch.device) -> list[LayerGeometry]:
+        """View i's PointConv geometry for this encoder's layers: the views are fixed, so every epoch's score
+        reuses the first's farthest-point samples and neighbourhoods."""
+        key = (i, tuple(layer.spec for layer in net.encoder.layers), str(device))
+        if key not in self._geometries:
+            points = torch.as_tensor(self.views[i].view.points, dtype=torch.float32, device=device)[None]
+            self._geometries[key] = net.encoder.geometry(points)
+        return self._geometries[key]
 
     def __call__(self, net: nn.Module, device: torch.device) -> float:
         return self.per_group(net, device).get("all", 0.0)

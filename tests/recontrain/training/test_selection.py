@@ -4,6 +4,7 @@ in between for half of it, on a tiny run's real validation views."""
 from __future__ import annotations
 
 from pathlib import Path
+from typing import ClassVar
 
 import numpy as np
 import pytest
@@ -17,16 +18,33 @@ from recontrain.evaluation.reconstruct import true_mesh
 from recontrain.training.selection import SignIoU
 
 
+class ViewNamer(nn.Module):
+    """Stands in for PointSDF's encoder: the embedding is the view's index, the geometry its points, and
+    how often it was asked for each is counted."""
+
+    layers: ClassVar[list[nn.Module]] = []
+
+    def __init__(self, views: list):  # type: ignore[type-arg]
+        super().__init__()
+        self.views, self.geometries = views, 0
+
+    def geometry(self, points: torch.Tensor) -> list[torch.Tensor]:
+        self.geometries += 1
+        return [points]
+
+    def forward(self, points: torch.Tensor, geometry: list[torch.Tensor] | None = None) -> torch.Tensor:
+        assert geometry is not None and torch.equal(geometry[0], points)  # the geometry of these points
+        i = next(i for i, v in enumerate(self.views) if np.allclose(v.points, points[0].numpy()))
+        return torch.tensor([[float(i)]])
+
+
 class Oracle(nn.Module):
     """Stands in for PointSDF: the embedding names the view, the decoder answers from its true mesh."""
 
-    def __init__(self, views: list, mode: str):  # type: ignore[type-arg]
+    def __init__(self, views: list, mode: str, encoder: ViewNamer | None = None):  # type: ignore[type-arg]
         super().__init__()
         self.views, self.mode = views, mode
-
-    def encoder(self, points: torch.Tensor) -> torch.Tensor:
-        i = next(i for i, v in enumerate(self.views) if np.allclose(v.points, points[0].numpy()))
-        return torch.tensor([[float(i)]])
+        self.encoder = encoder or ViewNamer(views)
 
     def decode(self, embedding: torch.Tensor, points: torch.Tensor, queries: torch.Tensor) -> torch.Tensor:
         v = self.views[int(embedding[0, 0])]
@@ -52,3 +70,13 @@ def test_sign_iou_of_the_truth_of_nothing_and_of_half(tiny_run: Path) -> None:
         "all",
         views[0].mesh.mesh_id.rsplit("/", 1)[0],
     }
+
+
+def test_sign_iou_finds_each_views_geometry_once_across_epochs(tiny_run: Path) -> None:
+    catalog = {m.mesh_id: m for m in read_catalog(tiny_run / "meshes")}
+    views = held_out.views_of_split(tiny_run / "views", catalog, 2, split="val")
+    score, encoder = SignIoU(views, points=500), ViewNamer(views)
+    cpu = torch.device("cpu")
+    first = score(Oracle(views, "half", encoder), cpu)
+    assert score(Oracle(views, "half", encoder), cpu) == first  # a later epoch's network, the same views
+    assert encoder.geometries == len(views)
