@@ -4,6 +4,7 @@ constraint or on the KUKA iiwa's flange; preshape, approach, close, lift 15 cm, 
 from __future__ import annotations
 
 import tempfile
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -28,6 +29,9 @@ from recongen.robots import (
 TABLE_HALF = (0.5, 0.5, 0.25)  # thick, so a pushed object cannot tunnel through it
 PARK = (0.0, 0.0, 1.5)  # where the hand waits between attempts, clear of everything
 KUKA_EE = 6
+DROP_CLEARANCE = 0.02  # m between the hand and a dropped object before an attempt may stop early
+DROP_CHECK_EVERY = 8  # steps between the checks (30 ms at 240 Hz)
+AT_REST = (0.02, 0.2)  # m/s and rad/s under which an object lies still
 
 
 def part_hulls(vertices: np.ndarray, faces: np.ndarray) -> list[trimesh.Trimesh]:
@@ -112,6 +116,8 @@ class GraspSim:
                 p.setCollisionFilterPair(self.kuka, self.hand, KUKA_EE, link, 0, **c)
         self.object: int | None = None
         self.rest_z = 0.0
+        self.steps = 0
+        """Simulation steps the attempts have run: what they cost."""
         self._state: int | None = None
         self._placed: tuple[int, float, tuple[float, ...], np.ndarray] | None = None
         """The object's collision shape, mass, drop position and orientation, to place it anew."""
@@ -305,8 +311,14 @@ class GraspSim:
         return ""
 
     def _step(
-        self, seconds: float, palm_path: np.ndarray | None = None, quat: np.ndarray | None = None
-    ) -> None:
+        self,
+        seconds: float,
+        palm_path: np.ndarray | None = None,
+        quat: np.ndarray | None = None,
+        until: Callable[[], bool] | None = None,
+    ) -> bool:
+        """Step `seconds`, the palm along `palm_path`; True where `until()`, checked every few steps, ended it
+        early."""
         c = {"physicsClientId": self.cid}
         steps = max(1, round(seconds / self.physics.time_step))
         floating = palm_path is not None and self.kuka is None
@@ -321,6 +333,26 @@ class GraspSim:
                 elif k % 8 == 0:  # the arm's motors follow the palm path by IK
                     self._track_arm(target, quat)
             p.stepSimulation(**c)
+            self.steps += 1
+            if until is not None and k % DROP_CHECK_EVERY == DROP_CHECK_EVERY - 1 and until():
+                return True
+        return False
+
+    def _dropped(self) -> bool:
+        """Whether the attempt can no longer lift the object: it lies still under half the success height,
+        too slow to rise past it on its own, and no link of the hand is within DROP_CLEARANCE of it."""
+        c = {"physicsClientId": self.cid}
+        if self.object is None:
+            return True
+        if (
+            p.getBasePositionAndOrientation(self.object, **c)[0][2] - self.rest_z
+            > self.physics.success_height / 2
+        ):
+            return False
+        linear, angular = p.getBaseVelocity(self.object, **c)
+        if np.linalg.norm(linear) > AT_REST[0] or np.linalg.norm(angular) > AT_REST[1]:
+            return False
+        return not p.getClosestPoints(self.hand, self.object, DROP_CLEARANCE, **c)
 
     def _track_arm(self, palm: np.ndarray, quat: np.ndarray) -> None:
         c = {"physicsClientId": self.cid}
@@ -379,9 +411,11 @@ class GraspSim:
             )
         self._step(ph.close_time)
         path = position + np.linspace(0, 1, 64)[:, None] * np.array([0.0, 0.0, ph.lift_height])
-        self._step(ph.lift_time, path, quat)
-        self._step(ph.hold_time, path[-1:], quat)
-        if ph.shake:
+        until = self._dropped if ph.stop_when_dropped else None
+        dropped = self._step(ph.lift_time, path, quat, until) or self._step(
+            ph.hold_time, path[-1:], quat, until
+        )
+        if ph.shake and not dropped:
             shake = path[-1] + 0.03 * np.array([[1, 0, 0], [-1, 0, 0], [0, 1, 0], [0, -1, 0], [0, 0, 0]])
             self._step(1.0, shake, quat)
         if self.object is None:

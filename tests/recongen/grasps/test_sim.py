@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pybullet as pb
 import pytest
@@ -72,6 +74,29 @@ def test_an_attempts_outcome_does_not_depend_on_the_attempts_before_it(scene) ->
     again = [outcome(plan) for plan in plans[::-1]][::-1]
     assert first == again
     assert sum(fingers > 0 for _, fingers, _ in first) >= 4  # the hand touches the box: attempts interact
+
+
+def test_an_attempt_stopped_once_the_object_is_dropped_ends_as_the_whole_one(scene) -> None:
+    stopping, cloud, eye = scene  # the module's world stops early: the default
+    whole = GraspSim(dataclasses.replace(PhysicsSettings(), stop_when_dropped=False), "floating")
+    box = trimesh.creation.box(BOX)
+    whole.load_object(box.vertices, box.volume, 0.3)
+    rng = np.random.default_rng(5)
+    plans = [plan_grasp(cloud, eye, PlannerSettings(), rng) for _ in range(16)]  # top and side grasps
+    stopped = 0
+    try:
+        for plan in plans:
+            before = [sim.steps for sim in (stopping, whole)]
+            a = stopping.attempt(plan.palm_position, plan.palm_quat, plan.joints)
+            b = whole.attempt(plan.palm_position, plan.palm_quat, plan.joints)
+            ran = [sim.steps - n for sim, n in zip((stopping, whole), before, strict=True)]
+            assert (a.label, a.fingers, a.reason) == (b.label, b.fingers, b.reason)
+            assert a.lift == pytest.approx(b.lift, abs=0.003)
+            assert ran[0] == ran[1] or (ran[0] < ran[1] and b.reason == "object not lifted")
+            stopped += ran[0] < ran[1]
+    finally:
+        whole.close()
+    assert stopped >= 1
 
 
 def test_without_the_object_every_attempt_fails(scene) -> None:
