@@ -18,6 +18,7 @@ from pipelines.engine.rundir import RunDir
 from pipelines.engine.stage import ShardSkipped, ShardTask, Stage
 from pipelines.errors import StorageError, storage_errno
 from recongen.store.records import sha256_file
+from recontrain.training.allocator import retain_freed_memory
 
 PR_SET_PDEATHSIG = 1
 # The thread pools of the libraries a shard runs in: OpenMP (Open3D), BLAS, and libigl's own.
@@ -59,6 +60,7 @@ def init_worker(threads: int) -> None:
     them. Read when the libraries load, which is after this: a pool of n workers on c cores then runs c
     threads, not n * c (the quickstart's views stage: 42.8 -> 46-48 views/s, docs/experiments.md)."""
     die_with_parent()
+    retain_freed_memory()  # the trials' planning decodes: pages reused, not faulted in again
     for name in THREAD_VARIABLES:
         os.environ.setdefault(name, str(threads))
 

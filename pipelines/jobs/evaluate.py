@@ -29,6 +29,7 @@ from recontrain.evaluation.held_out import (
 )
 from recontrain.evaluation.reconstruct import PointSDFField, load_trained, sdf_slice
 from recontrain.evaluation.report import write_report, write_rows
+from recontrain.training.allocator import retain_freed_memory
 from recontrain.training.distributed import pick_device
 
 WHAT = ("recon", "grasp", "all")
@@ -75,6 +76,8 @@ def evaluate(
     with storage_faults(run.root / "report"), RunLock(run.root):
         previous = previous_report(out)
         device = pick_device(cfg.train.device)
+        if device.type == "cpu":
+            retain_freed_memory()  # MISE's decodes of 65,536 queries: pages reused, not faulted in again
         catalog = {m.mesh_id: m for m in read_catalog(run.stage_dir("meshes"))}
         info = run_info(cfg)
         summary, grasps = previous.get("reconstruction"), previous.get("grasps")

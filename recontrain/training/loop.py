@@ -31,6 +31,7 @@ from recontrain.models.factory import (
 )
 from recontrain.models.grasp_net import GraspNet
 from recontrain.training import distributed
+from recontrain.training.allocator import retain_freed_memory
 from recontrain.training.averaging import WeightAverage
 from recontrain.training.batch_norm import recalibrate_batch_norm
 from recontrain.training.checkpoints import metrics_lines, save_checkpoint, write_metrics
@@ -95,6 +96,8 @@ def train_network(
     validation loss or, given `score`, of the highest score (`val_score` in the metrics). Under torchrun each
     rank trains on its part of every epoch (DDP) and rank 0 alone writes."""
     device = distributed.pick_device(s.device)
+    if device.type == "cpu":
+        retain_freed_memory()
     parallel = distributed.init(device)
     main = distributed.is_main()
     if main:
