@@ -171,7 +171,7 @@ def train_network(
         total, count = distributed.sum_across([total, count], device)
         val, val_auc = validate(name, kept, val_set, s.batch_size, device, amp, s.sdf_clamp)
         metrics = {"epoch": epoch, "step": step, "train_loss": total / max(count, 1), "val_loss": val,
-                   "lr": opt.param_groups[0]["lr"], "seconds": time.perf_counter() - t0}  # fmt: skip
+                   "lr": opt.param_groups[0]["lr"]}  # fmt: skip
         better = val < best
         if val_auc is not None:  # a grasp net: the epoch of the best validation ROC-AUC (early stopping)
             metrics["val_auc"] = val_auc
@@ -179,6 +179,7 @@ def train_network(
         elif score is not None and main:
             metrics["val_score"] = value = score(kept, device)
             better, best_score = value > best_score, max(best_score, value)
+        metrics["seconds"] = time.perf_counter() - t0  # the whole epoch, its validation and score included
         ckpt = {"model": kept.state_dict(), "architecture": asdict(s.architecture),
                 "optimizer": opt.state_dict(), "scheduler": sched.state_dict(),
                 "epoch": epoch, "step": step, "best_val": min(best, val),
