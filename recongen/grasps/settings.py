@@ -51,8 +51,9 @@ class PhysicsSettings:
     """Allegro joint damping; the URDF's values (3-10) make pybullet's explicit joints blow up."""
     stop_when_dropped: bool = True
     """End the lift and hold early once the attempt has failed for good: the object at rest under half the
-    success height with no link of the hand within `DROP_CLEARANCE`; the label is the full execution's
-    (docs/experiments.md, "Grasp attempts stopped once the object is dropped")."""
+    success height with no link of the hand within 2 cm (`recongen/grasps/sim.py`); on the quickstart's
+    attempts each stop ended as the full execution did (docs/experiments.md, "Grasp attempts stopped once the
+    object is dropped")."""
     shake: bool = False
     """After the hold, shake the palm (+-3 cm along x and y) before reading the result."""
     collision: Literal["hull", "parts"] = "parts"

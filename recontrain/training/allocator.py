@@ -4,9 +4,8 @@ A PointConv step's largest tensors ([16, 32, 512, 32] and the like, float32) are
 planning or MISE decode's layers 65,536 x 512 floats: above glibc's largest mmap threshold (32 MB), each is
 mapped fresh and unmapped again when freed, so every step page-faults its whole working set in anew, zeroing
 it page by page. Allocating every block from the heap (`M_MMAP_MAX` 0) and not trimming it back to the
-system below 1 GiB free (`M_TRIM_THRESHOLD`) lets the next step reuse the pages. The values are the same to
-the bit (docs/experiments.md, "Training steps: freed memory kept, then reverted" and "Freed memory kept,
-alone").
+system below 1 GiB free (`M_TRIM_THRESHOLD`) lets the next step reuse the pages. No computation changes
+(docs/experiments.md, "Training steps: freed memory kept, then reverted" and "Freed memory kept, alone").
 """
 
 from __future__ import annotations
