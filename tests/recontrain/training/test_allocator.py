@@ -1,3 +1,5 @@
+"""glibc's allocator set to keep freed memory: a freed tensor's pages serve the next one."""
+
 import platform
 import resource
 
