@@ -17,6 +17,7 @@ from torch import nn
 
 from recongen.meshes.scene import MeshScene
 from recongen.volume import DEFAULT_VOLUME, Volume
+from recontrain.data.geometry_store import cloud_geometry, layout_key
 from recontrain.evaluation.held_out import TestView, group_of, summarise
 from recontrain.evaluation.metrics import IOU_BOX, normalising_transform, occupancy_iou
 from recontrain.evaluation.reconstruct import PointSDFField, true_mesh
@@ -49,7 +50,7 @@ class SignIoU:
         volume: Volume = DEFAULT_VOLUME,
     ):
         self.views: list[ScoredView] = []
-        self._geometries: dict[tuple[object, ...], list[LayerGeometry]] = {}
+        self._geometries: dict[str, list[LayerGeometry]] = {}  # by the encoder's `layout_key`
         box = np.random.default_rng(seed).uniform(-IOU_BOX, IOU_BOX, (points, 3))
         for v in views:
             gt = true_mesh(v.mesh, v.mesh_to_object)
@@ -73,13 +74,13 @@ class SignIoU:
         return {g: stats["iou"]["mean"] for g, stats in summarise(rows)["pointsdf"].items()} if rows else {}
 
     def _geometry(self, net: nn.Module, i: int, device: torch.device) -> list[LayerGeometry]:
-        """View i's PointConv geometry for this encoder's layers: the views are fixed, so every epoch's score
-        reuses the first's farthest-point samples and neighbourhoods."""
-        key = (i, tuple(layer.spec for layer in net.encoder.layers), str(device))
+        """View i's PointConv geometry for this encoder's layout: the views are fixed, so the first score
+        finds every view's at once (`cloud_geometry`) and later epochs reuse it."""
+        key = layout_key(net.encoder)
         if key not in self._geometries:
-            points = torch.as_tensor(self.views[i].view.points, dtype=torch.float32, device=device)[None]
-            self._geometries[key] = net.encoder.geometry(points)
-        return self._geometries[key]
+            clouds = [torch.as_tensor(s.view.points, dtype=torch.float32) for s in self.views]
+            self._geometries[key] = cloud_geometry(net.encoder, len(clouds), clouds.__getitem__, device)
+        return [LayerGeometry(*(t[i : i + 1].to(device) for t in g)) for g in self._geometries[key]]
 
     def __call__(self, net: nn.Module, device: torch.device) -> float:
         return self.per_group(net, device).get("all", 0.0)

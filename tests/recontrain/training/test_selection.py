@@ -15,12 +15,13 @@ from recongen.meshes.catalog import read_catalog
 from recongen.meshes.scene import MeshScene
 from recontrain.evaluation import held_out
 from recontrain.evaluation.reconstruct import true_mesh
+from recontrain.models.pointconv import LayerGeometry
 from recontrain.training.selection import SignIoU
 
 
 class ViewNamer(nn.Module):
-    """Stands in for PointSDF's encoder: the embedding is the view's index, the geometry its points, and
-    how often it was asked for each is counted."""
+    """Stands in for PointSDF's encoder: the embedding is the view's index, the geometry its points (as the
+    densities), and the clouds it was asked the geometry of are counted."""
 
     layers: ClassVar[list[nn.Module]] = []
 
@@ -28,12 +29,13 @@ class ViewNamer(nn.Module):
         super().__init__()
         self.views, self.geometries = views, 0
 
-    def geometry(self, points: torch.Tensor) -> list[torch.Tensor]:
-        self.geometries += 1
-        return [points]
+    def geometry(self, points: torch.Tensor) -> list[LayerGeometry]:
+        self.geometries += len(points)
+        b, n, _ = points.shape
+        return [LayerGeometry(torch.zeros(b, n), torch.zeros(b, n, 1), points[..., 0])]
 
-    def forward(self, points: torch.Tensor, geometry: list[torch.Tensor] | None = None) -> torch.Tensor:
-        assert geometry is not None and torch.equal(geometry[0], points)  # the geometry of these points
+    def forward(self, points: torch.Tensor, geometry: list[LayerGeometry] | None = None) -> torch.Tensor:
+        assert geometry is not None and torch.equal(geometry[0].density, points[..., 0])  # these points'
         i = next(i for i, v in enumerate(self.views) if np.allclose(v.points, points[0].numpy()))
         return torch.tensor([[float(i)]])
 
