@@ -75,12 +75,18 @@ class MeshSource:
     """Prefix of the source's mesh ids; default 'builtin', or the folder's name for dir sources."""
     unit_scale: float = bounded(1.0, lo=0, lo_open=True)
     """Metres per file unit for dir sources (YCB and the Grasp Database are in metres)."""
+    resize: list[float] = field(default_factory=list)
+    """[lo, hi]: each mesh is resized by a factor drawn log-uniformly from it by a hash of its id, so
+    that the training shapes span the sizes of the objects to grasp (ACRONYM rescales ShapeNet likewise;
+    docs/experiments.md, "Training shapes resized"); [] keeps the file's size."""
 
     def check(self, key: str, cfg: PipelineConfig) -> None:
         if self.kind == "dir" and not self.path:
             raise ConfigError(f"{key}.path: a dir source needs a path")
         if self.kind == "builtin" and self.path not in ("", "random_urdfs", "named"):
             raise ConfigError(f"{key}.path: builtin takes '', 'random_urdfs' or 'named', got {self.path!r}")
+        if self.resize and not (len(self.resize) == 2 and 0 < self.resize[0] <= self.resize[1]):
+            raise ConfigError(f"{key}.resize: give [lo, hi] with 0 < lo <= hi, got {self.resize}")
 
 
 @dataclass
@@ -101,7 +107,7 @@ class SplitFractions:
 @dataclass
 class MeshesConfig:
     sources: list[MeshSource] = field(default_factory=lambda: [MeshSource()])
-    """Mesh sources, a list of tables {kind, path, limit, split, name, unit_scale}."""
+    """Mesh sources, a list of tables {kind, path, limit, split, name, unit_scale, resize}."""
     split: SplitFractions = field(default_factory=SplitFractions)
     """Object-level train/val/test fractions; a mesh's split depends only on its id."""
     max_faces: int = bounded(200_000, lo=0, lo_open=True)

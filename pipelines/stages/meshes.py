@@ -14,7 +14,7 @@ from pipelines.config.schema import MeshesConfig, MeshSource, PipelineConfig
 from pipelines.engine.rundir import RunDir
 from pipelines.engine.stage import ShardOutput, ShardSkipped, ShardTask, Stage, shard_attrs
 from pipelines.errors import BadInput
-from recongen.meshes.catalog import split_of
+from recongen.meshes.catalog import resize_of, split_of
 from recongen.meshes.sources import MeshEntry, SourceError, discover_builtin, discover_dir
 from recongen.store.mcap_log import McapLog
 from recongen.store.shards import write_shard
@@ -47,7 +47,11 @@ def _discover(meshes_json: str) -> tuple[MeshEntry, ...]:
                 )
             seen[e.mesh_id] = e.source
             split = src.split if src.split != "auto" else split_of(e.mesh_id, cfg.split.train, cfg.split.val)
-            out.append(MeshEntry(**{**e.to_json(), "split": split, "file_to_physical": e.file_to_physical}))
+            to_physical = np.array(e.file_to_physical)
+            if src.resize:  # about the file's origin: canonicalising centres the mesh anyway
+                to_physical[:3] *= resize_of(e.mesh_id, *src.resize)
+            physical = tuple(map(tuple, to_physical.tolist()))
+            out.append(MeshEntry(**{**e.to_json(), "split": split, "file_to_physical": physical}))
     return tuple(out)
 
 

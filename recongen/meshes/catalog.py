@@ -11,12 +11,23 @@ import numpy as np
 from recongen.store.shards import ShardFile, StageReader
 
 
+def _uniform_of(key: str) -> float:
+    """A number in [0, 1) from a hash of `key`: the same on every machine and in every run."""
+    return int.from_bytes(hashlib.sha256(key.encode()).digest()[:8], "big") / 2.0**64
+
+
 def split_of(mesh_id: str, train: float, val: float) -> str:
     """A mesh's split from a hash of its id alone, so adding meshes never moves existing ones."""
-    u = int.from_bytes(hashlib.sha256(mesh_id.encode()).digest()[:8], "big") / 2.0**64
+    u = _uniform_of(mesh_id)
     if u < train:
         return "train"
     return "val" if u < train + val else "test"
+
+
+def resize_of(mesh_id: str, lo: float, hi: float) -> float:
+    """A mesh's resize factor, log-uniform in [lo, hi], from a hash of its id alone (not of its split's
+    hash: the size is independent of the split), so the same mesh has the same size in every run."""
+    return float(np.exp(np.log(lo) + _uniform_of(f"resize:{mesh_id}") * (np.log(hi) - np.log(lo))))
 
 
 @dataclass(frozen=True)

@@ -5,11 +5,13 @@ from __future__ import annotations
 from pathlib import Path
 
 import numpy as np
+import pytest
 
 from pipelines.engine.rundir import RunDir
 from pipelines.engine.status import problem_shards, stage_status
+from pipelines.errors import ConfigError
 from pipelines.jobs.generate import ExecOptions, generate
-from recongen.meshes.catalog import read_catalog
+from recongen.meshes.catalog import read_catalog, resize_of
 from recongen.store.mcap_log import decode_point_cloud, read_messages
 
 
@@ -82,3 +84,29 @@ def test_adding_meshes_never_moves_existing_ones(tmp_path: Path) -> None:
     b = {m.mesh_id: m.split for m in read_catalog(tmp_path / "b" / "meshes")}
     assert all(b[k] == v for k, v in a.items())
     assert {"train"} < set(b.values()), "40 meshes at 0.8/0.1/0.1 should reach more than one split"
+
+
+def test_resize_scales_each_mesh_by_a_factor_from_its_id(tmp_path: Path, ycb_folder: Path) -> None:
+    plain, resized = tmp_path / "plain", tmp_path / "resized"
+    generate("quickstart", plain, _sources(f'{{kind="dir", path="{ycb_folder}"}}'), "meshes", ExecOptions(0))
+    sets = _sources(f'{{kind="dir", path="{ycb_folder}", resize=[0.4, 1.0]}}')
+    assert generate("quickstart", resized, sets, "meshes", ExecOptions(workers=0)).exit_code == 0
+    before = {m.mesh_id: m for m in read_catalog(plain / "meshes")}
+    after = {m.mesh_id: m for m in read_catalog(resized / "meshes")}
+    assert before.keys() == after.keys()
+    factors = []
+    for mesh_id, m in after.items():
+        f = m.scale / before[mesh_id].scale  # the canonical shape is the same, its size is not
+        assert 0.4 <= f <= 1.0 and f == pytest.approx(resize_of(mesh_id, 0.4, 1.0), rel=1e-6)
+        np.testing.assert_allclose(m.vertices, before[mesh_id].vertices, atol=1e-6)
+        np.testing.assert_allclose(m.extents, f * before[mesh_id].extents, rtol=1e-5)
+        assert m.volume == pytest.approx(f**3 * before[mesh_id].volume, rel=1e-4)
+        assert m.split == before[mesh_id].split
+        factors.append(f)
+    assert len(set(np.round(factors, 6))) == len(factors), "each mesh draws its own factor"
+
+
+def test_resize_needs_an_increasing_pair(tmp_path: Path, ycb_folder: Path) -> None:
+    sets = _sources(f'{{kind="dir", path="{ycb_folder}", resize=[1.0, 0.4]}}')
+    with pytest.raises(ConfigError, match="resize"):
+        generate("quickstart", tmp_path / "run", sets, "meshes", ExecOptions(workers=0))
