@@ -108,7 +108,7 @@ STAGE_COLUMNS: dict[str, dict[str, Column]] = {
         "log_prior": Column("float32"),
         "seeds_tried": Column("int32"),
         "planning_seconds": Column("float32"),
-        "rehearsal": Column("str"),  # '' lifted in its rehearsal, else why not; 'off' when none ran
+        "rehearsal": Column("str"),  # '' lifted in rehearsal, else why not; 'off'[: why none could]
         "predicted_clearance": Column("float32"),
         "table_clearance": Column("float32"),
         "penetrates": Column("bool"),

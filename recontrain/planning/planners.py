@@ -78,12 +78,16 @@ class Planners:
             logit = net.from_embedding(emb, extent, c, one, cloud)
             return F.logsigmoid(net.calibrated(logit)).to(config)  # the acceptance rule reads a probability
 
-        rehearse = None
+        rehearse, unrehearsed = None, "off"
         if method == "reconstruction":
             sdf, coarse = learned_sdf(self.pointsdf, obs.points, obs.frame, self.device, settings.sdf_grid,
                                       settings.volume, settings.hull_slack)  # fmt: skip
             if settings.rehearse and coarse is not None:
-                rehearse = self.rehearsal_on(coarse)
+                staged = self.rehearsal_on(coarse)
+                if isinstance(staged, str):
+                    unrehearsed = f"off: {staged}"
+                else:
+                    rehearse = staged
         else:
             sdf, coarse = partial_view_sdf(obs.points, obs.frame), None
         peak = self.prior.peak()
@@ -103,14 +107,15 @@ class Planners:
             settings,
             object_coarse=coarse,
             rehearse=rehearse,
+            unrehearsed=unrehearsed,
         )
 
-    def rehearsal_on(self, lattice: SampledSdf) -> Rehearsal | None:
-        """The planners' rehearsal with this reconstruction staged in a new world; None when it has no
-        surface to stage (the plan is then taken on the acceptance rule alone)."""
+    def rehearsal_on(self, lattice: SampledSdf) -> Rehearsal | str:
+        """The planners' rehearsal with this reconstruction staged in a new world, or why it could not be
+        staged (the plan is then taken on the acceptance rule alone, and records why)."""
         if self._rehearsal is None:
             self._rehearsal = Rehearsal(self.physics)
-        return self._rehearsal if not self._rehearsal.stage(lattice) else None
+        return self._rehearsal.stage(lattice) or self._rehearsal
 
     def plan(
         self, method: str, obs: Observation, rng: np.random.Generator, settings: PlanSettings | None = None

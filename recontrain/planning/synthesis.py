@@ -90,7 +90,8 @@ class Plan:
     """Per seed: SLSQP's status, message, iterations, the start and end cost of what it minimised (the hinge
     at `solve_beta`), then Eq. 4's cost and the rest of the acceptance rule at its solution."""
     rehearsal: str = "off"
-    """The plan's rehearsal on the reconstruction: '' when it lifted it, else why not; 'off' when none ran."""
+    """The plan's rehearsal on the reconstruction: '' when it lifted it, else why not; 'off' when none ran,
+    'off: ' and why where the reconstruction could not be staged for one (`GraspProblem.unrehearsed`)."""
 
 
 class GraspProblem:
@@ -108,13 +109,15 @@ class GraspProblem:
         table_top: float = 0.0,
         object_coarse: WorldSdf | None = None,
         rehearse: Callable[[np.ndarray], str] | None = None,
+        unrehearsed: str = "off",
     ):
         """`object_coarse`: a cheap stand-in for `object_sdf` (say, sampled on a grid) that picks each link's
         few candidate nearest points, where the exact SDF is then evaluated; None evaluates it everywhere.
         `rehearse`: a configuration [23] -> '' if it lifts the modelled object in simulation, else why not;
-        asked of each solution that meets the acceptance rule (`PlanSettings.rehearse`)."""
+        asked of each solution that meets the acceptance rule (`PlanSettings.rehearse`); `unrehearsed`: what
+        a plan records as its rehearsal when none runs ('off', or 'off: ' and why none could)."""
         self.robot, self.frame, self.s = robot, frame, settings
-        self.rehearse = rehearse
+        self.rehearse, self.unrehearsed = rehearse, unrehearsed
         self.object_coarse = object_coarse
         self.base = torch.as_tensor(base, dtype=torch.float64)
         self.object_sdf, self.log_h, self.log_g, self.table_top = object_sdf, log_h, log_g, table_top
@@ -269,7 +272,8 @@ class GraspProblem:
                      "object_nearest_link": link_object, "table_clearance_m": d_table,
                      "table_nearest_link": link_table, "not_accepted": why}  # fmt: skip
             diagnostics.append(info)
-            plan = Plan(x, cost, h, t["log_g"][0].item(), d_object, d_table, accepted, 0.0, i + 1)
+            plan = Plan(x, cost, h, t["log_g"][0].item(), d_object, d_table, accepted, 0.0, i + 1,
+                        rehearsal=self.unrehearsed)  # fmt: skip
             if accepted and self.rehearse is not None:
                 plan.rehearsal = self.rehearse(x)
                 info["rehearsal"] = plan.rehearsal or "lifted"

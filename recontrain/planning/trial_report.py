@@ -57,7 +57,8 @@ def _rehearsals(c: dict[str, np.ndarray], keep: np.ndarray) -> dict[str, Any]:
     """The share of plans rehearsed on the reconstruction and, of those, the share that lifted it; and the
     trial success of the plans that did and did not (nothing where none was rehearsed)."""
     said = c.get("rehearsal")
-    if said is None or not (ran := keep & (said != "off")).any():
+    # 'off', or 'off: ' and why the reconstruction could not be staged: no rehearsal ran
+    if said is None or not (ran := keep & ~np.char.startswith(said.astype(str), "off")).any():
         return {}
     lifted, dropped = ran & (said == ""), ran & (said != "")
     return {

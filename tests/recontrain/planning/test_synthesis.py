@@ -160,14 +160,14 @@ def test_seeds_from_the_prior_put_the_palm_at_the_sampled_config(robot: ArmHand)
     assert heights[0] >= height(torch.tensor(np.stack(pool))).numpy().max() - 1e-9
 
 
-def _accepted_everywhere(robot: ArmHand, rehearse) -> GraspProblem:  # type: ignore[no-untyped-def]
+def _accepted_everywhere(robot: ArmHand, rehearse, unrehearsed: str = "off") -> GraspProblem:  # type: ignore[no-untyped-def]
     """No object near, h = 0.9 everywhere: every seed's solution meets the acceptance rule where it starts."""
     far = torch.tensor([3.0, 0.0, 0.5], dtype=torch.float64)
     frame = ObjectFrame(np.eye(3), np.zeros(3), np.array([0.6, 0.0, 0.3]), 8.0)
     return GraspProblem(
         robot, _base(), frame, lambda p: torch.linalg.norm(p - far, dim=-1) - 0.05,
         lambda c: 0 * c.sum(-1) + float(np.log(0.9)), lambda c: torch.zeros(len(c)),
-        PlanSettings(alpha=0.0, margin=0.002), rehearse=rehearse,
+        PlanSettings(alpha=0.0, margin=0.002), rehearse=rehearse, unrehearsed=unrehearsed,
     )  # fmt: skip
 
 
@@ -200,3 +200,5 @@ def test_with_no_plan_passing_its_rehearsal_the_first_accepted_one_is_kept(robot
     unrehearsed = _accepted_everywhere(robot, None).plan(SEEDS)
     assert unrehearsed.seeds_tried == 1 and unrehearsed.rehearsal == "off"
     assert np.array_equal(unrehearsed.q, plan.q)
+    why = "off: no reconstructed surface above the table"  # what the planners say when none can be staged
+    assert _accepted_everywhere(robot, None, why).plan(SEEDS).rehearsal == why

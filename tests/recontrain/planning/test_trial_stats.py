@@ -72,7 +72,8 @@ def test_the_report_counts_the_plans_that_lifted_the_reconstruction_in_rehearsal
     rows = [(f"obj{k}", 0, "high", m, m == "partial-view" or k < 3)
             for m in ("reconstruction", "partial-view") for k in range(6)]  # fmt: skip
     trials = _trials(rows)
-    said = ["", "", "object not lifted", "", "off", "only 1 finger(s) touching"]
+    said = ["", "", "object not lifted", "", "off: no reconstructed surface above the table",
+            "only 1 finger(s) touching"]  # fmt: skip
     trials["rehearsal"] = np.array([*said, *["off"] * 6], dtype=object)
     summary = summarise_trials(trials)
     r = summary["reconstruction"]["all"]
