@@ -25,10 +25,8 @@ import torch
 from pipelines.engine.rundir import RunDir
 from pipelines.stages.trials import plan_settings
 from recongen.meshes.catalog import read_catalog
-from recongen.robots import KUKA_BASE
 from recontrain.planning.observations import grasp_scenes
 from recontrain.planning.planners import METHODS, Planners
-from recontrain.planning.robot_model import ArmHand
 from recontrain.planning.seeding import prior_seeds
 from recontrain.planning.synthesis import PlanSettings
 from recontrain.planning.trials import penetration
@@ -48,13 +46,8 @@ def main() -> None:
     ap.add_argument("--plans", type=int, default=6, help="held-out objects to plan for")
     ap.add_argument("--no-baseline", action="store_true", help="skip the naive planner")
     args = ap.parse_args()
-    robot = ArmHand()
-    base = np.eye(4)
-    base[:3, 3] = KUKA_BASE
     cfg = RunDir(args.run).load_config()
-    planners = Planners(
-        args.run / "models", robot, base, heuristic=cfg.grasps.planner, physics=cfg.grasps.physics
-    )
+    planners = Planners.of_run(args.run / "models", cfg.grasps.planner, cfg.grasps.physics)
     settings = plan_settings(cfg)
     catalog = {m.mesh_id: m for m in read_catalog(args.run / "meshes")}
     scenes = grasp_scenes(args.run / "grasps", catalog)[: args.plans]

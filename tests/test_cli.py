@@ -18,13 +18,12 @@ from cli import app
 from pipelines.engine.lock import RunLock
 from recongen.meshes.catalog import read_catalog
 from recongen.meshes.fetch import ycb_archive
-from recongen.robots import KUKA_BASE
 from recongen.sensors.camera import CAMERAS
 from recongen.sensors.depth_frames import read_depth
 from recongen.sensors.placements import PLACEMENTS
 from recontrain.planning.heuristic import heuristic_plan
 from recontrain.planning.observations import grasp_scenes
-from recontrain.planning.planners import Planners, single_threaded
+from recontrain.planning.planners import Planners, arm_base, single_threaded
 from recontrain.planning.robot_model import ArmHand
 from recontrain.planning.synthesis import PlanSettings
 from tests.conftest import arrays_of, builtin_set, recon_grasp, recon_grasp_here, tiny_pipeline
@@ -281,16 +280,14 @@ def _write_world_cloud(shard: Path, path: Path) -> None:
 def _heuristic_seeds(run: Path) -> None:
     """`seed_grasps = "heuristic"`: the learned planner starts from the data collection's grasps of the cloud,
     the best by the seed score first, and plans from them."""
-    robot, base = ArmHand(), np.eye(4)
-    base[:3, 3] = KUKA_BASE
-    planners = Planners(run / "models", robot, base)
+    planners = Planners(run / "models", ArmHand(), arm_base())
     obs = grasp_scenes(run / "grasps", {m.mesh_id: m for m in read_catalog(run / "meshes")})[0].observation
     settings = PlanSettings(seed_grasps="heuristic", max_seeds=2)
     problem = planners.problem("reconstruction", obs, settings)
     with single_threaded():
         seeds = planners.heuristic_seeds(problem, obs, settings, np.random.default_rng(3))
         rng = np.random.default_rng(3)  # the same draws, made here
-        args = (robot, base, obs.points, obs.frame, planners.heuristic, rng)
+        args = (planners.robot, planners.base, obs.points, obs.frame, planners.heuristic, rng)
         draws = [heuristic_plan(*args).q for _ in range(4)]
         plan = planners.plan("reconstruction", obs, np.random.default_rng(3), settings)
     assert len(seeds) == 2 and all(any(np.array_equal(s, d) for d in draws) for s in seeds)

@@ -13,12 +13,11 @@ from pipelines.errors import BadInput, storage_faults
 from pipelines.jobs.train import require_models, require_stage
 from pipelines.stages.trials import plan_settings
 from recongen.meshes.catalog import read_catalog
-from recongen.robots import ALLEGRO_JOINTS, KUKA_BASE
+from recongen.robots import ALLEGRO_JOINTS
 from recongen.sensors.placements import PLACEMENTS
 from recongen.store.records import write_json_atomic
 from recontrain.planning.observations import grasp_scenes, observation_from_cloud, observation_from_sensor
 from recontrain.planning.planners import METHODS, PLANNERS, Planners
-from recontrain.planning.robot_model import ArmHand
 from recontrain.planning.synthesis import Plan
 from recontrain.planning.trials import penetration
 from recontrain.training.distributed import pick_device
@@ -31,17 +30,9 @@ NEEDED = ("pointsdf", "grasp-pointsdf-fixed", "grasp-pointsdf-scratch", "prior")
 
 def _planners(run: RunDir) -> Planners:
     require_models(run, NEEDED, "planning")
-    base = np.eye(4)
-    base[:3, 3] = KUKA_BASE
     cfg = run.load_config()
-    return Planners(
-        run.root / "models",
-        ArmHand(),
-        base,
-        pick_device(cfg.train.device),
-        cfg.grasps.planner,
-        cfg.grasps.physics,
-    )
+    device = pick_device(cfg.train.device)
+    return Planners.of_run(run.root / "models", cfg.grasps.planner, cfg.grasps.physics, device)
 
 
 def _methods(method: str) -> list[str]:

@@ -19,7 +19,6 @@ from pipelines.stages.grasps import graspable_mesh
 from pipelines.stages.views import plan_per_mesh, view_settings
 from recongen.grasps.settings import ObjectLoadError, PhysicsSettings, PlannerSettings
 from recongen.meshes.catalog import read_catalog_shard
-from recongen.robots import KUKA_BASE
 from recongen.store.mcap_log import McapLog
 from recongen.store.shards import write_shard
 
@@ -44,11 +43,8 @@ def _planners(
 ) -> Any:
     """The run's planners, loaded once per worker process (and again if a model file changes)."""
     from recontrain.planning.planners import Planners
-    from recontrain.planning.robot_model import ArmHand
 
-    base = np.eye(4)
-    base[:3, 3] = KUKA_BASE
-    return Planners(Path(models), ArmHand(), base, heuristic=heuristic, physics=physics)
+    return Planners.of_run(Path(models), heuristic, physics)
 
 
 def planners_of(run: RunDir, cfg: PipelineConfig) -> Any:

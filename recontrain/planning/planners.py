@@ -16,6 +16,7 @@ import torch.nn.functional as F
 from threadpoolctl import threadpool_limits
 
 from recongen.grasps.settings import PhysicsSettings, PlannerSettings
+from recongen.robots import KUKA_BASE
 from recontrain.evaluation.reconstruct import load_trained
 from recontrain.models.prior import TorchPrior
 from recontrain.planning.collision import SampledSdf, learned_sdf, partial_view_sdf
@@ -30,6 +31,13 @@ METHODS = {"reconstruction": "grasp-pointsdf-fixed", "partial-view": "grasp-poin
 """Learned planner -> the grasp classifier it scores with."""
 PLANNERS = (*METHODS, "heuristic")
 """Every planner the trials compare: the two of the paper, and the heuristic that collected the data."""
+
+
+def arm_base() -> np.ndarray:
+    """The arm's base pose [4, 4] in the world: unrotated at KUKA_BASE, where the trials' arm stands."""
+    base = np.eye(4)
+    base[:3, 3] = KUKA_BASE
+    return base
 
 
 @dataclass
@@ -62,6 +70,18 @@ class Planners:
         self.pointsdf = load_trained("pointsdf", models_dir, self.device)
         self.classifiers = {m: load_trained(n, models_dir, self.device) for m, n in METHODS.items()}
         self.prior = TorchPrior.load(models_dir / "prior" / "prior.npz")
+
+    @classmethod
+    def of_run(
+        cls,
+        models_dir: Path,
+        heuristic: PlannerSettings,
+        physics: PhysicsSettings,
+        device: torch.device | None = None,
+    ) -> Planners:
+        """A run's planners on the arm and hand of its trials (`arm_base`), the heuristic one with the
+        settings that collected its grasps and rehearsals in its physics."""
+        return cls(models_dir, ArmHand(), arm_base(), device, heuristic, physics)
 
     def problem(self, method: str, obs: Observation, settings: PlanSettings) -> GraspProblem:
         if method not in METHODS:

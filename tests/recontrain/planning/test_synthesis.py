@@ -7,8 +7,8 @@ import numpy as np
 import pytest
 import torch
 
-from recongen.robots import KUKA_BASE
 from recontrain.planning.frames import ObjectFrame, classifier_input
+from recontrain.planning.planners import arm_base
 from recontrain.planning.robot_model import ArmHand
 from recontrain.planning.seeding import arm_ik
 from recontrain.planning.synthesis import GraspProblem, PlanSettings
@@ -20,9 +20,7 @@ def robot() -> ArmHand:
 
 
 def _base() -> np.ndarray:
-    base = np.eye(4)
-    base[:3, 3] = KUKA_BASE
-    return base
+    return arm_base()
 
 
 SEED = np.array([0.0, 0.9, 0.0, -1.2, 0.0, 1.0, 0.0] + [0.0, 0.6, 0.3, 0.2] * 3 + [0.8, 0.4, 0.3, 0.3])

@@ -13,7 +13,7 @@ from scipy.spatial.transform import Rotation
 from recongen.grasps.planner import _frame
 from recongen.grasps.settings import PhysicsSettings
 from recongen.grasps.sim import GraspSim
-from recongen.robots import KUKA_BASE
+from recontrain.planning.planners import arm_base
 from recontrain.planning.robot_model import ArmHand
 
 BOX = (0.05, 0.05, 0.08)
@@ -29,9 +29,7 @@ def arm_sim():
 
 
 def _base() -> torch.Tensor:
-    base = torch.eye(4, dtype=torch.float64)
-    base[:3, 3] = torch.tensor(KUKA_BASE)
-    return base
+    return torch.as_tensor(arm_base())
 
 
 def _arm_joints(sim: GraspSim) -> np.ndarray:
