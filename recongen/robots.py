@@ -34,6 +34,9 @@ KUKA_BASE = (-0.65, 0.0, 0.0)
 PALM_CENTRE = np.array([0.0, 0.0, 0.0475])
 """The base's inertial origin in the palm_link frame: 4.75 cm along the fingers, at the proximal knuckles.
 The planner's standoffs are measured from this point (where the fingers close), not from the palm plate."""
+GRASP_REGION_CENTRE = (0.06, 0.0, 0.08)
+"""Metres, palm_link frame: the centre of the 16 cm cube in front of the palm (x -2..14 cm) and along the
+fingers (z 0..16 cm) where they close on an object; the grasp nets' hand probes span it."""
 
 
 def example_robot_data_share() -> Path:

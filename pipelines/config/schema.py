@@ -11,6 +11,7 @@ from typing import Any, Literal
 
 from pipelines.errors import ConfigError
 from recongen.grasps.settings import PhysicsSettings, PlannerSettings
+from recongen.robots import GRASP_REGION_CENTRE
 from recongen.sensors.kinect_noise import KinectNoise
 from recongen.volume import Volume
 
@@ -253,8 +254,13 @@ class TrainConfig:
     nearest its line of sight (0: the authors', only the embedding; `recontrain/models/pointsdf.py`)."""
     hand_probes: int = bounded(0, lo=0)
     """The grasp nets with an encoder also see the cloud from the hand: the distance from each point of a
-    hand_probes^3 lattice over +-8 cm about the palm to the nearest cloud point (0: the authors' nets, the
-    embedding and the configuration alone; `recontrain/models/grasp_net.py`). The blind net never does."""
+    hand_probes^3 lattice over +-8 cm about `probe_centre` to the nearest cloud point (0: the authors' nets,
+    the embedding and the configuration alone; `recontrain/models/grasp_net.py`). The blind net never does."""
+    probe_centre: list[float] = field(default_factory=lambda: list(GRASP_REGION_CENTRE))
+    """The probe lattice's centre in the palm frame, metres (+x out of the palm, +z along the fingers): by
+    default in front of the palm and along the fingers, where they close; [0, 0, 0] centres it on the palm
+    as the nets of before 2026-12-22 did (docs/experiments.md, "Hand-frame probes where the fingers
+    close")."""
     grasp_head: Literal["branched", "flat"] = "branched"
     """The grasp nets' head, the blind baseline's too: 'branched', the authors' (the configuration squeezed
     to 8 numbers before it meets the cloud), or 'flat', one MLP on the embedding, extent, configuration and
@@ -286,6 +292,8 @@ class TrainConfig:
     where training steps run faster; ignored elsewhere, where bfloat16 would be emulated and slower."""
 
     def check(self, key: str, cfg: PipelineConfig) -> None:
+        if len(self.probe_centre) != 3:
+            raise ConfigError(f"{key}.probe_centre: give [x, y, z] in metres, got {self.probe_centre}")
         if self.local_neighbours > cfg.views.points_per_cloud:
             raise ConfigError(f"{key}.local_neighbours: from 0 to views.points_per_cloud "
                               f"({cfg.views.points_per_cloud}), got {self.local_neighbours}")  # fmt: skip

@@ -89,7 +89,8 @@ def train_settings(cfg: PipelineConfig, model: str) -> TrainSettings:
     """The run config's training settings of one network."""
     m = getattr(cfg.train, model.replace("-", "_"))
     t = cfg.train
-    arch = Architecture(t.encoder_head, t.query_dropout, t.local_neighbours, t.hand_probes, t.grasp_head)
+    arch = Architecture(t.encoder_head, t.query_dropout, t.local_neighbours, t.hand_probes, t.grasp_head,
+                        tuple(t.probe_centre))  # fmt: skip
     return TrainSettings(m.epochs, m.batch_size, m.lr, workers=t.loader_workers, device=t.device,
                          seed=cfg.run.seed, amp=t.amp, bn_batches=t.bn_recalibration_batches,
                          architecture=arch, cosine=m.lr_schedule == "cosine", ema=m.ema,

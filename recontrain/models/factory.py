@@ -45,6 +45,9 @@ class Architecture:
     `GraspNet`)."""
     grasp_head: GraspHead = "branched"
     """The grasp nets' head, the blind baseline's too ('branched': the authors'; `GraspNet`)."""
+    probe_centre: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    """The probe lattice's centre in the palm frame, metres: the palm itself in checkpoints from before it
+    was recorded, `grasp_net.FINGERS_CENTRE` as the pipelines train them now."""
 
 
 AUTHORS_ARCHITECTURE = Architecture()
@@ -58,16 +61,20 @@ def layout_of(name: str, arch: Architecture) -> tuple[Any, ...]:
     """The parts of `arch` that shape network `name` (a fixed net's encoder comes from its checkpoint)."""
     if name == "pointsdf":
         return arch.encoder_head, arch.query_dropout, arch.local_neighbours
+    probes = (arch.hand_probes, tuple(arch.probe_centre) if arch.hand_probes else None)
     if name == "grasp-pointsdf-scratch":
-        return arch.encoder_head, arch.hand_probes, arch.grasp_head
+        return arch.encoder_head, *probes, arch.grasp_head
     if name == "grasp-blind":
         return (arch.grasp_head,)
-    return (arch.hand_probes, arch.grasp_head) if name.startswith("grasp-") else ()
+    return (*probes, arch.grasp_head) if name.startswith("grasp-") else ()
 
 
 def architecture_of(checkpoint: dict[str, Any]) -> Architecture:
     """The layout a checkpoint was trained with (the authors' for one saved before layouts were recorded)."""
-    return Architecture(**checkpoint.get("architecture", {}))
+    saved = dict(checkpoint.get("architecture", {}))
+    if "probe_centre" in saved:
+        saved["probe_centre"] = tuple(float(x) for x in saved["probe_centre"])
+    return Architecture(**saved)
 
 
 def build_network(name: str, models_dir: Path, arch: Architecture = AUTHORS_ARCHITECTURE) -> nn.Module:
@@ -79,7 +86,8 @@ def build_network(name: str, models_dir: Path, arch: Architecture = AUTHORS_ARCH
         return VoxelCNN()
     if name == "grasp-blind":
         return GraspNet(None, head=arch.grasp_head)  # the grasp configuration and the cloud's extent alone
-    probes, head = arch.hand_probes, arch.grasp_head  # the grasp net's own, not its encoder's checkpoint's
+    # the grasp net's own, not its encoder's checkpoint's
+    probes, head, centre = arch.hand_probes, arch.grasp_head, arch.probe_centre
     checkpoint: dict[str, Any] = {}
     if name in ENCODER_OF:
         best = models_dir / ENCODER_OF[name] / "best.pt"
@@ -93,4 +101,4 @@ def build_network(name: str, models_dir: Path, arch: Architecture = AUTHORS_ARCH
         encoder.load_state_dict(
             {k[len("encoder.") :]: v for k, v in state.items() if k.startswith("encoder.")}
         )
-    return GraspNet(encoder, fixed=name in ENCODER_OF, probes=probes, head=head)
+    return GraspNet(encoder, fixed=name in ENCODER_OF, probes=probes, head=head, probe_centre=centre)

@@ -5,7 +5,8 @@ a trained encoder; `scratch` trains it with the grasp loss; without an encoder t
 configuration and the cloud's extent alone: the geometry-blind baseline that shows what the cloud adds.
 
 With `probes` > 0 (not the authors'), a third branch sees the cloud from the hand: the distance from each
-point of a probes^3 lattice fixed to the palm to its nearest cloud point (`probe_distances`) -> 64 -> 32,
+point of a probes^3 lattice fixed to the palm (`FINGERS_CENTRE` in the nets trained now) to its nearest cloud
+point (`probe_distances`) -> 64 -> 32,
 into the head beside the other two. The embedding says what the object is; whether this palm pose puts the
 fingers round it is a question of where its points lie in the palm's frame, which a global embedding and a
 14-D pose leave the head to work out from a few thousand attempts (docs/experiments.md, "Hand-frame probes").
@@ -31,13 +32,18 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
+from recongen.robots import GRASP_REGION_CENTRE
 from recontrain.models.pointconv import LayerGeometry
 
 CONFIG_SIZE = 14
 GraspHead = Literal["branched", "flat"]
 """'branched': the authors' cloud, configuration (and hand) branches into a head; 'flat': one MLP on all."""
 PROBE_HALF = 0.08
-"""Metres: the probe lattice spans the cube +-PROBE_HALF about the palm, about the Allegro hand's reach."""
+"""Metres: the probe lattice spans the cube +-PROBE_HALF about its centre, about the Allegro hand's reach."""
+FINGERS_CENTRE = GRASP_REGION_CENTRE
+"""The probe lattice's centre the pipelines train with (palm_link frame, metres: +x out of the palm, +z along
+the fingers), so that it spans where the fingers close; centred on the palm (the origin) half of it lay
+behind the palm and below the hand (docs/experiments.md, "Hand-frame probes where the fingers close")."""
 PROBE_FAR = 0.1
 """Metres: probe distances are clipped here; a probe farther from every point only says 'nothing near'."""
 
@@ -54,10 +60,11 @@ def rpy_matrix(rpy: torch.Tensor) -> torch.Tensor:
     return torch.stack([torch.stack(r, -1) for r in rows], -2)
 
 
-def probe_lattice(side: int) -> torch.Tensor:
-    """[side^3, 3] palm-frame probe points (metres), a regular lattice over +-PROBE_HALF."""
+def probe_lattice(side: int, centre: tuple[float, float, float] = (0.0, 0.0, 0.0)) -> torch.Tensor:
+    """[side^3, 3] palm-frame probe points (metres), a regular lattice over +-PROBE_HALF about `centre`."""
     axis = torch.linspace(-PROBE_HALF, PROBE_HALF, side)
-    return torch.stack(torch.meshgrid(axis, axis, axis, indexing="ij"), -1).reshape(-1, 3)
+    cube = torch.stack(torch.meshgrid(axis, axis, axis, indexing="ij"), -1).reshape(-1, 3)
+    return cube + torch.tensor(centre, dtype=cube.dtype)
 
 
 def probe_distances(
@@ -73,11 +80,17 @@ def probe_distances(
 
 
 def attempts_probe_distances(
-    points: torch.Tensor, extent: torch.Tensor, config: torch.Tensor, side: int, chunk: int = 256
+    points: torch.Tensor,
+    extent: torch.Tensor,
+    config: torch.Tensor,
+    side: int,
+    chunk: int = 256,
+    centre: tuple[float, float, float] = FINGERS_CENTRE,
 ) -> torch.Tensor:
-    """`probe_distances` of many attempts [M, ...] on a side^3 lattice, without gradients, `chunk` attempts at
-    a time so that the [chunk, K, N] distances stay small: for analyses over a whole stage's attempts."""
-    lattice = probe_lattice(side)
+    """`probe_distances` of many attempts [M, ...] on a side^3 lattice about `centre`, without gradients,
+    `chunk` attempts at a time so that the [chunk, K, N] distances stay small: for analyses over a whole
+    stage's attempts."""
+    lattice = probe_lattice(side, centre)
     with torch.no_grad():
         parts = [
             probe_distances(points[a : a + chunk], extent[a : a + chunk], config[a : a + chunk], lattice)
@@ -97,8 +110,15 @@ def _fc(c_in: int, c_out: int) -> nn.Sequential:
 
 class GraspNet(nn.Module):
     def __init__(
-        self, encoder: nn.Module | None, fixed: bool = False, probes: int = 0, head: GraspHead = "branched"
+        self,
+        encoder: nn.Module | None,
+        fixed: bool = False,
+        probes: int = 0,
+        head: GraspHead = "branched",
+        probe_centre: tuple[float, float, float] = (0.0, 0.0, 0.0),
     ):
+        """`probes`: the side of the hand-probe lattice (0: none), centred at `probe_centre` in the palm
+        frame (metres)."""
         super().__init__()
         self.encoder, self.fixed = encoder, fixed and encoder is not None
         if self.fixed:
@@ -106,7 +126,7 @@ class GraspNet(nn.Module):
                 p.requires_grad_(False)
         e = 0 if encoder is None else encoder.embedding_size
         # not saved: the lattice follows from the layout, and checkpoints from before probes still load
-        lattice = probe_lattice(probes) if probes else torch.zeros(0, 3)
+        lattice = probe_lattice(probes, probe_centre) if probes else torch.zeros(0, 3)
         self.register_buffer("probes", lattice, persistent=False)
         self.layout: GraspHead = head
         self.cloud = self.config = self.hand = self.squeeze = None
