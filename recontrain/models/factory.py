@@ -47,7 +47,7 @@ class Architecture:
     """The grasp nets' head, the blind baseline's too ('branched': the authors'; `GraspNet`)."""
     probe_centre: tuple[float, float, float] = (0.0, 0.0, 0.0)
     """The probe lattice's centre in the palm frame, metres: the palm itself in checkpoints from before it
-    was recorded, `grasp_net.FINGERS_CENTRE` as the pipelines train them now."""
+    was recorded, `recongen.robots.GRASP_REGION_CENTRE` as the pipelines train them now."""
 
 
 AUTHORS_ARCHITECTURE = Architecture()

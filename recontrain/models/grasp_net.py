@@ -5,11 +5,13 @@ a trained encoder; `scratch` trains it with the grasp loss; without an encoder t
 configuration and the cloud's extent alone: the geometry-blind baseline that shows what the cloud adds.
 
 With `probes` > 0 (not the authors'), a third branch sees the cloud from the hand: the distance from each
-point of a probes^3 lattice fixed to the palm (`FINGERS_CENTRE` in the nets trained now) to its nearest cloud
-point (`probe_distances`) -> 64 -> 32,
+point of a probes^3 lattice fixed to the palm to its nearest cloud point (`probe_distances`) -> 64 -> 32,
 into the head beside the other two. The embedding says what the object is; whether this palm pose puts the
 fingers round it is a question of where its points lie in the palm's frame, which a global embedding and a
 14-D pose leave the head to work out from a few thousand attempts (docs/experiments.md, "Hand-frame probes").
+The pipelines centre the lattice where the fingers close (`recongen.robots.GRASP_REGION_CENTRE`); on the
+palm, half of it lay behind the palm and below the hand (docs/experiments.md, "Hand-frame probes where the
+fingers close").
 
 With `head = "flat"` (not the authors') there are no branches: one MLP, 128 -> 64 -> 1 with dropout 0.1,
 takes the embedding (through dropout 0.5 and 16 units), the standardised extent and configuration and the
@@ -40,10 +42,6 @@ GraspHead = Literal["branched", "flat"]
 """'branched': the authors' cloud, configuration (and hand) branches into a head; 'flat': one MLP on all."""
 PROBE_HALF = 0.08
 """Metres: the probe lattice spans the cube +-PROBE_HALF about its centre, about the Allegro hand's reach."""
-FINGERS_CENTRE = GRASP_REGION_CENTRE
-"""The probe lattice's centre the pipelines train with (palm_link frame, metres: +x out of the palm, +z along
-the fingers), so that it spans where the fingers close; centred on the palm (the origin) half of it lay
-behind the palm and below the hand (docs/experiments.md, "Hand-frame probes where the fingers close")."""
 PROBE_FAR = 0.1
 """Metres: probe distances are clipped here; a probe farther from every point only says 'nothing near'."""
 
@@ -85,7 +83,7 @@ def attempts_probe_distances(
     config: torch.Tensor,
     side: int,
     chunk: int = 256,
-    centre: tuple[float, float, float] = FINGERS_CENTRE,
+    centre: tuple[float, float, float] = GRASP_REGION_CENTRE,
 ) -> torch.Tensor:
     """`probe_distances` of many attempts [M, ...] on a side^3 lattice about `centre`, without gradients,
     `chunk` attempts at a time so that the [chunk, K, N] distances stay small: for analyses over a whole

@@ -12,9 +12,9 @@ import pytest
 import torch
 from scipy.spatial.transform import Rotation
 
+from recongen.robots import GRASP_REGION_CENTRE
 from recontrain.models.factory import Architecture, architecture_of, build_network, layout_of
 from recontrain.models.grasp_net import (
-    FINGERS_CENTRE,
     PROBE_FAR,
     GraspNet,
     attempts_probe_distances,
@@ -71,7 +71,7 @@ def test_probe_distances_of_many_attempts_match_one_pass_and_feed_the_hand_branc
     torch.manual_seed(0)
     points, extent = torch.rand(7, 50, 3) - 0.5, torch.rand(7, 3) * 0.1 + 0.05
     config = torch.cat([torch.rand(7, 3) - 0.5, torch.rand(7, 3) * 3, torch.zeros(7, 8)], 1)
-    whole = probe_distances(points, extent, config, probe_lattice(3, FINGERS_CENTRE))
+    whole = probe_distances(points, extent, config, probe_lattice(3, GRASP_REGION_CENTRE))
     chunked = attempts_probe_distances(points, extent, config, side=3, chunk=3)  # 3 + 3 + 1 attempts
     assert chunked.shape == (7, 27) and torch.allclose(chunked, whole) and not chunked.requires_grad
     assert attempts_probe_distances(points[:0], extent[:0], config[:0], side=3).shape == (0, 27)
@@ -101,15 +101,15 @@ def test_a_net_with_hand_probes_scores_the_palm_pose_against_the_cloud(tmp_path:
 
 
 def test_the_probes_span_where_the_fingers_close_and_the_checkpoint_says_where(tmp_path: Path) -> None:
-    lattice = probe_lattice(5, FINGERS_CENTRE)
+    lattice = probe_lattice(5, GRASP_REGION_CENTRE)
     lo, hi = lattice.min(0).values, lattice.max(0).values
     assert torch.allclose(lo, torch.tensor([-0.02, -0.08, 0.0])) and torch.allclose(
         hi, torch.tensor([0.14, 0.08, 0.16])
     )
     assert torch.allclose(probe_lattice(5).mean(0), torch.zeros(3), atol=1e-7)  # the palm-centred cube
-    arch = Architecture(encoder_head="max", hand_probes=3, probe_centre=FINGERS_CENTRE)
+    arch = Architecture(encoder_head="max", hand_probes=3, probe_centre=GRASP_REGION_CENTRE)
     net = build_network("grasp-pointsdf-scratch", tmp_path, arch)
-    assert torch.allclose(net.probes, probe_lattice(3, FINGERS_CENTRE))
+    assert torch.allclose(net.probes, probe_lattice(3, GRASP_REGION_CENTRE))
     saved = {"architecture": asdict(arch)}
     assert architecture_of(saved) == arch
     old = {
@@ -119,7 +119,7 @@ def test_the_probes_span_where_the_fingers_close_and_the_checkpoint_says_where(t
     assert layout_of("grasp-pointsdf-scratch", arch) != layout_of(
         "grasp-pointsdf-scratch", architecture_of({"architecture": old})
     )
-    listed = {**asdict(arch), "probe_centre": list(FINGERS_CENTRE)}  # as JSON or TOML give it
+    listed = {**asdict(arch), "probe_centre": list(GRASP_REGION_CENTRE)}  # as JSON or TOML give it
     assert layout_of("grasp-pointsdf-fixed", architecture_of({"architecture": listed})) == layout_of(
         "grasp-pointsdf-fixed", arch
     )
