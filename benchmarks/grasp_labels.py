@@ -23,9 +23,12 @@ docs/experiments.md, "Grasp data: 5,000 attempts" and "Grasp labels under other 
 from __future__ import annotations
 
 import argparse
+import contextlib
 from collections import Counter
+from collections.abc import Callable, Iterator
 from multiprocessing import Pool
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import torch
@@ -79,19 +82,33 @@ def label_statistics(run: Path) -> None:
         print(f"  GBDT on {name}: val ROC-AUC {auc[0]:.3f}, test {auc[1]:.3f}")
 
 
+@contextlib.contextmanager
+def attempts_wrapped(wrap: Callable[[Callable[..., Any]], Callable[..., Any]]) -> Iterator[None]:
+    """The grasps stage's own attempt loop with each simulator's `attempt` replaced by `wrap(attempt)`; the
+    stage's simulator comes back on exit, so a later measurement (or a pool worker forked then) runs plain."""
+    make_sim = collect._simulator
+
+    def wrapped_simulator(physics, mode):  # type: ignore[no-untyped-def]
+        sim = make_sim(physics, mode)
+        sim.attempt = wrap(sim.attempt)
+        return sim
+
+    collect._simulator = wrapped_simulator
+    try:
+        yield
+    finally:
+        collect._simulator = make_sim
+
+
 def nudged_agreement(run: Path, meshes: int, attempts: int) -> None:
     """Every attempt the grasps stage would make on the first meshes, each simulated again nudged."""
     cfg = load_pipeline(str(run / "pipeline.toml"))
     g = cfg.grasps
     pairs: list[tuple[bool, bool]] = []
     rng = np.random.default_rng(1)
-    make_sim = collect._simulator
 
-    def nudging_simulator(physics, mode):  # type: ignore[no-untyped-def]
-        sim = make_sim(physics, mode)
-        attempt = sim.attempt
-
-        def twice(position: np.ndarray, quat: np.ndarray, joints: np.ndarray):  # type: ignore[no-untyped-def]
+    def twice(attempt):  # type: ignore[no-untyped-def]
+        def run_twice(position: np.ndarray, quat: np.ndarray, joints: np.ndarray):  # type: ignore[no-untyped-def]
             first = attempt(position, quat, joints)
             if not collect.never_tried(first.reason):
                 second = attempt(*collect.nudged(position, quat, NUDGE, rng), joints)
@@ -99,21 +116,20 @@ def nudged_agreement(run: Path, meshes: int, attempts: int) -> None:
                     pairs.append((bool(first.label), bool(second.label)))
             return first
 
-        sim.attempt = twice
-        return sim
+        return run_twice
 
-    collect._simulator = nudging_simulator  # the stage's own attempt loop, each attempt made twice
     per_mesh = max(1, attempts // (2 * len(g.placements))) * 2 * len(g.placements)  # 2 resting poses
     placements = tuple(g.placements)
     collection = collect.GraspCollection(
         per_mesh, 2, placements, g.mode, g.physics, g.planner, view_settings(cfg)
     )
     log_path = run / "logs" / "grasp-labels-benchmark.mcap"
-    for i, path in enumerate(sorted((run / "meshes").glob("shard-*.h5"))[:meshes]):
-        (mesh,) = read_catalog_shard(path)
-        if mesh.scale <= g.max_size:
-            with McapLog(log_path) as log:
-                collect.collect_grasps(mesh, collection, i, log)
+    with attempts_wrapped(twice):  # each attempt made twice
+        for i, path in enumerate(sorted((run / "meshes").glob("shard-*.h5"))[:meshes]):
+            (mesh,) = read_catalog_shard(path)
+            if mesh.scale <= g.max_size:
+                with McapLog(log_path) as log:
+                    collect.collect_grasps(mesh, collection, i, log)
     log_path.unlink(missing_ok=True)
     p = np.array(pairs, bool)
     agree = (p[:, 0] == p[:, 1]).mean()
@@ -133,32 +149,25 @@ def _nudged_labels(job: tuple[Path, Path, int, int]) -> tuple[str, list[tuple[bo
     g = cfg.grasps
     (mesh,) = read_catalog_shard(shard)
     calls: list[tuple[bool, str]] = []
-    make_sim = collect._simulator
 
-    def recording_simulator(physics, mode):  # type: ignore[no-untyped-def]
-        sim = make_sim(physics, mode)
-        attempt = sim.attempt
-
-        def recorded(*args):  # type: ignore[no-untyped-def]
+    def recorded(attempt):  # type: ignore[no-untyped-def]
+        def run_recorded(*args):  # type: ignore[no-untyped-def]
             out = attempt(*args)
             calls.append((bool(out.label), out.reason))
             return out
 
-        sim.attempt = recorded
-        return sim
+        return run_recorded
 
     collection = collect.GraspCollection(
         g.grasps_per_mesh, g.orientations_per_mesh, tuple(g.placements), g.mode, g.physics, g.planner,
         view_settings(cfg), executions=1 + k, nudge=tuple(g.nudge),
     )  # fmt: skip
     log_path = run / "logs" / f"grasp-ceiling-{shard.stem}.mcap"
-    collect._simulator = recording_simulator  # a worker's later jobs get the plain one back below
     try:
         if mesh.scale <= g.max_size:
-            with McapLog(log_path) as log:
+            with attempts_wrapped(recorded), McapLog(log_path) as log:
                 collect.collect_grasps(mesh, collection, seed, log)
     finally:
-        collect._simulator = make_sim
         log_path.unlink(missing_ok=True)
     # the calls run: plans the planner drew again (never tried), then a tried one and its k nudged copies
     attempts, i = [], 0
