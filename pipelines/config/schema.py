@@ -345,6 +345,12 @@ class TrialConfig:
     solve_beta: float = -2.0
     """Where the solver's hinge max(solve_beta - s, 0)^2 stops raising s; the acceptance rule's cost keeps
     Eq. 4's beta = -2 (the paper's, and the default: the solver minimises Eq. 4 itself)."""
+    solve_ftol: float = bounded(1e-6, lo=0, lo_open=True)
+    """SLSQP's tolerance: a seed's solve ends once an iteration lowers the minimised hinge by less (or after
+    30 iterations)."""
+    link_candidates: int = bounded(4, lo=0, lo_open=True)
+    """Reconstruction-Grasping: points per link where the learned SDF itself is asked at each solver step,
+    those its coarse lattice puts nearest the object."""
     rehearse: bool = False
     """Reconstruction-Grasping sets each plan that meets the acceptance rule, closes and lifts it in pybullet
     on the reconstructed object (the learned SDF's surface, placed where it was seen) and goes on to the next

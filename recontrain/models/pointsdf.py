@@ -10,6 +10,7 @@ in, Dense 512 x 4, then Dense 1 and tanh; batch norm and ReLU after every hidden
 
 from __future__ import annotations
 
+import copy
 import math
 
 import torch
@@ -133,6 +134,19 @@ class PointSDF(nn.Module):
         h = self.first[1:](self._dense_of_cat(self.first[0], [cloud, feats]))
         h = self.second[1:](self._dense_of_cat(self.second[0], [h.reshape(b, q, -1), cloud, feats]))
         return torch.tanh(self.out(h)).reshape(b, q)
+
+    def for_planning(self) -> PointSDF:
+        """A frozen copy in eval mode with each decoder batch norm folded into the Linear before it: the same
+        SDF (to float rounding) at a few percent less per decode, for the planner's thousands of decodes of a
+        few dozen points (docs/experiments.md, "Planning speed on the validation objects")."""
+        out = copy.deepcopy(self).eval().requires_grad_(False)
+        for block in [*out.first, *out.second]:
+            linear, norm = block[0], block[1]
+            scale = norm.weight / torch.sqrt(norm.running_var + norm.eps)
+            linear.weight.mul_(scale[:, None])
+            linear.bias.copy_((linear.bias - norm.running_mean) * scale + norm.bias)
+            block[1] = nn.Identity()
+        return out
 
     @staticmethod
     def _dense_of_cat(dense: nn.Sequential, parts: list[torch.Tensor]) -> torch.Tensor:

@@ -67,7 +67,7 @@ class Planners:
         self.physics = physics or PhysicsSettings()
         """The world's physics, for rehearsals (`PlanSettings.rehearse`)."""
         self._rehearsal: Rehearsal | None = None
-        self.pointsdf = load_trained("pointsdf", models_dir, self.device)
+        self.pointsdf = load_trained("pointsdf", models_dir, self.device).for_planning()
         self.classifiers = {m: load_trained(n, models_dir, self.device) for m, n in METHODS.items()}
         self.prior = TorchPrior.load(models_dir / "prior" / "prior.npz")
 

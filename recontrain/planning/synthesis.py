@@ -56,6 +56,8 @@ class PlanSettings:
     max_iterations: int = 30
     """SLSQP iterations per seed: at 60 a third of the seeds still stop at the cap, and no more plans are
     accepted than at 30 (docs/experiments.md, "Planning: 30 SLSQP iterations a seed")."""
+    ftol: float = 1e-6
+    """SLSQP's stopping tolerance: a seed ends once an iteration lowers the minimised hinge by less."""
     candidates: int = 4
     """Points per link where the exact object SDF is evaluated, picked by the coarse stand-in."""
     sdf_grid: int = 16
@@ -230,7 +232,7 @@ class GraspProblem:
                     "jac": lambda x: evaluate(x)[1]["cons"],
                 }
             ],
-            options={"maxiter": self.s.max_iterations, "ftol": 1e-6},
+            options={"maxiter": self.s.max_iterations, "ftol": self.s.ftol},
         )
         x = np.clip(res.x, self.robot.lower, self.robot.upper)
         info = {"status": int(res.status), "message": str(res.message), "iterations": int(res.nit),

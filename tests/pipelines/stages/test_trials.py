@@ -26,9 +26,11 @@ def test_trials_take_the_split_they_are_told(tmp_path: Path) -> None:
 
 
 def test_trial_keys_become_the_synthesis_settings() -> None:
-    cfg = load_pipeline("quickstart", ["trial.alpha=0.25", "trial.solve_beta=-1", "trial.max_seeds=3"])
-    s = plan_settings(cfg)
+    sets = ["trial.alpha=0.25", "trial.solve_beta=-1", "trial.max_seeds=3", "trial.solve_ftol=0.01",
+            "trial.link_candidates=2"]  # fmt: skip
+    s = plan_settings(load_pipeline("quickstart", sets))
     assert (s.alpha, s.solve_beta, s.beta, s.max_seeds) == (0.25, -1.0, -2.0, 3)  # acceptance keeps Eq. 4's
+    assert (s.ftol, s.candidates) == (0.01, 2)
     assert s.hull_slack is None  # the learned SDF uncarved unless asked
     carved = plan_settings(load_pipeline("quickstart", ["trial.carve_hull=true", "trial.hull_slack=0.004"]))
     assert carved.hull_slack == 0.004

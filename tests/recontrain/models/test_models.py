@@ -216,3 +216,30 @@ def test_local_features_equal_their_mlp_then_max_over_the_neighbours_and_its_gra
     (grad,) = torch.autograd.grad(got.square().sum(), queries)
     torch.testing.assert_close(got, expected, atol=1e-6, rtol=1e-6)
     torch.testing.assert_close(grad, want, atol=1e-5, rtol=1e-5)
+
+
+def test_pointsdf_for_planning_decodes_the_same_sdf_and_gradient_without_its_batch_norms() -> None:
+    torch.manual_seed(0)
+    net = PointSDF(PointConvEncoder(SMALL, embedding=32), dropout=0.0, local_neighbours=4)
+    for m in net.modules():  # statistics and affine terms far from a fresh layer's, so folding shows
+        if isinstance(m, torch.nn.BatchNorm1d):
+            m.running_mean.uniform_(-1, 1), m.running_var.uniform_(0.2, 3)
+            torch.nn.init.uniform_(m.weight, 0.5, 2), torch.nn.init.uniform_(m.bias, -0.5, 0.5)
+    net.eval()
+    frozen = net.for_planning()
+    assert not frozen.training and not any(p.requires_grad for p in frozen.parameters())
+    assert not any(
+        isinstance(m, torch.nn.BatchNorm1d) for m in [*frozen.first.modules(), *frozen.second.modules()]
+    )
+    assert any(isinstance(m, torch.nn.BatchNorm1d) for m in net.first.modules())  # the net itself is kept
+    points, queries, _ = sphere_batch(b=2, q=30)
+    with torch.no_grad():
+        emb = net.encoder(points)
+    values = []
+    for model in (net, frozen):
+        q = queries.clone().requires_grad_(True)
+        sdf = model.decode(emb, points, q)
+        (grad,) = torch.autograd.grad(sdf.sum(), q)
+        values.append((sdf.detach(), grad))
+    torch.testing.assert_close(values[1][0], values[0][0], atol=1e-5, rtol=1e-4)
+    torch.testing.assert_close(values[1][1], values[0][1], atol=1e-4, rtol=1e-3)

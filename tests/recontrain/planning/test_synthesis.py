@@ -78,6 +78,22 @@ def test_a_solve_beta_above_beta_raises_the_score_past_where_eq4_stops(robot: Ar
     assert cost_beyond == 0.0  # the reported cost, the acceptance rule's, is Eq. 4's at beta = -2
 
 
+def test_a_looser_tolerance_ends_a_seed_in_fewer_iterations(robot: ArmHand) -> None:
+    frame = ObjectFrame(np.eye(3), np.zeros(3), np.array([0.6, 0.0, 0.3]), 8.0)
+    start = classifier_input(robot, torch.tensor(SEED[None]), frame, torch.tensor(_base()))[0, :3]
+    target = start + torch.tensor([0.3, 0.2, -0.4])
+
+    def iterations(ftol: float) -> int:
+        s = PlanSettings(alpha=0.0, margin=0.002, max_iterations=80, solve_beta=0.0, ftol=ftol)
+        far = lambda p: torch.linalg.norm(p - torch.tensor([3.0, 0.0, 0.5]).to(p), dim=-1)  # noqa: E731
+        log_h = lambda c: -((c[:, :3] - target) ** 2).sum(-1)  # noqa: E731
+        p = GraspProblem(robot, _base(), frame, far, log_h, lambda c: torch.zeros(len(c)), s).plan([SEED])
+        return int(p.diagnostics[0]["iterations"])  # type: ignore[call-overload]
+
+    tight, loose = iterations(1e-10), iterations(1e-2)
+    assert 1 <= loose < tight
+
+
 def test_gradients_match_finite_differences(robot: ArmHand) -> None:
     centre = torch.tensor([-0.05, 0.0, 0.35], dtype=torch.float64)
 
