@@ -4,6 +4,7 @@ the learned PointSDF of the observed cloud (Reconstruction-Grasping) and the par
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable
 
 import numpy as np
@@ -122,6 +123,11 @@ class SampledSdf:
         )
         self._grid = self.values[None, None]
         self._center = torch.as_tensor(volume.center, dtype=torch.float64)
+        n = self.values.shape[0]
+        spacing = 2 * volume.half / (n - 1 if align_corners else n) / frame.scale  # metres between nodes
+        self.error = math.sqrt(3) * spacing
+        """Metres this can read above an SDF of slope at most 1 that it samples: a trilinear value is a mean
+        of the 8 nodes of a cell, each within a cell's diagonal of the point, so at most that much above."""
 
     def __call__(self, world: torch.Tensor) -> torch.Tensor:
         p = self.frame.to_object(world)

@@ -126,6 +126,7 @@ class Planners:
             log_g,
             settings,
             object_coarse=coarse,
+            coarse_error=None if coarse is None else coarse.error,
             rehearse=rehearse,
             unrehearsed=unrehearsed,
         )

@@ -112,15 +112,19 @@ class GraspProblem:
         object_coarse: WorldSdf | None = None,
         rehearse: Callable[[np.ndarray], str] | None = None,
         unrehearsed: str = "off",
+        coarse_error: float | None = None,
     ):
         """`object_coarse`: a cheap stand-in for `object_sdf` (say, sampled on a grid) that picks each link's
         few candidate nearest points, where the exact SDF is then evaluated; None evaluates it everywhere.
         `rehearse`: a configuration [23] -> '' if it lifts the modelled object in simulation, else why not;
         asked of each solution that meets the acceptance rule (`PlanSettings.rehearse`); `unrehearsed`: what
-        a plan records as its rehearsal when none runs ('off', or 'off: ' and why none could)."""
+        a plan records as its rehearsal when none runs ('off', or 'off: ' and why none could). `coarse_error`:
+        metres the stand-in can read above the exact SDF (`collision.SampledSdf.error`); with it the
+        acceptance check asks the exact SDF only at link points the stand-in puts within the margin plus
+        this, where a collision can be; None: at every link point."""
         self.robot, self.frame, self.s = robot, frame, settings
         self.rehearse, self.unrehearsed = rehearse, unrehearsed
-        self.object_coarse = object_coarse
+        self.object_coarse, self.coarse_error = object_coarse, coarse_error
         self.base = torch.as_tensor(base, dtype=torch.float64)
         self.object_sdf, self.log_h, self.log_g, self.table_top = object_sdf, log_h, log_g, table_top
         self.bounds = list(zip(robot.lower, robot.upper, strict=True))
@@ -160,8 +164,20 @@ class GraspProblem:
         k = self.robot.state(q, self.base)
         cost, log_h, log_g = self._scores(q, k.palm)
         pts = self.robot.points_of(k)  # [B, L, P, 3]
-        near_object, near_table = self.object_sdf(pts).amin(-1), self._table(pts).amin(-1)
+        near_object, near_table = self._object_distance(pts).amin(-1), self._table(pts).amin(-1)
         return {"cost": cost, "log_h": log_h, "log_g": log_g, "object": near_object, "table": near_table}
+
+    def _object_distance(self, pts: torch.Tensor) -> torch.Tensor:
+        """The object's SDF at points [..., 3] for the acceptance check: exact where a point could be inside
+        the margin, the stand-in's value where even its error bound keeps the point clear, so that every
+        point is clear or not as by the exact SDF."""
+        if self.object_coarse is None or self.coarse_error is None:
+            return self.object_sdf(pts)
+        value = self.object_coarse(pts)
+        ask = value < self.s.margin + self.coarse_error
+        if ask.any():
+            value = value.masked_scatter(ask, self.object_sdf(pts[ask]))
+        return value
 
     def _nearest(self, pts: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
         """Per link and obstacle (object, table), the point of the link [L, P, 3] nearest it: its distance

@@ -7,6 +7,8 @@ import numpy as np
 import pytest
 import torch
 
+from recongen.volume import DEFAULT_VOLUME
+from recontrain.planning.collision import SampledSdf
 from recontrain.planning.frames import ObjectFrame, classifier_input
 from recontrain.planning.planners import arm_base
 from recontrain.planning.robot_model import ArmHand
@@ -76,6 +78,36 @@ def test_a_solve_beta_above_beta_raises_the_score_past_where_eq4_stops(robot: Ar
     assert at_beta == pytest.approx(-1.0, abs=1e-6) and cost_at_beta == 0.0  # Eq. 4 met at the seed: no step
     assert beyond > -0.1  # the solver's hinge at 0 keeps pulling the palm to the target
     assert cost_beyond == 0.0  # the reported cost, the acceptance rule's, is Eq. 4's at beta = -2
+
+
+def test_the_acceptance_check_asks_the_exact_sdf_only_where_the_lattice_cannot_vouch(robot: ArmHand) -> None:
+    q0 = torch.tensor(SEED[None])
+    palm = robot.palm(q0, torch.tensor(_base()))[0]
+    centre = (palm[:3, 3] + 0.07 * palm[:3, 2] + 0.03 * palm[:3, 0]).numpy()  # near the fingers, not on them
+    frame = ObjectFrame(np.eye(3), np.zeros(3), centre, 1 / 0.12)
+    asked = []
+
+    def ball(points: torch.Tensor) -> torch.Tensor:
+        asked.append(points[..., 0].numel())
+        return torch.linalg.norm(points - torch.as_tensor(centre).to(points), dim=-1) - 0.04
+
+    axes = [np.linspace(DEFAULT_VOLUME.lo[k], DEFAULT_VOLUME.hi[k], 16) for k in range(3)]
+    nodes = np.stack(np.meshgrid(*axes, indexing="ij"), -1)  # object frame: the ball's centre at 0
+    lattice = SampledSdf(torch.tensor(np.linalg.norm(nodes, axis=-1) - 0.04 * frame.scale), DEFAULT_VOLUME,
+                         frame, align_corners=True)  # fmt: skip
+    settings = PlanSettings(margin=0.005)
+    terms = {}
+    for error in (None, lattice.error):
+        asked.clear()
+        problem = GraspProblem(robot, _base(), frame, ball, lambda c: torch.zeros(len(c)),
+                               lambda c: torch.zeros(len(c)), settings, object_coarse=lattice,
+                               coarse_error=error)  # fmt: skip
+        terms[error] = (problem.terms(q0)["object"][0], sum(asked))
+    (exact, every), (checked, fewer) = terms[None], terms[lattice.error]
+    assert fewer < every  # the links the lattice vouches for are not asked
+    assert torch.equal(exact < 0.005, checked < 0.005)  # yet each link is clear or not as by the exact SDF
+    inside = exact < 0.005
+    assert inside.any() and torch.equal(checked[inside], exact[inside])  # each colliding link's nearest asked
 
 
 def test_a_looser_tolerance_ends_a_seed_in_fewer_iterations(robot: ArmHand) -> None:
