@@ -169,8 +169,8 @@ class GraspProblem:
 
     def _object_distance(self, pts: torch.Tensor) -> torch.Tensor:
         """The object's SDF at points [..., 3] for the acceptance check: exact where a point could be inside
-        the margin, the stand-in's value where even its error bound keeps the point clear, so that every
-        point is clear or not as by the exact SDF."""
+        the margin, the stand-in's value where even its error bound keeps the point clear. For an SDF of
+        slope at most 1 (`collision.SampledSdf.error`) each point is then clear or not as by the exact one."""
         if self.object_coarse is None or self.coarse_error is None:
             return self.object_sdf(pts)
         value = self.object_coarse(pts)

@@ -115,11 +115,18 @@ def test_a_looser_tolerance_ends_a_seed_in_fewer_iterations(robot: ArmHand) -> N
     start = classifier_input(robot, torch.tensor(SEED[None]), frame, torch.tensor(_base()))[0, :3]
     target = start + torch.tensor([0.3, 0.2, -0.4])
 
+    def far_ball(points: torch.Tensor) -> torch.Tensor:  # no object near: only the score moves q
+        return torch.linalg.norm(points - torch.tensor([3.0, 0.0, 0.5]).to(points), dim=-1) - 0.05
+
+    def log_h(config: torch.Tensor) -> torch.Tensor:
+        return -((config[:, :3] - target) ** 2).sum(-1)
+
+    def no_prior(config: torch.Tensor) -> torch.Tensor:
+        return torch.zeros(len(config))
+
     def iterations(ftol: float) -> int:
         s = PlanSettings(alpha=0.0, margin=0.002, max_iterations=80, solve_beta=0.0, ftol=ftol)
-        far = lambda p: torch.linalg.norm(p - torch.tensor([3.0, 0.0, 0.5]).to(p), dim=-1)  # noqa: E731
-        log_h = lambda c: -((c[:, :3] - target) ** 2).sum(-1)  # noqa: E731
-        p = GraspProblem(robot, _base(), frame, far, log_h, lambda c: torch.zeros(len(c)), s).plan([SEED])
+        p = GraspProblem(robot, _base(), frame, far_ball, log_h, no_prior, s).plan([SEED])
         return int(p.diagnostics[0]["iterations"])  # type: ignore[call-overload]
 
     tight, loose = iterations(1e-10), iterations(1e-2)
