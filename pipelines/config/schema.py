@@ -346,8 +346,8 @@ class TrialConfig:
     """Where the solver's hinge max(solve_beta - s, 0)^2 stops raising s; the acceptance rule's cost keeps
     Eq. 4's beta = -2 (the paper's, and the default: the solver minimises Eq. 4 itself)."""
     solve_ftol: float = bounded(1e-6, lo=0, lo_open=True)
-    """SLSQP's tolerance: a seed's solve ends once an iteration lowers the minimised hinge by less (or after
-    30 iterations)."""
+    """SLSQP's tolerance: a seed's solve ends once an iteration lowers the minimised hinge by less (or at the
+    solver's iteration cap, `PlanSettings.max_iterations`)."""
     link_candidates: int = bounded(4, lo=0, lo_open=True)
     """Reconstruction-Grasping: points per link where the learned SDF itself is asked at each solver step,
     those its coarse lattice puts nearest the object."""
