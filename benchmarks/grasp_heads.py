@@ -16,7 +16,8 @@ through one 16-unit layer; and both (GraspNet's flat head). Does the embedding a
 the head learn the few training objects by heart?
 
 Each net trains with Adam (lr 1e-3, batch 64, the classes weighed alike) for --epochs, keeping the epoch of
-the best validation ROC-AUC; the test ROC-AUC is that epoch's, mean and range over --seeds.
+the best validation ROC-AUC; the test ROC-AUC is that epoch's, mean and range over --seeds, then its mean
+on each collection's test objects (as the report splits them).
 
     python benchmarks/grasp_heads.py --run runs/quickstart [--seeds 3] [--epochs 60] [--embedding]
         [--train-meshes K]
@@ -55,6 +56,9 @@ def inputs(
         split_of = {m: s if s != "train" or m in kept else "unused" for m, s in split_of.items()}
     split = np.array([split_of[m] for m in c["mesh_id"]])
     masks = {s: torch.as_tensor(split == s) for s in ("train", "val", "test")}
+    collection = np.array([m.rsplit("/", 1)[0] for m in c["mesh_id"]])
+    for name in sorted(set(collection[split == "test"])):  # the test objects by collection, as the report
+        masks[f"test {name}"] = masks["test"] & torch.as_tensor(collection == name)
     config, extent, points = (
         torch.as_tensor(c[k].astype(np.float32)) for k in ("config", "extent", "points")
     )
@@ -127,17 +131,24 @@ class FlatWithEmbedding(nn.Module):
         return self.net(torch.cat([x[:, :142], self.embedding(x[:, 142:])], 1))[:, 0]
 
 
+def test_scores(
+    y: torch.Tensor, out: torch.Tensor | np.ndarray, masks: dict[str, torch.Tensor]
+) -> list[float]:
+    """ROC-AUC on the test attempts, then on each collection's test attempts."""
+    return [roc_auc_score(y[m], out[m.numpy()]) for s, m in masks.items() if s.startswith("test")]
+
+
 def fit(
     make: Callable[[], nn.Module], x: torch.Tensor, y: torch.Tensor, masks: dict[str, torch.Tensor],
     epochs: int, seed: int,
-) -> tuple[float, float]:  # fmt: skip
-    """(best val ROC-AUC, test ROC-AUC at that epoch)."""
+) -> tuple[float, list[float]]:  # fmt: skip
+    """(best val ROC-AUC, the test ROC-AUCs of `test_scores` at that epoch)."""
     torch.manual_seed(seed)
     net = make()
     opt = torch.optim.Adam(net.parameters(), lr=1e-3)
     train = torch.nonzero(masks["train"])[:, 0]
     pos_weight = (1 - y[train].mean()) / y[train].mean()
-    best = (-1.0, float("nan"))
+    best: tuple[float, list[float]] = (-1.0, [])
     for _ in range(epochs):
         net.train()
         order = train[torch.randperm(len(train))]
@@ -152,7 +163,7 @@ def fit(
             out = net(x)
         val = roc_auc_score(y[masks["val"]], out[masks["val"]])
         if val > best[0]:
-            best = (val, roc_auc_score(y[masks["test"]], out[masks["test"]]))
+            best = (val, test_scores(y, out, masks))
     return best
 
 
@@ -171,11 +182,17 @@ def main() -> None:
     print(f"attempts: {counts}; success {float(y.mean()):.2f}")
     trees = HistGradientBoostingClassifier(max_iter=300, learning_rate=0.05, random_state=0)
     trees.fit(x[masks["train"]].numpy(), y[masks["train"]].numpy())
-    scores = {
-        s: roc_auc_score(y[masks[s]], trees.predict_proba(x[masks[s]].numpy())[:, 1]) for s in ("val", "test")
-    }
-    print(f"| layout | best val ROC-AUC | test ROC-AUC (range over {a.seeds} seeds) |\n|---|---|---|")
-    print(f"| trees | {scores['val']:.3f} | {scores['test']:.3f} |")
+    p = trees.predict_proba(x.numpy())[:, 1]
+    parts = [s.removeprefix("test ") for s in masks if s.startswith("test ")]
+    print(
+        f"| layout | best val ROC-AUC | test ROC-AUC (range over {a.seeds} seeds) | "
+        + " | ".join(parts)
+        + " |"
+    )
+    print("|---|---|---|" + "---|" * len(parts))
+    tests = test_scores(y, p, masks)
+    print(f"| trees | {roc_auc_score(y[masks['val']], p[masks['val'].numpy()]):.3f} | {tests[0]:.3f} | "
+          + " | ".join(f"{t:.3f}" for t in tests[1:]) + " |")  # fmt: skip
     layouts: dict[str, Callable[[], nn.Module]] = {
         "authors": Authors, "flat 128": lambda: Flat(128), "flat 256": lambda: Flat(256),
     }  # fmt: skip
@@ -194,8 +211,10 @@ def main() -> None:
             )
     for name, make in layouts.items():
         runs = [fit(make, x, y, masks, a.epochs, seed) for seed in range(a.seeds)]
-        val, test = np.mean([r[0] for r in runs]), [r[1] for r in runs]
-        print(f"| {name} | {val:.3f} | {np.mean(test):.3f} ({min(test):.3f}-{max(test):.3f}) |", flush=True)
+        val, test = np.mean([r[0] for r in runs]), np.array([r[1] for r in runs])
+        whole = f"{test[:, 0].mean():.3f} ({test[:, 0].min():.3f}-{test[:, 0].max():.3f})"
+        rest = " | ".join(f"{t:.3f}" for t in test[:, 1:].mean(0))
+        print(f"| {name} | {val:.3f} | {whole} | {rest} |", flush=True)
 
 
 if __name__ == "__main__":
