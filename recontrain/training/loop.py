@@ -107,6 +107,7 @@ def train_network(
     opt = torch.optim.Adam([p for p in net.parameters() if p.requires_grad], lr=s.lr)
     sched = schedule_for(name, opt, s.epochs, s.cosine)
     last, start, step, best, best_score = model_dir / "last.pt", 0, 0, float("inf"), float("-inf")
+    ckpt: dict[str, Any] = {}
     average = WeightAverage(net, s.ema) if s.ema > 0 else None
     if last.is_file():  # running the same command again resumes
         ckpt = torch.load(last, map_location=device, weights_only=False)
@@ -143,6 +144,7 @@ def train_network(
             model = nn.parallel.DistributedDataParallel(net)
     amp = autocast_for(device, s.amp)
     metrics: dict[str, Any] = {}
+    restore_rng(ckpt)  # last, after the caches: the next epoch draws as it would have without the stop
     for epoch in range(start, s.epochs):
         if hasattr(train_set, "epoch"):
             train_set.epoch = epoch  # new SDF points every epoch; val keeps its draw, so epochs compare
@@ -186,6 +188,7 @@ def train_network(
                 "best_score": best_score}  # fmt: skip
         if average:
             ckpt |= {"train_model": net.state_dict(), "average_steps": average.steps}
+        ckpt |= rng_state(device)
         if main:  # the epoch's line first: a kill before last.pt is saved retrains the epoch and rewrites it
             lines = metrics_lines(model_dir / "metrics.jsonl")
             write_metrics(model_dir / "metrics.jsonl", [*lines, json.dumps(metrics)])
@@ -197,6 +200,23 @@ def train_network(
         if on_epoch and main:
             on_epoch(metrics)
     return metrics
+
+
+def rng_state(device: torch.device) -> dict[str, Any]:
+    """The global generators' states as the next epoch starts: dropout draws from them, so a resumed run
+    goes on with the masks the uninterrupted one would have drawn."""
+    state: dict[str, Any] = {"rng": torch.get_rng_state()}
+    if device.type == "cuda":
+        state["cuda_rng"] = torch.cuda.get_rng_state(device)
+    return state
+
+
+def restore_rng(ckpt: dict[str, Any]) -> None:
+    """Put back `rng_state`'s generators (a checkpoint from before them resumes from the seed)."""
+    if "rng" in ckpt:
+        torch.set_rng_state(ckpt["rng"].cpu())
+    if "cuda_rng" in ckpt and torch.cuda.is_available():
+        torch.cuda.set_rng_state(ckpt["cuda_rng"].cpu(), torch.cuda.current_device())
 
 
 def _samples(batch: dict[str, Any]) -> int:

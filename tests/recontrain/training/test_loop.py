@@ -15,7 +15,7 @@ from pathlib import Path
 import pytest
 import torch
 
-from recontrain.data.datasets import GraspsDataset, ViewsDataset, split_of_meshes
+from recontrain.data.datasets import GraspClouds, GraspsDataset, ViewsDataset, split_of_meshes
 from recontrain.evaluation.reconstruct import load_trained
 from recontrain.models.factory import Architecture, LayoutMismatch, build_network
 from recontrain.models.voxelcnn import VoxelCNN
@@ -60,6 +60,31 @@ def test_train_resume_and_fixed_encoder(tiny_run: Path, tmp_path: Path) -> None:
     net = build_network("grasp-pointsdf-fixed", models)
     net.load_state_dict(fixed)
     assert torch.equal(net.config_mean, fixed["config_mean"])
+
+
+def test_a_resumed_run_draws_the_dropout_masks_of_an_uninterrupted_one(
+    tiny_run: Path, tmp_path: Path
+) -> None:
+    splits = split_of_meshes(tiny_run / "meshes")
+    clouds = [GraspClouds(tiny_run / "grasps", splits, s) for s in ("train", "val")]
+    models = tmp_path / "models"
+
+    def settings(epochs: int) -> TrainSettings:  # the flat head has dropout: the global generator matters
+        return TrainSettings(epochs, 4, 1e-3, bn_batches=0, architecture=Architecture(grasp_head="flat"))
+
+    train_network("grasp-blind", *clouds, models / "straight", models, settings(3))
+    train_network("grasp-blind", *clouds, models / "resumed", models, settings(1))  # stopped after one
+    train_network("grasp-blind", *clouds, models / "resumed", models, settings(3))
+    straight, resumed = (
+        torch.load(models / d / "last.pt", weights_only=False) for d in ("straight", "resumed")
+    )
+    assert straight["epoch"] == resumed["epoch"] == 2
+    for key, value in straight["model"].items():
+        assert torch.equal(value, resumed["model"][key]), key
+    assert _metrics(models / "straight") == [
+        {**m, "seconds": s["seconds"]}
+        for m, s in zip(_metrics(models / "resumed"), _metrics(models / "straight"), strict=True)
+    ]
 
 
 def test_a_checkpoint_records_its_layout(tiny_run: Path, tmp_path: Path) -> None:
