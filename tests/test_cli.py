@@ -357,6 +357,7 @@ def _reconstruct_from_a_depth_frame(run: Path) -> None:
     empty, _ = tabletop([], eye)
     shell = np.random.default_rng(0).normal(size=(3000, 3))
     np.save(run / "shell.npy", shell / np.linalg.norm(shell, axis=1, keepdims=True) * 0.3)
+    np.save(run / "xyzrgb.npy", np.ones((500, 6)))  # a reshape to [-1, 3] would take it for 1000 points
     table_only = write_png(empty, run / "empty.png")
     bad = run / "recon" / "bad.ply"
     base = ["reconstruct", "--run", str(run), "-o", str(bad)]
@@ -366,6 +367,7 @@ def _reconstruct_from_a_depth_frame(run: Path) -> None:
         (["--depth", str(png), "--intrinsics", "580,580,900,240"], "outside the 640 x 480"),
         (["--depth", str(table_only), "--intrinsics", k], "no object above the table"),
         (["--cloud", str(run / "shell.npy")], "no table plane"),
+        (["--cloud", str(run / "xyzrgb.npy")], "not [N, 3] points"),
         (["--depth", str(png), "--intrinsics", k, "--cloud", str(run / "shell.npy")], "give one of"),
         (["--depth", str(png), "--intrinsics", k, "--object-index", "4"], "--object-index 4"),
         (["--depth", str(png), "--intrinsics", k, "--resolution", "48"], "a power of two"),

@@ -151,9 +151,11 @@ def read_cloud(path: Path) -> np.ndarray:
         raise BadInput(f"--cloud {path}: no such file")
     if path.suffix.lower() == ".npy":
         try:
-            points = np.load(path, allow_pickle=False).astype(np.float64).reshape(-1, 3)
+            points = np.load(path, allow_pickle=False).astype(np.float64)
         except ValueError as err:
             raise BadInput(f"--cloud {path}: not an [N, 3] array ({err})".splitlines()[0]) from None
+        if points.ndim != 2 or points.shape[1] != 3:  # a reshape would scramble [N, 6] xyzrgb or [3, N]
+            raise BadInput(f"--cloud {path}: an array of shape {points.shape}, not [N, 3] points")
     else:
         import open3d as o3d  # here: the CLI must start without it
 

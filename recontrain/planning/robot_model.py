@@ -8,6 +8,7 @@ with the flange's orientation.
 from __future__ import annotations
 
 import contextlib
+import functools
 import logging
 from collections.abc import Iterator
 from dataclasses import dataclass
@@ -22,6 +23,10 @@ from recongen.urdf import Geometry, link_geometry
 from recontrain.planning.kinematics import Chain
 
 ARM_FLANGE = "lbr_iiwa_link_7"
+CHECK_SPACING = 0.003
+"""Metres between the points a penetration check tests (`link_check_points`): finer than the 3 mm depth the
+trials judge, where the planner's 64 points a link leave up to 2 cm of a link's hull between them
+(docs/experiments.md, "Penetration checked on dense link points")."""
 
 
 @dataclass
@@ -84,6 +89,24 @@ def link_surface_points(urdf: Path | str, per_link: int = 64, seed: int = 0) -> 
     return out
 
 
+def link_check_points(
+    urdf: Path | str, spacing: float = CHECK_SPACING, seed: int = 0
+) -> dict[str, np.ndarray]:
+    """Link name -> [n, 3] points about `spacing` apart over its collision geometry (as in
+    `link_surface_points`), its convex hull's vertices, its extremities, among them; in the link frame."""
+    out = {}
+    for link, shape in link_geometry(urdf).items():
+        mesh = _mesh_of(shape)
+        if mesh.area <= 0:
+            continue
+        with _quiet_trimesh():  # it warns when its rejection sampling keeps fewer: the spacing still holds
+            even, _ = trimesh.sample.sample_surface_even(
+                mesh, int(np.ceil(mesh.area / spacing**2)), radius=spacing / 2, seed=seed
+            )
+        out[link] = np.concatenate([even, mesh.convex_hull.vertices])
+    return out
+
+
 class ArmHand:
     """FK of arm and hand together; configurations are [B, 23]: 7 arm joints, then ALLEGRO_JOINTS."""
 
@@ -113,6 +136,19 @@ class ArmHand:
             if n in self.hand.ancestors:
                 cols = cols + [hand_to_q[c] for c in self.hand.ancestors[n]]
             self._moved_by[i, cols] = 1.0
+
+    @functools.cached_property
+    def _check_points(self) -> dict[str, torch.Tensor]:
+        """`link_check_points` of every link with geometry, built on first use (about half a second)."""
+        points = {**link_check_points(kuka_urdf()), **link_check_points(allegro_urdf())}
+        return {n: torch.tensor(points[n], dtype=self._points.dtype) for n in self.link_names}
+
+    def check_points(self, q: torch.Tensor, base: torch.Tensor | None = None) -> torch.Tensor:
+        """[N, 3] every link's `link_check_points` in the world for one configuration q [23]: for judging a
+        plan (how deep it reaches into an object), not for the solver's constraints."""
+        poses = self.forward(q[None], base)
+        parts = [p @ poses[n][0, :3, :3].T + poses[n][0, :3, 3] for n, p in self._check_points.items()]
+        return torch.cat(parts)
 
     def state(self, q: torch.Tensor, base: torch.Tensor | None = None) -> Kinematics:
         """One FK pass for [B, 23] configurations: link poses, joint axes and points, the palm."""

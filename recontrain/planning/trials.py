@@ -6,6 +6,7 @@ set in pybullet, closed and lifted 15 cm."""
 from __future__ import annotations
 
 import dataclasses
+import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
@@ -38,9 +39,10 @@ class TrialSettings:
 
 
 def penetration(planners: Planners, q: np.ndarray, truth: MeshScene) -> float:
-    """How deep (m) the configuration's link points reach into the true object; 0 when none is inside."""
+    """How deep (m) the configuration's links reach into the true object, on points 3 mm apart over each
+    link (`ArmHand.check_points`); 0 when none is inside."""
     base = torch.as_tensor(planners.base)
-    pts = planners.robot.link_points(torch.as_tensor(q[None]), base)[0].reshape(-1, 3).numpy()
+    pts = planners.robot.check_points(torch.as_tensor(q), base).numpy()
     inside = truth.inside(pts)
     return float(truth.distance(pts[inside]).max()) if inside.any() else 0.0
 
@@ -72,8 +74,10 @@ def run_trials(
                 scene, mesh, placement, obj_pos, obj_quat, one_view, np.random.default_rng((seed, o, k))
             )
             f = seen.frames
-            if f.cloud_pixels[0] == 0:  # nothing seen, nothing to plan from: said in the log
-                log.log(f"{mesh.mesh_id}: the {placement} camera sees nothing in orientation {o}", "warning")
+            if not f.valid[0]:  # too few pixels to frame a cloud (the grasps stage skips these too): logged
+                seen_px, least = f.cloud_pixels[0], t.sensor.min_cloud_points
+                log.log(f"{mesh.mesh_id}: the {placement} camera sees {seen_px} pixels in orientation {o}, "
+                        f"under {least}", "warning")  # fmt: skip
                 continue
             frame = ObjectFrame(seen.r_wc, seen.eye, f.center[0].astype(np.float64), float(f.scale[0]))
             obs = Observation(f.points[0], f.extent[0], frame)
@@ -84,7 +88,9 @@ def run_trials(
                 "/camera/pose", "world", "camera", seen.eye, Rotation.from_matrix(seen.r_wc).as_quat(), t_ns
             )
             for m, method in enumerate(t.methods):
+                start = time.perf_counter()
                 plan = planners.plan(method, obs, np.random.default_rng((seed, o, k, m)), t.plan)
+                seconds = time.perf_counter() - start  # all of it, set-up and seeds too, as the heuristic's
                 result = _execute(planners, sim, plan, truth, t)
                 t_ns = trial * 1_000_000_000
                 palm = planners.robot.palm(torch.as_tensor(plan.q[None]), torch.as_tensor(planners.base))[0]
@@ -101,7 +107,7 @@ def run_trials(
                     "object_pose": np.concatenate([obj_pos, obj_quat]), "arm_joints": plan.q[:7],
                     "hand_joints": plan.q[7:], "accepted": plan.accepted, "probability": plan.probability,
                     "cost": plan.cost, "log_prior": plan.log_prior, "seeds_tried": plan.seeds_tried,
-                    "planning_seconds": plan.seconds, "rehearsal": plan.rehearsal,
+                    "planning_seconds": seconds, "rehearsal": plan.rehearsal,
                     "predicted_clearance": plan.min_object_distance,
                     "table_clearance": plan.min_table_distance, **result,
                 }  # fmt: skip

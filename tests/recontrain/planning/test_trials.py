@@ -3,6 +3,8 @@ planned configuration is executed, or refused, as the paper's trials need."""
 
 from __future__ import annotations
 
+from types import SimpleNamespace
+
 import numpy as np
 import pybullet as pb
 import pytest
@@ -13,8 +15,11 @@ from scipy.spatial.transform import Rotation
 from recongen.grasps.planner import _frame
 from recongen.grasps.settings import PhysicsSettings
 from recongen.grasps.sim import GraspSim
+from recongen.meshes.scene import MeshScene
+from recongen.robots import allegro_urdf
 from recontrain.planning.planners import arm_base
-from recontrain.planning.robot_model import ArmHand
+from recontrain.planning.robot_model import ArmHand, link_check_points
+from recontrain.planning.trials import penetration
 
 BOX = (0.05, 0.05, 0.08)
 
@@ -90,3 +95,19 @@ def test_a_configurations_outcome_does_not_depend_on_the_attempts_before_it(arm_
     assert first == again
     assert arm_sim.rest_z == rest  # the object, placed anew for each attempt, settles where it did
     assert any(fingers > 0 for _, _, fingers, _ in first)  # the hand touches the box: the attempts interact
+
+
+def test_penetration_is_judged_between_the_planners_points() -> None:
+    robot, base = ArmHand(), _base()
+    q = torch.zeros(23, dtype=torch.float64)
+    palm = robot.forward(q[None], base)["palm_link"][0]
+    dense = torch.as_tensor(link_check_points(allegro_urdf())["palm_link"]) @ palm[:3, :3].T + palm[:3, 3]
+    sparse = robot.link_points(q[None], base)[0].reshape(-1, 3)
+    gap = torch.cdist(dense, sparse).amin(1)  # how far each point of the palm is from the planner's points
+    r = min(float(gap.max()) - 0.002, 0.01)
+    assert r > 0.004  # 64 points a link leave room for a ball this size between them
+    ball = trimesh.creation.icosphere(3, radius=r).apply_translation(dense[gap.argmax()].numpy())
+    truth = MeshScene(ball.vertices, ball.faces)
+    assert not truth.inside(sparse.numpy()).any()  # the planner's points see no contact
+    planners = SimpleNamespace(robot=robot, base=base.numpy())
+    assert penetration(planners, q.numpy(), truth) > 0.003  # type: ignore[arg-type]
