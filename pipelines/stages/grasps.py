@@ -55,9 +55,11 @@ class GraspsStage(Stage):
                 rows = collect_grasps(mesh, collection, task.seed, log)
             except ObjectLoadError as err:
                 raise ShardSkipped(str(err), {"mesh_id": mesh.mesh_id}) from None
-            if not rows:
+            if not rows:  # which of the two: the shard's log says, pose by pose
+                least = sensor.min_cloud_points
                 why = (
-                    f"the camera saw fewer than {sensor.min_cloud_points} pixels of the object at every pose"
+                    f"no attempt: the camera saw fewer than {least} pixels of the object at every pose, or "
+                    "every plan was out of the arm's reach or into the table"
                 )
                 raise ShardSkipped(why, {"mesh_id": mesh.mesh_id})
             labels = np.array(rows["label"])

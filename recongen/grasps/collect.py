@@ -10,7 +10,7 @@ from typing import Any
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from recongen.grasps.planner import plan_grasp
+from recongen.grasps.planner import PlannedGrasp, plan_grasp
 from recongen.grasps.settings import PhysicsSettings, PlannerSettings
 from recongen.meshes.catalog import CatalogMesh
 from recongen.meshes.scene import MeshScene
@@ -49,6 +49,18 @@ def nudged(
     perception and control error a robust grasp must survive (docs/experiments.md, "Robust grasp labels")."""
     turn = Rotation.from_rotvec(rng.normal(0.0, nudge[1], 3)) * Rotation.from_quat(quat)
     return position + rng.normal(0.0, nudge[0], 3), turn.as_quat()
+
+
+def _nudged_execution(
+    sim: Any, plan: PlannedGrasp, nudge: tuple[float, float], rng: np.random.Generator
+) -> int:
+    """1 when the plan, nudged (`nudged`), lifts the object; a nudge that `never_tried` is drawn again, as the
+    plan itself is, so that a preshape pushed into the table does not vote against the grasp."""
+    for _ in range(MAX_REPLANS):
+        out = sim.attempt(*nudged(plan.palm_position, plan.palm_quat, nudge, rng), plan.joints)
+        if not never_tried(out.reason):
+            break
+    return int(out.label)
 
 
 def pose7(position: np.ndarray, rotation: np.ndarray) -> np.ndarray:
@@ -178,8 +190,7 @@ def _attempts(
                 )
                 continue
             successes = int(out.label) + sum(
-                int(sim.attempt(*nudged(plan.palm_position, plan.palm_quat, g.nudge, rng), plan.joints).label)
-                for _ in range(g.executions - 1)
+                _nudged_execution(sim, plan, g.nudge, rng) for _ in range(g.executions - 1)
             )
             label = 2 * successes > g.executions
             palm_rot = Rotation.from_quat(plan.palm_quat).as_matrix()

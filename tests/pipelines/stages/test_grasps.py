@@ -126,9 +126,7 @@ def test_a_scene_seen_by_too_few_pixels_is_not_attempted(tmp_path: Path) -> None
     run = RunDir(tmp_path / "run")
     assert stage_status(run, "grasps").samples == 0
     ((_, what, reason),) = problem_shards(run, "grasps", ("skipped",))
-    assert (
-        what == "objs/box" and reason == "the camera saw fewer than 5000 pixels of the object at every pose"
-    )
+    assert what == "objs/box" and reason.startswith("no attempt: the camera saw fewer than 5000 pixels")
 
 
 def test_grasp_cloud_frame_is_what_the_views_stage_computes(grasp_run: RunDir) -> None:
