@@ -16,6 +16,8 @@ from typer.testing import CliRunner
 import recontrain.evaluation.reconstruct as reconstruct_module
 from cli import app
 from pipelines.engine.lock import RunLock
+from pipelines.engine.rundir import RunDir
+from pipelines.jobs.evaluate import evaluate, report_is_current
 from recongen.meshes.catalog import read_catalog
 from recongen.meshes.fetch import ycb_archive
 from recongen.sensors.camera import CAMERAS
@@ -196,6 +198,19 @@ def test_run_end_to_end_writes_a_complete_report(tmp_path: Path) -> None:
     _trials_and_a_cloud_plan(run, recon)
     _heuristic_seeds(run)
     _reconstruct_from_a_depth_frame(run)
+    _a_report_made_under_two_configs_is_not_current(run)
+
+
+def _a_report_made_under_two_configs_is_not_current(run: Path) -> None:
+    """The reconstruction part evaluated on fewer views, then the grasp part under the run's own
+    config: `run` must evaluate again, not keep a report whose parts disagree."""
+    rundir = RunDir(run)
+    assert report_is_current(rundir, rundir.load_config())
+    evaluate(None, run, "recon", ["evaluate.views_per_object=1"])
+    evaluate(None, run, "grasp")
+    assert not report_is_current(rundir, rundir.load_config())
+    evaluate(None, run, "recon")
+    assert report_is_current(rundir, rundir.load_config())
 
 
 def _evaluation_on_a_full_disk(run: Path) -> None:

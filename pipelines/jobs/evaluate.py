@@ -43,10 +43,12 @@ def report_is_current(run: RunDir, cfg: PipelineConfig) -> bool:
     if not (previous.get("reconstruction") and previous.get("grasps")):
         return False
     try:
+        h = config_hash(cfg)
         now = {
             "recon_models": models_fingerprint(run, RECON_MODELS),
             "grasp_models": models_fingerprint(run, GRASP_MODELS),
-            "pipeline_hash": config_hash(cfg),
+            "recon_pipeline_hash": h,
+            "grasp_pipeline_hash": h,
         }
     except FileNotFoundError:
         return False
@@ -82,8 +84,11 @@ def evaluate(
         info = run_info(cfg)
         summary, grasps = previous.get("reconstruction"), previous.get("grasps")
         for part, names, now in (("recon", RECON_MODELS, recon), ("grasp", GRASP_MODELS, grasp)):
-            key = f"{part}_models"  # what each part was computed with, for `report_is_current`
-            info[key] = models_fingerprint(run, names) if now else previous.get("run", {}).get(key)
+            keys = (f"{part}_models", f"{part}_pipeline_hash")  # what each part was made with, models and
+            if now:  # config, for `report_is_current`
+                info.update(zip(keys, (models_fingerprint(run, names), config_hash(cfg)), strict=True))
+            else:
+                info.update({k: previous.get("run", {}).get(k) for k in keys})
         out.mkdir(parents=True, exist_ok=True)
         if recon:
             summary = _reconstruction(run, cfg, catalog, device, out, info, on_view)

@@ -7,6 +7,7 @@ import os
 
 import torch
 import torch.distributed as dist
+from torch import nn
 
 
 def world_size() -> int:
@@ -64,3 +65,17 @@ def gather_across(values: list[float]) -> list[float]:
     parts: list[list[float]] = [[] for _ in range(dist.get_world_size())]
     dist.all_gather_object(parts, values)
     return [v for part in parts for v in part]
+
+
+def average_batch_norm(net: nn.Module) -> None:
+    """Every batch norm's running mean and variance averaged over the ranks (nothing when running alone):
+    each rank re-estimates them on its own part of the batches (`recalibrate_batch_norm`), and validation
+    and the checkpoint need one model. Equal counts of batches a rank make the average the statistics of
+    all of them, as one process would estimate them."""
+    if not dist.is_initialized():
+        return
+    for m in net.modules():
+        if isinstance(m, nn.modules.batchnorm._BatchNorm) and m.running_mean is not None:
+            for buffer in (m.running_mean, m.running_var):
+                dist.all_reduce(buffer)
+                buffer /= dist.get_world_size()

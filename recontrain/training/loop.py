@@ -23,6 +23,7 @@ from recontrain.data.embedding_cache import with_cache
 from recontrain.evaluation.classifiers import roc_auc
 from recontrain.models.factory import (
     AUTHORS_ARCHITECTURE,
+    ENCODER_OF,
     Architecture,
     LayoutMismatch,
     architecture_of,
@@ -115,6 +116,11 @@ def train_network(
             raise LayoutMismatch(
                 f"{model_dir} was trained as {was}, not {s.architecture}: remove it to retrain"
             )
+        if name in ENCODER_OF and not _same_encoder(net, ckpt["model"]):
+            raise LayoutMismatch(
+                f"{model_dir} froze another {ENCODER_OF[name]} than {models_dir / ENCODER_OF[name]}/best.pt "
+                "(trained further since?): remove it to retrain"
+            )
         net.load_state_dict(ckpt.get("train_model", ckpt["model"]))
         if average:
             average.net.load_state_dict(ckpt["model"])
@@ -170,6 +176,7 @@ def train_network(
         kept = average.net if average else net  # the weights this epoch validates and checkpoints
         # only the kept weights are evaluated: training itself normalises by batch statistics
         recalibrate_batch_norm(name, kept, _train_loader(train_set, s, epoch), device, s.bn_batches, amp)
+        distributed.average_batch_norm(kept)  # under DDP each rank saw its own batches
         total, count = distributed.sum_across([total, count], device)
         val, val_auc = validate(name, kept, val_set, s.batch_size, device, amp, s.sdf_clamp)
         metrics = {"epoch": epoch, "step": step, "train_loss": total / max(count, 1), "val_loss": val,
@@ -200,6 +207,13 @@ def train_network(
         if on_epoch and main:
             on_epoch(metrics)
     return metrics
+
+
+def _same_encoder(net: nn.Module, saved: dict[str, torch.Tensor]) -> bool:
+    """Whether a fixed grasp net's checkpoint holds the encoder `net` was just built with, the one its
+    reconstruction model's best.pt has now."""
+    now = net.encoder.state_dict()  # type: ignore[union-attr]
+    return all(torch.equal(v, saved[f"encoder.{k}"].to(v.device)) for k, v in now.items())
 
 
 def rng_state(device: torch.device) -> dict[str, Any]:

@@ -61,6 +61,15 @@ def test_train_resume_and_fixed_encoder(tiny_run: Path, tmp_path: Path) -> None:
     net.load_state_dict(fixed)
     assert torch.equal(net.config_mean, fixed["config_mean"])
 
+    # PointSDF trained on since: the fixed net's frozen copy is stale, and resuming it is refused
+    best = torch.load(models / "pointsdf" / "best.pt", weights_only=False)
+    best["model"]["encoder.head.0.weight"] += 0.01
+    torch.save(best, models / "pointsdf" / "best.pt")
+    with pytest.raises(LayoutMismatch, match="froze another pointsdf"):
+        train_network(
+            "grasp-pointsdf-fixed", grasps[0], grasps[1], models / "fixed", models, TrainSettings(2, 4, 1e-3)
+        )
+
 
 def test_a_resumed_run_draws_the_dropout_masks_of_an_uninterrupted_one(
     tiny_run: Path, tmp_path: Path
