@@ -67,14 +67,19 @@ def _quiet_trimesh() -> Iterator[None]:
         log.setLevel(before)
 
 
+def _link_meshes(urdf: Path | str) -> Iterator[tuple[str, trimesh.Trimesh]]:
+    """Each link with geometry, and its shape as a mesh in the link frame."""
+    for link, shape in link_geometry(urdf).items():
+        mesh = _mesh_of(shape)
+        if mesh.area > 0:
+            yield link, mesh
+
+
 def link_surface_points(urdf: Path | str, per_link: int = 64, seed: int = 0) -> dict[str, np.ndarray]:
     """Link name -> [per_link, 3] points spread over its collision geometry (the visual one where a link has
     no collision element), in the link frame; links without geometry are left out."""
     out = {}
-    for link, shape in link_geometry(urdf).items():
-        mesh = _mesh_of(shape)
-        if mesh.area <= 0:
-            continue
+    for link, mesh in _link_meshes(urdf):
         # farthest-point subset of a dense sample: even coverage, so no face of a link is left unguarded
         with _quiet_trimesh():  # it warns when its rejection sampling keeps fewer: the points below suffice
             dense, _ = trimesh.sample.sample_surface_even(mesh, 20 * per_link, seed=seed)
@@ -95,10 +100,7 @@ def link_check_points(
     """Link name -> [n, 3] points about `spacing` apart over its collision geometry (as in
     `link_surface_points`), its convex hull's vertices, its extremities, among them; in the link frame."""
     out = {}
-    for link, shape in link_geometry(urdf).items():
-        mesh = _mesh_of(shape)
-        if mesh.area <= 0:
-            continue
+    for link, mesh in _link_meshes(urdf):
         with _quiet_trimesh():  # it warns when its rejection sampling keeps fewer: the spacing still holds
             even, _ = trimesh.sample.sample_surface_even(
                 mesh, int(np.ceil(mesh.area / spacing**2)), radius=spacing / 2, seed=seed
