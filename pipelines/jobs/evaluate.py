@@ -84,8 +84,9 @@ def evaluate(
         info = run_info(cfg)
         summary, grasps = previous.get("reconstruction"), previous.get("grasps")
         for part, names, now in (("recon", RECON_MODELS, recon), ("grasp", GRASP_MODELS, grasp)):
-            keys = (f"{part}_models", f"{part}_pipeline_hash")  # what each part was made with, models and
-            if now:  # config, for `report_is_current`
+            # what each part was made with, models and config, for `report_is_current`
+            keys = (f"{part}_models", f"{part}_pipeline_hash")
+            if now:
                 info.update(zip(keys, (models_fingerprint(run, names), config_hash(cfg)), strict=True))
             else:
                 info.update({k: previous.get("run", {}).get(k) for k in keys})

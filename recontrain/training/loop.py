@@ -116,12 +116,13 @@ def train_network(
             raise LayoutMismatch(
                 f"{model_dir} was trained as {was}, not {s.architecture}: remove it to retrain"
             )
-        if name in ENCODER_OF and not _same_encoder(net, ckpt["model"]):
+        built = _encoder_state(net) if name in ENCODER_OF else None  # the reconstruction model's, now
+        net.load_state_dict(ckpt.get("train_model", ckpt["model"]))
+        if built is not None and not _same_state(built, _encoder_state(net)):
             raise LayoutMismatch(
                 f"{model_dir} froze another {ENCODER_OF[name]} than {models_dir / ENCODER_OF[name]}/best.pt "
                 "(trained further since?): remove it to retrain"
             )
-        net.load_state_dict(ckpt.get("train_model", ckpt["model"]))
         if average:
             average.net.load_state_dict(ckpt["model"])
             average.steps = ckpt.get("average_steps", 0)
@@ -209,11 +210,13 @@ def train_network(
     return metrics
 
 
-def _same_encoder(net: nn.Module, saved: dict[str, torch.Tensor]) -> bool:
-    """Whether a fixed grasp net's checkpoint holds the encoder `net` was just built with, the one its
-    reconstruction model's best.pt has now."""
-    now = net.encoder.state_dict()  # type: ignore[union-attr]
-    return all(torch.equal(v, saved[f"encoder.{k}"].to(v.device)) for k, v in now.items())
+def _encoder_state(net: nn.Module) -> dict[str, torch.Tensor]:
+    """A copy of a fixed grasp net's frozen encoder, batch-norm statistics included."""
+    return {k: v.clone() for k, v in net.encoder.state_dict().items()}  # type: ignore[union-attr]
+
+
+def _same_state(a: dict[str, torch.Tensor], b: dict[str, torch.Tensor]) -> bool:
+    return a.keys() == b.keys() and all(torch.equal(a[k], b[k]) for k in a)
 
 
 def rng_state(device: torch.device) -> dict[str, Any]:
