@@ -47,6 +47,16 @@ def part_hulls(vertices: np.ndarray, faces: np.ndarray) -> list[trimesh.Trimesh]
     return hulls
 
 
+def centre_of_mass(vertices: np.ndarray, faces: np.ndarray | None) -> np.ndarray:
+    """A mesh's centre of mass at uniform density (its own frame): the mesh's where it encloses a volume,
+    else its convex hull's."""
+    if faces is not None:
+        mesh = trimesh.Trimesh(np.asarray(vertices, dtype=np.float64), np.asarray(faces), process=False)
+        if mesh.is_volume:
+            return np.asarray(mesh.center_mass)
+    return np.asarray(trimesh.convex.convex_hull(np.asarray(vertices, dtype=np.float64)).center_mass)
+
+
 @dataclass
 class GraspOutcome:
     label: bool
@@ -120,6 +130,8 @@ class GraspSim:
         """Simulation steps the attempts have run: what they cost."""
         self._state: int | None = None
         self._placed: tuple[int, float, tuple[float, ...], np.ndarray] | None = None
+        self._object_com = np.zeros(3)
+        """The loaded mesh's centre of mass in its own frame: the body's origin."""
         """The object's collision shape, mass, drop position and orientation, to place it anew."""
         self._rest: tuple[tuple[float, ...], tuple[float, ...]] | None = None
         """The settled object's position and orientation, where a floating attempt sets its new body."""
@@ -138,12 +150,15 @@ class GraspSim:
         at: tuple[float, float] = (0.0, 0.0),
     ) -> tuple[np.ndarray, np.ndarray]:
         """Place the mesh (metres, its own frame) on the table at a yaw, its origin over `at`, let it settle;
-        returns its pose. With `faces` and `physics.collision = "parts"`, its collision shape is the compound
-        of its connected parts' hulls; else the hull of all its vertices. Its mass is `volume` (None: the
-        hull's) times the density."""
+        returns the pose of the mesh's frame. With `faces` and `physics.collision = "parts"`, its collision
+        shape is the compound of its connected parts' hulls; else the hull of all its vertices. Its mass is
+        `volume` (None: the hull's) times the density, about its centre of mass (`centre_of_mass`)."""
         c = {"physicsClientId": self.cid}
         try:  # pybullet makes dynamic mesh bodies convex; give it hulls, which it cannot get wrong
-            hull = trimesh.convex.convex_hull(np.asarray(vertices, dtype=np.float64))
+            # pybullet puts a body's centre of mass at its origin: the shape goes in about the object's own
+            com = centre_of_mass(vertices, faces)
+            vertices = np.asarray(vertices, dtype=np.float64) - com
+            hull = trimesh.convex.convex_hull(vertices)
             parts = (
                 part_hulls(vertices, faces) if faces is not None and self.physics.collision == "parts" else []
             )
@@ -157,10 +172,11 @@ class GraspSim:
             ) from None
         if shape < 0 or hull.volume <= 0:
             raise ObjectLoadError("pybullet cannot load the mesh: no collision shape of positive volume")
-        quat = Rotation.from_euler("z", yaw).as_quat()
-        lowest = (Rotation.from_quat(quat).apply(hull.vertices))[:, 2].min()
+        turn = Rotation.from_euler("z", yaw)
+        lowest, over = turn.apply(hull.vertices)[:, 2].min(), turn.apply(com)  # the mesh origin over `at`
         mass = max((hull.volume if volume is None else volume) * self.physics.object_density, 0.01)
-        self._placed = (shape, mass, (at[0], at[1], -lowest + 0.001), quat)
+        self._placed = (shape, mass, (at[0] + over[0], at[1] + over[1], -lowest + 0.001), turn.as_quat())
+        self._object_com = com
         return self._place()
 
     def load_shape_at(self, world_vertices: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -187,7 +203,9 @@ class GraspSim:
         pos, orn = p.getBasePositionAndOrientation(self.object, **c)
         self.rest_z, self._rest = pos[2], (pos, orn)
         self._save()
-        return np.array(pos), np.array(orn)
+        return np.array(pos) - Rotation.from_quat(orn).apply(self._object_com), np.array(
+            orn
+        )  # the mesh's frame
 
     def _save(self) -> None:
         """The world now is the state every attempt restores."""

@@ -12,7 +12,7 @@ from scipy.spatial.transform import Rotation
 
 from recongen.grasps.planner import _frame, plan_grasp
 from recongen.grasps.settings import ObjectLoadError, PhysicsSettings, PlannerSettings
-from recongen.grasps.sim import GraspSim
+from recongen.grasps.sim import GraspSim, centre_of_mass
 from recongen.meshes.scene import MeshScene
 from recongen.robots import LOWER, UPPER, proximal_of, sample_preshape
 from recongen.sensors.placements import PLACEMENTS, look_at, mesh_in_camera, to_world
@@ -182,3 +182,28 @@ def test_parts_collision_leaves_the_gap_between_an_objects_parts_empty(collision
             assert gap < -0.004
     finally:
         sim.close()
+
+
+def _gamma() -> trimesh.Trimesh:
+    """A 15 cm post with a thin 8 cm arm at its top, in its bounding box's frame: its centre of mass stays
+    over the post's 2 cm foot, the box's centre lies off it."""
+    post = trimesh.creation.box((0.02, 0.02, 0.15)).apply_translation((0.01, 0.0, 0.075))
+    arm = trimesh.creation.box((0.08, 0.02, 0.005)).apply_translation((0.06, 0.0, 0.1475))
+    both = trimesh.util.concatenate([post, arm])
+    return both.apply_translation(-both.bounds.mean(0))
+
+
+@pytest.mark.parametrize("collision", ["hull", "parts"])
+def test_an_object_rests_on_its_own_centre_of_mass(collision: str) -> None:
+    gamma = _gamma()
+    com = centre_of_mass(gamma.vertices, gamma.faces)
+    assert 0.0 < com[0] + 0.05 < 0.02  # over the foot, which spans x -0.05..-0.03 of the box
+    sim = GraspSim(PhysicsSettings(collision=collision), "floating")
+    try:
+        pos, quat = sim.load_object(gamma.vertices, gamma.volume, 0.0, gamma.faces)
+    finally:
+        sim.close()
+    assert np.degrees(Rotation.from_quat(quat).magnitude()) < 2  # it stands (on the box's centre: 61 deg)
+    assert abs(pos[2] - 0.075) < 0.003 and np.allclose(
+        pos[:2], 0.0, atol=0.003
+    )  # the mesh's frame, where put
