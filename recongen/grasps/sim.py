@@ -130,9 +130,9 @@ class GraspSim:
         """Simulation steps the attempts have run: what they cost."""
         self._state: int | None = None
         self._placed: tuple[int, float, tuple[float, ...], np.ndarray] | None = None
+        """The object's collision shape, mass, drop position and orientation, to place it anew."""
         self._object_com = np.zeros(3)
         """The loaded mesh's centre of mass in its own frame: the body's origin."""
-        """The object's collision shape, mass, drop position and orientation, to place it anew."""
         self._rest: tuple[tuple[float, ...], tuple[float, ...]] | None = None
         """The settled object's position and orientation, where a floating attempt sets its new body."""
 
@@ -203,9 +203,8 @@ class GraspSim:
         pos, orn = p.getBasePositionAndOrientation(self.object, **c)
         self.rest_z, self._rest = pos[2], (pos, orn)
         self._save()
-        return np.array(pos) - Rotation.from_quat(orn).apply(self._object_com), np.array(
-            orn
-        )  # the mesh's frame
+        mesh_origin = np.array(pos) - Rotation.from_quat(orn).apply(self._object_com)
+        return mesh_origin, np.array(orn)
 
     def _save(self) -> None:
         """The world now is the state every attempt restores."""
