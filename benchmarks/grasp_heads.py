@@ -131,7 +131,7 @@ class FlatWithEmbedding(nn.Module):
         return self.net(torch.cat([x[:, :142], self.embedding(x[:, 142:])], 1))[:, 0]
 
 
-def test_scores(
+def held_out_scores(
     y: torch.Tensor, out: torch.Tensor | np.ndarray, masks: dict[str, torch.Tensor]
 ) -> list[float]:
     """ROC-AUC on the test attempts, then on each collection's test attempts."""
@@ -142,7 +142,7 @@ def fit(
     make: Callable[[], nn.Module], x: torch.Tensor, y: torch.Tensor, masks: dict[str, torch.Tensor],
     epochs: int, seed: int,
 ) -> tuple[float, list[float]]:  # fmt: skip
-    """(best val ROC-AUC, the test ROC-AUCs of `test_scores` at that epoch)."""
+    """(best val ROC-AUC, the test ROC-AUCs of `held_out_scores` at that epoch)."""
     torch.manual_seed(seed)
     net = make()
     opt = torch.optim.Adam(net.parameters(), lr=1e-3)
@@ -163,7 +163,7 @@ def fit(
             out = net(x)
         val = roc_auc_score(y[masks["val"]], out[masks["val"]])
         if val > best[0]:
-            best = (val, test_scores(y, out, masks))
+            best = (val, held_out_scores(y, out, masks))
     return best
 
 
@@ -190,7 +190,7 @@ def main() -> None:
         + " |"
     )
     print("|---|---|---|" + "---|" * len(parts))
-    tests = test_scores(y, p, masks)
+    tests = held_out_scores(y, p, masks)
     print(f"| trees | {roc_auc_score(y[masks['val']], p[masks['val'].numpy()]):.3f} | {tests[0]:.3f} | "
           + " | ".join(f"{t:.3f}" for t in tests[1:]) + " |")  # fmt: skip
     layouts: dict[str, Callable[[], nn.Module]] = {

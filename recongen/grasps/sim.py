@@ -47,14 +47,17 @@ def part_hulls(vertices: np.ndarray, faces: np.ndarray) -> list[trimesh.Trimesh]
     return hulls
 
 
-def centre_of_mass(vertices: np.ndarray, faces: np.ndarray | None) -> np.ndarray:
+def centre_of_mass(
+    vertices: np.ndarray, faces: np.ndarray | None, hull: trimesh.Trimesh | None = None
+) -> np.ndarray:
     """A mesh's centre of mass at uniform density (its own frame): the mesh's where it encloses a volume,
-    else its convex hull's."""
+    else its convex hull's (`hull`, when the caller has it already)."""
+    v = np.asarray(vertices, dtype=np.float64)
     if faces is not None:
-        mesh = trimesh.Trimesh(np.asarray(vertices, dtype=np.float64), np.asarray(faces), process=False)
+        mesh = trimesh.Trimesh(v, np.asarray(faces), process=False)
         if mesh.is_volume:
             return np.asarray(mesh.center_mass)
-    return np.asarray(trimesh.convex.convex_hull(np.asarray(vertices, dtype=np.float64)).center_mass)
+    return np.asarray((hull if hull is not None else trimesh.convex.convex_hull(v)).center_mass)
 
 
 @dataclass
@@ -154,23 +157,28 @@ class GraspSim:
         shape is the compound of its connected parts' hulls; else the hull of all its vertices. Its mass is
         `volume` (None: the hull's) times the density, about its centre of mass (`centre_of_mass`)."""
         c = {"physicsClientId": self.cid}
+        shape = -1
         try:  # pybullet makes dynamic mesh bodies convex; give it hulls, which it cannot get wrong
-            # pybullet puts a body's centre of mass at its origin: the shape goes in about the object's own
-            com = centre_of_mass(vertices, faces)
-            vertices = np.asarray(vertices, dtype=np.float64) - com
-            hull = trimesh.convex.convex_hull(vertices)
-            parts = (
-                part_hulls(vertices, faces) if faces is not None and self.physics.collision == "parts" else []
-            )
-            if len(parts) > 1:
-                shape = self._compound(parts)
-            else:
-                shape = p.createCollisionShape(p.GEOM_MESH, vertices=hull.vertices.tolist(), **c)
+            hull = trimesh.convex.convex_hull(np.asarray(vertices, dtype=np.float64))
+            if hull.volume > 0:  # else no centre of mass, and no body
+                # pybullet puts a body's centre of mass at its origin: the shape goes in about the mesh's
+                com = centre_of_mass(vertices, faces, hull)
+                vertices = np.asarray(vertices, dtype=np.float64) - com
+                hull.apply_translation(-com)
+                parts = (
+                    part_hulls(vertices, faces)
+                    if faces is not None and self.physics.collision == "parts"
+                    else []
+                )
+                if len(parts) > 1:
+                    shape = self._compound(parts)
+                else:
+                    shape = p.createCollisionShape(p.GEOM_MESH, vertices=hull.vertices.tolist(), **c)
         except Exception as err:  # qhull and pybullet raise their own types
             raise ObjectLoadError(
                 f"pybullet cannot load the mesh: {type(err).__name__}: {err}".splitlines()[0]
             ) from None
-        if shape < 0 or hull.volume <= 0:
+        if shape < 0:
             raise ObjectLoadError("pybullet cannot load the mesh: no collision shape of positive volume")
         turn = Rotation.from_euler("z", yaw)
         lowest, over = turn.apply(hull.vertices)[:, 2].min(), turn.apply(com)  # the mesh origin over `at`
@@ -182,13 +190,8 @@ class GraspSim:
     def load_shape_at(self, world_vertices: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Place a shape known by its vertices in the world (metres) where they are, as their convex hull,
         lowered or raised to rest on the table, and let it settle: a reconstruction, whose pose is where it
-        was seen. Its mass is the hull's volume times the density."""
-        v = np.asarray(world_vertices, dtype=np.float64)
-        try:  # the body's origin, and so its centre of mass, at the hull's
-            centre = trimesh.convex.convex_hull(v).center_mass
-        except Exception:  # qhull's own types: load_object says what is wrong with the shape
-            centre = v.mean(0)
-        return self.load_object(v - centre, None, 0.0, at=(float(centre[0]), float(centre[1])))
+        was seen. Its mass is the hull's volume times the density, about the hull's centre of mass."""
+        return self.load_object(np.asarray(world_vertices, dtype=np.float64), None, 0.0)
 
     def _place(self) -> tuple[np.ndarray, np.ndarray]:
         """Drop a new body of the loaded object on the table, the robot parked, and let it settle; the
