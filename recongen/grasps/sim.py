@@ -32,6 +32,8 @@ KUKA_EE = 6
 DROP_CLEARANCE = 0.02  # m between the hand and a dropped object before an attempt may stop early
 DROP_CHECK_EVERY = 8  # steps between the checks (30 ms at 240 Hz)
 AT_REST = (0.02, 0.2)  # m/s and rad/s under which an object lies still
+SETTLE_SECONDS = (0.5, 5.0)  # a dropped object's least and most settling time
+SETTLED_CHECKS = 4  # checks in a row at rest before its pose is the one every attempt starts from
 
 
 def part_hulls(vertices: np.ndarray, faces: np.ndarray) -> list[trimesh.Trimesh]:
@@ -201,13 +203,28 @@ class GraspSim:
         _, _, drop, quat = self._placed
         self._new_body(drop, quat)
         self._park()
-        for _ in range(int(0.5 / self.physics.time_step)):
-            p.stepSimulation(**c)
+        self._settle()
         pos, orn = p.getBasePositionAndOrientation(self.object, **c)
         self.rest_z, self._rest = pos[2], (pos, orn)
         self._save()
         mesh_origin = np.array(pos) - Rotation.from_quat(orn).apply(self._object_com)
         return mesh_origin, np.array(orn)
+
+    def _settle(self) -> None:
+        """Step until the object has lain still for SETTLED_CHECKS checks in a row, within SETTLE_SECONDS: a
+        pose taken while it still topples is one a new body at rest leaves during the attempt, away from
+        the cloud seen of it (docs/experiments.md, "Objects settled until at rest")."""
+        c = {"physicsClientId": self.cid}
+        least, most = (round(t / self.physics.time_step) for t in SETTLE_SECONDS)
+        still = 0
+        for k in range(most):
+            p.stepSimulation(**c)
+            if k + 1 >= least and (k + 1) % DROP_CHECK_EVERY == 0:
+                linear, angular = p.getBaseVelocity(self.object, **c)
+                at_rest = np.linalg.norm(linear) < AT_REST[0] and np.linalg.norm(angular) < AT_REST[1]
+                still = still + 1 if at_rest else 0
+                if still == SETTLED_CHECKS:
+                    return
 
     def _save(self) -> None:
         """The world now is the state every attempt restores."""

@@ -77,10 +77,16 @@ def test_an_attempts_outcome_does_not_depend_on_the_attempts_before_it(scene) ->
 
 
 def test_an_attempt_stopped_once_the_object_is_dropped_ends_as_the_whole_one(scene) -> None:
-    stopping, cloud, eye = scene  # the module's world stops early: the default
-    whole = GraspSim(dataclasses.replace(PhysicsSettings(), stop_when_dropped=False), "floating")
+    _, cloud, eye = scene
+    # two new worlds, alike but for the stop (the default): pybullet's saved states leave a trace of the
+    # attempts before, which can tip an object balanced on an edge one way or the other
+    stopping, whole = (
+        GraspSim(dataclasses.replace(PhysicsSettings(), stop_when_dropped=stop), "floating")
+        for stop in (True, False)
+    )
     box = trimesh.creation.box(BOX)
-    whole.load_object(box.vertices, box.volume, 0.3)
+    for sim in (stopping, whole):
+        sim.load_object(box.vertices, box.volume, 0.3)
     rng = np.random.default_rng(5)
     plans = [plan_grasp(cloud, eye, PlannerSettings(), rng) for _ in range(16)]  # top and side grasps
     stopped = 0
@@ -95,6 +101,7 @@ def test_an_attempt_stopped_once_the_object_is_dropped_ends_as_the_whole_one(sce
             assert ran[0] == ran[1] or (ran[0] < ran[1] and b.reason == "object not lifted")
             stopped += ran[0] < ran[1]
     finally:
+        stopping.close()
         whole.close()
     assert stopped >= 1
 
@@ -207,3 +214,16 @@ def test_an_object_rests_on_its_own_centre_of_mass(collision: str) -> None:
     assert abs(pos[2] - 0.075) < 0.003 and np.allclose(
         pos[:2], 0.0, atol=0.003
     )  # the mesh's frame, where put
+
+
+def test_an_object_still_toppling_is_recorded_where_it_comes_to_rest() -> None:
+    # a 20 cm post leaning 6.5 deg lands on one edge, its centre of mass just past it: it tips over slowly
+    post = trimesh.creation.box((0.02, 0.02, 0.2))
+    post.apply_transform(trimesh.transformations.rotation_matrix(np.radians(6.5), (0, 1, 0)))
+    sim = GraspSim(PhysicsSettings(), "floating")
+    try:
+        _, quat = sim.load_object(post.vertices, post.volume, 0.0, post.faces)
+    finally:
+        sim.close()
+    height = np.ptp(Rotation.from_quat(quat).apply(post.vertices)[:, 2])
+    assert height < 0.025  # lying on its side (after a fixed half second: 0.18 m, still falling)
