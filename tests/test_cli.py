@@ -23,6 +23,7 @@ from recongen.meshes.fetch import ycb_archive
 from recongen.sensors.camera import CAMERAS
 from recongen.sensors.depth_frames import read_depth
 from recongen.sensors.placements import PLACEMENTS
+from recontrain.planning.frames import classifier_input
 from recontrain.planning.heuristic import heuristic_plan
 from recontrain.planning.observations import grasp_scenes
 from recontrain.planning.planners import Planners, arm_base, single_threaded
@@ -197,6 +198,7 @@ def test_run_end_to_end_writes_a_complete_report(tmp_path: Path) -> None:
     _evaluation_on_a_full_disk(run)
     _trials_and_a_cloud_plan(run, recon)
     _heuristic_seeds(run)
+    _one_embedding_for_reconstruction_grasping(run)
     _reconstruct_from_a_depth_frame(run)
     _a_report_made_under_two_configs_is_not_current(run)
 
@@ -309,6 +311,29 @@ def _heuristic_seeds(run: Path) -> None:
     scores = problem.seed_score(torch.as_tensor(np.stack(seeds)))
     assert scores[0] >= scores[1]
     assert 1 <= plan.seeds_tried <= 2 and plan.min_table_distance >= settings.margin - 1e-4
+
+
+def _one_embedding_for_reconstruction_grasping(run: Path) -> None:
+    """PointSDF-Fixed froze PointSDF's encoder, so Reconstruction-Grasping embeds each cloud once, for both,
+    and scores as the classifier's own embedding would."""
+    planners = Planners(run / "models", ArmHand(), arm_base())
+    assert planners.shares_encoder == {"reconstruction": True, "partial-view": False}
+    obs = grasp_scenes(run / "grasps", {m.mesh_id: m for m in read_catalog(run / "meshes")})[0].observation
+    calls = []
+    for net in (planners.pointsdf, planners.classifiers["reconstruction"]):
+        net.encoder.register_forward_hook(lambda *_, net=net: calls.append(net))  # type: ignore[misc]
+    problem = planners.problem("reconstruction", obs, PlanSettings(rehearse=False))
+    assert calls == [planners.pointsdf]
+    q = torch.as_tensor(np.stack([planners.robot.lower, planners.robot.upper]).mean(0)[None])
+    net = planners.classifiers["reconstruction"]
+    cloud = torch.as_tensor(obs.points, dtype=torch.float32)[None]
+    with torch.no_grad():
+        own = net.embed(cloud)
+        config = classifier_input(planners.robot, q, obs.frame, problem.base)
+        extent = torch.as_tensor(obs.extent, dtype=torch.float32)[None]
+        logit = net.from_embedding(own, extent, config.float(), torch.zeros(1, dtype=torch.long), cloud)
+        expected = torch.nn.functional.logsigmoid(net.calibrated(logit))
+        assert torch.equal(problem.log_h(config).float(), expected)
 
 
 class BallField:

@@ -57,6 +57,11 @@ class LayoutMismatch(ValueError):
     """A checkpoint to resume from was trained in another layout than the one asked for."""
 
 
+def same_state(a: dict[str, torch.Tensor], b: dict[str, torch.Tensor]) -> bool:
+    """Whether two state dicts hold the same tensors under the same names, to the bit."""
+    return a.keys() == b.keys() and all(torch.equal(a[k], b[k]) for k in a)
+
+
 def layout_of(name: str, arch: Architecture) -> tuple[Any, ...]:
     """The parts of `arch` that shape network `name` (a fixed net's encoder comes from its checkpoint)."""
     if name == "pointsdf":

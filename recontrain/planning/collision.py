@@ -27,16 +27,19 @@ def learned_sdf(
     lattice: int = 0,
     volume: Volume = DEFAULT_VOLUME,
     hull_slack: float | None = None,
+    embedding: torch.Tensor | None = None,
 ) -> tuple[WorldSdf, SampledSdf | None]:
     """PointSDF's SDF of one cloud, in metres, and (lattice > 0) a cheap stand-in for it: the network sampled
     once on a lattice^3 grid over the reconstruction volume, which finds each link's nearest points where the
     network itself is then asked. Outside the volume the network never saw a label, so a point there is
     answered from its projection onto the volume (`beyond_volume`). With `hull_slack` (metres), both are
-    bounded from below by the distance to the cloud's visual hull less the slack (`visual_hull_distance`)."""
+    bounded from below by the distance to the cloud's visual hull less the slack (`visual_hull_distance`).
+    `embedding`: the encoder's [1, E] of the cloud, where the caller has it already."""
     net.eval()
     cloud = torch.as_tensor(points, dtype=torch.float32, device=device)[None]
-    with torch.no_grad():
-        embedding = net.encoder(cloud)
+    if embedding is None:
+        with torch.no_grad():
+            embedding = net.encoder(cloud)
     center = torch.as_tensor(volume.center, dtype=torch.float64)
     hull = None if hull_slack is None else visual_hull_distance(points, frame)
 

@@ -18,6 +18,7 @@ from threadpoolctl import threadpool_limits
 from recongen.grasps.settings import PhysicsSettings, PlannerSettings
 from recongen.robots import KUKA_BASE
 from recontrain.evaluation.reconstruct import load_trained
+from recontrain.models.factory import same_state
 from recontrain.models.prior import TorchPrior
 from recontrain.planning.collision import SampledSdf, learned_sdf, partial_view_sdf
 from recontrain.planning.frames import ObjectFrame
@@ -69,7 +70,18 @@ class Planners:
         self._rehearsal: Rehearsal | None = None
         self.pointsdf = load_trained("pointsdf", models_dir, self.device).for_planning()
         self.classifiers = {m: load_trained(n, models_dir, self.device) for m, n in METHODS.items()}
+        self.shares_encoder = {m: self._froze_pointsdf(net) for m, net in self.classifiers.items()}
+        """Per method, whether its classifier froze PointSDF's encoder as it is: one embedding then serves
+        both (the encoder is 0.1 s of a single-threaded plan)."""
         self.prior = TorchPrior.load(models_dir / "prior" / "prior.npz")
+
+    def _froze_pointsdf(self, net: torch.nn.Module) -> bool:
+        encoder = getattr(net, "encoder", None)
+        return (
+            bool(getattr(net, "fixed", False))
+            and isinstance(encoder, torch.nn.Module)
+            and same_state(encoder.state_dict(), self.pointsdf.encoder.state_dict())
+        )
 
     @classmethod
     def of_run(
@@ -89,8 +101,11 @@ class Planners:
         net = self.classifiers[method]
         cloud = torch.as_tensor(obs.points, dtype=torch.float32, device=self.device)[None]
         extent = torch.as_tensor(obs.extent, dtype=torch.float32, device=self.device)[None]
-        with torch.no_grad():
-            emb = net.embed(cloud)  # the cloud is fixed while the configuration moves
+        shape = None
+        with torch.no_grad():  # the cloud is fixed while the configuration moves
+            if method == "reconstruction":
+                shape = self.pointsdf.encoder(cloud)
+            emb = shape if shape is not None and self.shares_encoder[method] else net.embed(cloud)
 
         def log_h(config: torch.Tensor) -> torch.Tensor:
             c = config.to(device=self.device, dtype=torch.float32)
@@ -101,7 +116,7 @@ class Planners:
         rehearse, unrehearsed = None, "off"
         if method == "reconstruction":
             sdf, coarse = learned_sdf(self.pointsdf, obs.points, obs.frame, self.device, settings.sdf_grid,
-                                      settings.volume, settings.hull_slack)  # fmt: skip
+                                      settings.volume, settings.hull_slack, shape)  # fmt: skip
             if settings.rehearse and coarse is not None:
                 staged = self.rehearsal_on(coarse)
                 if isinstance(staged, str):

@@ -29,6 +29,7 @@ from recontrain.models.factory import (
     architecture_of,
     build_network,
     layout_of,
+    same_state,
 )
 from recontrain.models.grasp_net import GraspNet
 from recontrain.training import distributed
@@ -118,7 +119,7 @@ def train_network(
             )
         built = _encoder_state(net) if name in ENCODER_OF else None  # the reconstruction model's, now
         net.load_state_dict(ckpt.get("train_model", ckpt["model"]))
-        if built is not None and not _same_state(built, _encoder_state(net)):
+        if built is not None and not same_state(built, _encoder_state(net)):
             raise LayoutMismatch(
                 f"{model_dir} froze another {ENCODER_OF[name]} than {models_dir / ENCODER_OF[name]}/best.pt "
                 "(trained further since?): remove it to retrain"
@@ -213,10 +214,6 @@ def train_network(
 def _encoder_state(net: nn.Module) -> dict[str, torch.Tensor]:
     """A copy of a fixed grasp net's frozen encoder, batch-norm statistics included."""
     return {k: v.clone() for k, v in net.encoder.state_dict().items()}  # type: ignore[union-attr]
-
-
-def _same_state(a: dict[str, torch.Tensor], b: dict[str, torch.Tensor]) -> bool:
-    return a.keys() == b.keys() and all(torch.equal(a[k], b[k]) for k in a)
 
 
 def rng_state(device: torch.device) -> dict[str, Any]:
