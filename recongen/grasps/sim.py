@@ -76,10 +76,10 @@ class GraspOutcome:
 class GraspSim:
     """One pybullet world (one shard's), its contact pairs ordered deterministically; attempts restore a saved
     state rather than rebuild the world. A saved state leaves out pybullet's cached contacts, so every
-    execution also starts from a new object body: in arm mode (the trials) one dropped and settled again, in
-    floating mode (the grasps stage) one set at the settled pose, the parked hand's cached pairs cleared. Its
-    outcome then does not depend on the executions before it (docs/experiments.md, "Trials isolated from one
-    another" and "Grasp attempts isolated from one another")."""
+    execution also starts from a new object body set at the settled pose, the parked robot's cached pairs
+    cleared. Its outcome then does not depend on the executions before it (docs/experiments.md, "Trials
+    isolated from one another", "Grasp attempts isolated from one another" and "Objects settled until at
+    rest")."""
 
     def __init__(self, physics: PhysicsSettings, mode: str = "floating"):
         if mode not in ("floating", "arm"):
@@ -245,7 +245,7 @@ class GraspSim:
 
     def _renew_object(self) -> None:
         """The saved world with a new body of the object at its settled pose, at rest, and no contact pairs
-        cached by an attempt before: collision detection with the hand parked drops the hand's."""
+        cached by an attempt before: collision detection with the robot parked drops the robot's."""
         c = {"physicsClientId": self.cid}
         p.restoreState(self._state, **c)
         if self._rest is None:  # no object loaded (remove_object clears both)
@@ -515,8 +515,7 @@ class GraspSim:
         the object or the table fails as it is: a real arm would have struck it on the way."""
         if self.kuka is None:
             raise ValueError("planned configurations need the arm (mode 'arm')")
-        if self._placed is not None:  # a new body: no contacts cached from the attempts before this one
-            self._place()
+        self._renew_object()  # a new body at rest: no contacts cached from the attempts before this one
         p.restoreState(self._state, physicsClientId=self.cid)
         self._set_configuration(arm, hand)
         why = self._robot_collides()
