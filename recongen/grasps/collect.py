@@ -157,6 +157,8 @@ def _attempts(
     for k, (_, placement) in enumerate(combos):
         if k % len(g.placements) == 0:
             obj_pos, obj_quat = sim.load_object(physical, mesh.volume, rng.uniform(0, 2 * np.pi), mesh.faces)
+            if sim.unsettled:
+                log.log(f"{mesh.mesh_id}: {sim.unsettled}", "warning", t_ns=k)
         seen = observe_on_table(scene, mesh, placement, obj_pos, obj_quat, s, rng)
         frames, to_object, rot, r_wc, eye = seen.frames, seen.to_object, seen.rotation, seen.r_wc, seen.eye
         if not frames.valid[0]:  # too little to plan from or to frame (the views rule): logged, not invented

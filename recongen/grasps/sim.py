@@ -30,7 +30,7 @@ TABLE_HALF = (0.5, 0.5, 0.25)  # thick, so a pushed object cannot tunnel through
 PARK = (0.0, 0.0, 1.5)  # where the hand waits between attempts, clear of everything
 KUKA_EE = 6
 DROP_CLEARANCE = 0.02  # m between the hand and a dropped object before an attempt may stop early
-DROP_CHECK_EVERY = 8  # steps between the checks (30 ms at 240 Hz)
+DROP_CHECK_EVERY = 8  # steps between the checks (33 ms at 240 Hz)
 AT_REST = (0.02, 0.2)  # m/s and rad/s under which an object lies still
 SETTLE_SECONDS = (0.5, 5.0)  # a dropped object's least and most settling time
 SETTLED_CHECKS = 4  # checks in a row at rest before its pose is the one every attempt starts from
@@ -139,7 +139,11 @@ class GraspSim:
         self._object_com = np.zeros(3)
         """The loaded mesh's centre of mass in its own frame: the body's origin."""
         self._rest: tuple[tuple[float, ...], tuple[float, ...]] | None = None
-        """The settled object's position and orientation, where a floating attempt sets its new body."""
+        """The settled object's position and orientation, where every attempt sets its new body."""
+        self.unsettled = ""
+        """'' when the object last placed came to rest within SETTLE_SECONDS (`_settle`), else a warning."""
+        self.settling_steps = 0
+        """Simulation steps its settling took."""
 
     def close(self) -> None:
         p.disconnect(self.cid)
@@ -203,28 +207,32 @@ class GraspSim:
         _, _, drop, quat = self._placed
         self._new_body(drop, quat)
         self._park()
-        self._settle()
+        settled, self.settling_steps = self._settle()
+        late = f"still moving {SETTLE_SECONDS[1]:g} s after it was put down; its attempts start from there"
+        self.unsettled = "" if settled else late
         pos, orn = p.getBasePositionAndOrientation(self.object, **c)
         self.rest_z, self._rest = pos[2], (pos, orn)
         self._save()
         mesh_origin = np.array(pos) - Rotation.from_quat(orn).apply(self._object_com)
         return mesh_origin, np.array(orn)
 
-    def _settle(self) -> None:
+    def _settle(self) -> tuple[bool, int]:
         """Step until the object has lain still for SETTLED_CHECKS checks in a row, within SETTLE_SECONDS: a
         pose taken while it still topples is one a new body at rest leaves during the attempt, away from
-        the cloud seen of it (docs/experiments.md, "Objects settled until at rest")."""
+        the cloud seen of it (docs/experiments.md, "Objects settled until at rest"). Whether it came to rest,
+        and the steps it took."""
         c = {"physicsClientId": self.cid}
         least, most = (round(t / self.physics.time_step) for t in SETTLE_SECONDS)
         still = 0
-        for k in range(most):
+        for k in range(1, most + 1):
             p.stepSimulation(**c)
-            if k + 1 >= least and (k + 1) % DROP_CHECK_EVERY == 0:
+            if k >= least and k % DROP_CHECK_EVERY == 0:
                 linear, angular = p.getBaseVelocity(self.object, **c)
                 at_rest = np.linalg.norm(linear) < AT_REST[0] and np.linalg.norm(angular) < AT_REST[1]
                 still = still + 1 if at_rest else 0
                 if still == SETTLED_CHECKS:
-                    return
+                    return True, k
+        return False, most
 
     def _save(self) -> None:
         """The world now is the state every attempt restores."""

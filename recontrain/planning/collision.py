@@ -34,7 +34,7 @@ def learned_sdf(
     network itself is then asked. Outside the volume the network never saw a label, so a point there is
     answered from its projection onto the volume (`beyond_volume`). With `hull_slack` (metres), both are
     bounded from below by the distance to the cloud's visual hull less the slack (`visual_hull_distance`).
-    `embedding`: the encoder's [1, E] of the cloud, where the caller has it already."""
+    `embedding`: the encoder's [1, E] of the cloud (in eval mode), where the caller has it already."""
     net.eval()
     cloud = torch.as_tensor(points, dtype=torch.float32, device=device)[None]
     if embedding is None:

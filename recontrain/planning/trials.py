@@ -67,6 +67,8 @@ def run_trials(
     trial = 0
     for o, yaw in enumerate(yaws):
         obj_pos, obj_quat = sim.load_object(physical, mesh.volume, float(yaw), mesh.faces)
+        if sim.unsettled:
+            log.log(f"{mesh.mesh_id}: {sim.unsettled} (orientation {o})", "warning")
         world = physical @ Rotation.from_quat(obj_quat).as_matrix().T + obj_pos
         truth = MeshScene(world, mesh.faces)
         for k, placement in enumerate(t.placements):

@@ -10,6 +10,7 @@ import pytest
 import trimesh
 from scipy.spatial.transform import Rotation
 
+import recongen.grasps.sim as sim_module
 from recongen.grasps.planner import _frame, plan_grasp
 from recongen.grasps.settings import ObjectLoadError, PhysicsSettings, PlannerSettings
 from recongen.grasps.sim import GraspSim, centre_of_mass
@@ -227,3 +228,16 @@ def test_an_object_still_toppling_is_recorded_where_it_comes_to_rest() -> None:
         sim.close()
     height = np.ptp(Rotation.from_quat(quat).apply(post.vertices)[:, 2])
     assert height < 0.025  # lying on its side (after a fixed half second: 0.18 m, still falling)
+
+
+def test_settling_ends_once_the_object_lies_still_and_gives_up_after_five_seconds(monkeypatch) -> None:
+    box = trimesh.creation.box(BOX)
+    sim = GraspSim(PhysicsSettings(), "floating")
+    try:
+        sim.load_object(box.vertices, box.volume, 0.0)
+        assert sim.unsettled == "" and sim.settling_steps == 144  # 0.5 s, then 4 checks 8 steps apart
+        monkeypatch.setattr(sim_module, "AT_REST", (0.0, 0.0))  # nothing is ever still enough
+        sim.load_object(box.vertices, box.volume, 0.0)
+        assert sim.settling_steps == 1200 and sim.unsettled.startswith("still moving 5 s")
+    finally:
+        sim.close()

@@ -89,11 +89,13 @@ def test_a_configurations_outcome_does_not_depend_on_the_attempts_before_it(arm_
         out = arm_sim.attempt_configuration(arm, hand)
         return f"{at:.6f}", out.lift, out.fingers, out.reason  # the lift to the last bit
 
-    rest = arm_sim.rest_z
     first = [outcome(*q) for q in configurations]
     again = [outcome(*q) for q in configurations[::-1]][::-1]
     assert first == again
-    assert arm_sim.rest_z == rest  # the object, placed anew for each attempt, settles where it did
+    arm_sim._renew_object()  # what each attempt starts from: a new body where the object settled, at rest
+    pose = pb.getBasePositionAndOrientation(arm_sim.object, physicsClientId=arm_sim.cid)
+    assert pose == arm_sim._rest
+    assert pb.getBaseVelocity(arm_sim.object, physicsClientId=arm_sim.cid) == ((0.0,) * 3, (0.0,) * 3)
     assert any(fingers > 0 for _, _, fingers, _ in first)  # the hand touches the box: the attempts interact
 
 
