@@ -524,7 +524,6 @@ class GraspSim:
         if self.kuka is None:
             raise ValueError("planned configurations need the arm (mode 'arm')")
         self._renew_object()  # a new body at rest: no contacts cached from the attempts before this one
-        p.restoreState(self._state, physicsClientId=self.cid)
         self._set_configuration(arm, hand)
         why = self._robot_collides()
         if why:
