@@ -87,7 +87,7 @@ def evaluate(
             # what each part was made with, models and config, for `report_is_current`
             keys = (f"{part}_models", f"{part}_pipeline_hash")
             if now:
-                info.update(zip(keys, (models_fingerprint(run, names), config_hash(cfg)), strict=True))
+                info.update(zip(keys, (models_fingerprint(run, names), info["pipeline_hash"]), strict=True))
             else:
                 info.update({k: previous.get("run", {}).get(k) for k in keys})
         out.mkdir(parents=True, exist_ok=True)

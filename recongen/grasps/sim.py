@@ -227,9 +227,7 @@ class GraspSim:
         for k in range(1, most + 1):
             p.stepSimulation(**c)
             if k >= least and k % DROP_CHECK_EVERY == 0:
-                linear, angular = p.getBaseVelocity(self.object, **c)
-                at_rest = np.linalg.norm(linear) < AT_REST[0] and np.linalg.norm(angular) < AT_REST[1]
-                still = still + 1 if at_rest else 0
+                still = still + 1 if self._at_rest() else 0
                 if still == SETTLED_CHECKS:
                     return True, k
         return False, most
@@ -394,10 +392,14 @@ class GraspSim:
             > self.physics.success_height / 2
         ):
             return False
-        linear, angular = p.getBaseVelocity(self.object, **c)
-        if np.linalg.norm(linear) > AT_REST[0] or np.linalg.norm(angular) > AT_REST[1]:
+        if not self._at_rest():
             return False
         return not p.getClosestPoints(self.hand, self.object, DROP_CLEARANCE, **c)
+
+    def _at_rest(self) -> bool:
+        """Whether the object moves slower than AT_REST."""
+        linear, angular = p.getBaseVelocity(self.object, physicsClientId=self.cid)
+        return bool(np.linalg.norm(linear) < AT_REST[0] and np.linalg.norm(angular) < AT_REST[1])
 
     def _track_arm(self, palm: np.ndarray, quat: np.ndarray) -> None:
         c = {"physicsClientId": self.cid}
