@@ -355,6 +355,17 @@ class TrialConfig:
     """Reconstruction-Grasping sets each plan that meets the acceptance rule, closes and lifts it in pybullet
     on the reconstructed object (the learned SDF's surface, placed where it was seen) and goes on to the next
     seed if that fails; the first plan meeting the rule is kept if none passes (the paper's: False)."""
+    rehearsal_hold: bool = False
+    """The rehearsal holds the reconstruction where it was seen until the fingers have closed, then lets it
+    go for the lift; False: it settles on the table first, and may topple where its hull's base is rounder
+    than the object's."""
+    rehearsals: int = bounded(1, lo=1)
+    """Rehearsals a plan must all pass: the first on the reconstruction where it was seen, each other on it
+    moved `rehearsal_shift[0]` m on the table (in directions evenly around) and turned `rehearsal_shift[1]`
+    rad: a grasp that holds only the shape exactly where the reconstruction put it is likely to miss the
+    object, which is not exactly there."""
+    rehearsal_shift: list[float] = field(default_factory=lambda: [0.004, 0.035])
+    """Metres and radians of the rehearsals after the first (see `rehearsals`)."""
 
     def check(self, key: str, cfg: PipelineConfig) -> None:
         if not self.placements or any(p not in PLACEMENTS for p in self.placements):
@@ -363,6 +374,10 @@ class TrialConfig:
         if not m or any(x not in TRIAL_PLANNERS for x in m) or len(set(m)) < len(m):
             names = ", ".join(map(repr, TRIAL_PLANNERS))
             raise ConfigError(f"{key}.methods: distinct ones of {names}, got {m}")
+        if len(self.rehearsal_shift) != 2 or min(self.rehearsal_shift) < 0:
+            raise ConfigError(
+                f"{key}.rehearsal_shift: [metres, radians], neither negative, got {self.rehearsal_shift}"
+            )
 
 
 @dataclass

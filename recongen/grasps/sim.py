@@ -144,6 +144,8 @@ class GraspSim:
         """'' when the object last placed came to rest within SETTLE_SECONDS (`_settle`), else a warning."""
         self.settling_steps = 0
         """Simulation steps its settling took."""
+        self.held = False
+        """Whether attempts hold the object where it was placed until the fingers close (`load_shape_at`)."""
 
     def close(self) -> None:
         p.disconnect(self.cid)
@@ -157,12 +159,15 @@ class GraspSim:
         yaw: float,
         faces: np.ndarray | None = None,
         at: tuple[float, float] = (0.0, 0.0),
+        hold: bool = False,
     ) -> tuple[np.ndarray, np.ndarray]:
         """Place the mesh (metres, its own frame) on the table at a yaw, its origin over `at`, let it settle;
         returns the pose of the mesh's frame. With `faces` and `physics.collision = "parts"`, its collision
         shape is the compound of its connected parts' hulls; else the hull of all its vertices. Its mass is
-        `volume` (None: the hull's) times the density, about its centre of mass (`centre_of_mass`)."""
+        `volume` (None: the hull's) times the density, about its centre of mass (`centre_of_mass`); `hold`:
+        see `load_shape_at`."""
         c = {"physicsClientId": self.cid}
+        self.held = hold
         shape = -1
         try:  # pybullet makes dynamic mesh bodies convex; give it hulls, which it cannot get wrong
             hull = trimesh.convex.convex_hull(np.asarray(vertices, dtype=np.float64))
@@ -193,11 +198,16 @@ class GraspSim:
         self._object_com = com
         return self._place()
 
-    def load_shape_at(self, world_vertices: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    def load_shape_at(self, world_vertices: np.ndarray, hold: bool = False) -> tuple[np.ndarray, np.ndarray]:
         """Place a shape known by its vertices in the world (metres) where they are, as their convex hull,
         lowered or raised to rest on the table, and let it settle: a reconstruction, whose pose is where it
-        was seen. Its mass is the hull's volume times the density, about the hull's centre of mass."""
-        return self.load_object(np.asarray(world_vertices, dtype=np.float64), None, 0.0)
+        was seen. Its mass is the hull's volume times the density, about the hull's centre of mass.
+
+        `hold`: no settling; each attempt holds the shape where it was placed until the fingers have closed,
+        then lets it go for the lift. The object it stands for lay still there, which the hull of a
+        reconstruction, rounder or thinner at its base, may not (docs/experiments.md, "Reconstructions held
+        where they were seen")."""
+        return self.load_object(np.asarray(world_vertices, dtype=np.float64), None, 0.0, hold=hold)
 
     def _place(self) -> tuple[np.ndarray, np.ndarray]:
         """Drop a new body of the loaded object on the table, the robot parked, and let it settle; the
@@ -207,7 +217,7 @@ class GraspSim:
         _, _, drop, quat = self._placed
         self._new_body(drop, quat)
         self._park()
-        settled, self.settling_steps = self._settle()
+        settled, self.settling_steps = (True, 0) if self.held else self._settle()
         late = f"still moving {SETTLE_SECONDS[1]:g} s after it was put down; its attempts start from there"
         self.unsettled = "" if settled else late
         pos, orn = p.getBasePositionAndOrientation(self.object, **c)
@@ -249,14 +259,21 @@ class GraspSim:
         self.object = p.createMultiBody(mass, shape, basePosition=position, baseOrientation=orientation, **c)
         p.changeDynamics(self.object, -1, lateralFriction=self.physics.object_friction, **c)
 
-    def _renew_object(self) -> None:
+    def _renew_object(self, shift: tuple[float, float, float] = (0.0, 0.0, 0.0)) -> None:
         """The saved world with a new body of the object at its settled pose, at rest, and no contact pairs
-        cached by an attempt before: collision detection with the robot parked drops the robot's."""
+        cached by an attempt before: collision detection with the robot parked drops the robot's. `shift`:
+        (dx, dy, dyaw), the pose moved on the table by dx, dy (m) and turned by dyaw (rad) about the vertical
+        through its centre of mass."""
         c = {"physicsClientId": self.cid}
         p.restoreState(self._state, **c)
         if self._rest is None:  # no object loaded (remove_object clears both)
             return
-        self._new_body(*self._rest)
+        if any(shift):
+            (x, y, z), orn = self._rest
+            turn = Rotation.from_euler("z", shift[2]) * Rotation.from_quat(orn)
+            self._new_body((x + shift[0], y + shift[1], z), turn.as_quat())
+        else:
+            self._new_body(*self._rest)
         p.performCollisionDetection(**c)
         self._save()
 
@@ -381,6 +398,15 @@ class GraspSim:
                 return True
         return False
 
+    def _hold(self) -> int:
+        """A constraint fixing the object where it now is, in the world."""
+        c = {"physicsClientId": self.cid}
+        assert self.object is not None
+        pos, orn = p.getBasePositionAndOrientation(self.object, **c)
+        return p.createConstraint(
+            self.object, -1, -1, -1, p.JOINT_FIXED, (0, 0, 0), (0, 0, 0), pos, childFrameOrientation=orn, **c
+        )
+
     def _dropped(self) -> bool:
         """Whether the attempt can no longer lift the object: it lies still under half the success height,
         too slow to rise past it on its own, and no link of the hand is within DROP_CLEARANCE of it."""
@@ -456,7 +482,13 @@ class GraspSim:
                 maxVelocity=ph.close_speed,
                 **c,
             )
-        self._step(ph.close_time)
+        if self.held:  # held until a finger touches it, then free to shift into the closing hand
+            hold, before = self._hold(), self.steps
+            self._step(ph.close_time, until=lambda: self.fingers_touching() > 0)
+            p.removeConstraint(hold, **c)
+            self._step(ph.close_time - (self.steps - before) * ph.time_step)
+        else:
+            self._step(ph.close_time)
         path = position + np.linspace(0, 1, 64)[:, None] * np.array([0.0, 0.0, ph.lift_height])
         until = self._dropped if ph.stop_when_dropped else None
         dropped = self._step(ph.lift_time, path, quat, until) or self._step(
@@ -520,12 +552,15 @@ class GraspSim:
                 return float(t), why
         return float("nan"), ""
 
-    def attempt_configuration(self, arm: np.ndarray, hand: np.ndarray) -> GraspOutcome:
+    def attempt_configuration(
+        self, arm: np.ndarray, hand: np.ndarray, shift: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    ) -> GraspOutcome:
         """Set the planned arm-hand configuration, close, lift 15 cm, hold. A configuration that penetrates
-        the object or the table fails as it is: a real arm would have struck it on the way."""
+        the object or the table fails as it is: a real arm would have struck it on the way. `shift`: the
+        object where it settled, moved and turned on the table (`_renew_object`)."""
         if self.kuka is None:
             raise ValueError("planned configurations need the arm (mode 'arm')")
-        self._renew_object()  # a new body at rest: no contacts cached from the attempts before this one
+        self._renew_object(shift)  # a new body at rest: no contacts cached from the attempts before this one
         self._set_configuration(arm, hand)
         why = self._robot_collides()
         if why:

@@ -23,7 +23,7 @@ from recontrain.models.prior import TorchPrior
 from recontrain.planning.collision import SampledSdf, learned_sdf, partial_view_sdf
 from recontrain.planning.frames import ObjectFrame
 from recontrain.planning.heuristic import heuristic_plan
-from recontrain.planning.rehearsal import Rehearsal
+from recontrain.planning.rehearsal import Rehearsal, shifts_of
 from recontrain.planning.robot_model import ArmHand
 from recontrain.planning.seeding import prior_seeds
 from recontrain.planning.synthesis import GraspProblem, Plan, PlanSettings
@@ -118,7 +118,7 @@ class Planners:
             sdf, coarse = learned_sdf(self.pointsdf, obs.points, obs.frame, self.device, settings.sdf_grid,
                                       settings.volume, settings.hull_slack, shape)  # fmt: skip
             if settings.rehearse and coarse is not None:
-                staged = self.rehearsal_on(coarse)
+                staged = self.rehearsal_on(coarse, settings)
                 if isinstance(staged, str):
                     unrehearsed = f"off: {staged}"
                 else:
@@ -146,12 +146,15 @@ class Planners:
             unrehearsed=unrehearsed,
         )
 
-    def rehearsal_on(self, lattice: SampledSdf) -> Rehearsal | str:
-        """The planners' rehearsal with this reconstruction staged in a new world, or why it could not be
-        staged (the plan is then taken on the acceptance rule alone, and records why)."""
+    def rehearsal_on(self, lattice: SampledSdf, settings: PlanSettings | None = None) -> Rehearsal | str:
+        """The planners' rehearsal with this reconstruction staged in a new world as `settings` ask
+        (`PlanSettings.rehearsal_hold`, `rehearsals`, `rehearsal_shift`), or why it could not be staged (the
+        plan is then taken on the acceptance rule alone, and records why)."""
+        s = settings or PlanSettings()
         if self._rehearsal is None:
             self._rehearsal = Rehearsal(self.physics)
-        return self._rehearsal.stage(lattice) or self._rehearsal
+        shifts = shifts_of(s.rehearsals, *s.rehearsal_shift)
+        return self._rehearsal.stage(lattice, s.rehearsal_hold, shifts) or self._rehearsal
 
     def plan(
         self, method: str, obs: Observation, rng: np.random.Generator, settings: PlanSettings | None = None

@@ -22,8 +22,21 @@ from recontrain.planning.collision import SampledSdf
 if TYPE_CHECKING:
     from recongen.grasps.sim import GraspSim
 
+Shift = tuple[float, float, float]
+"""The staged shape moved on the table by dx, dy (m) and turned by dyaw (rad) (`GraspSim._renew_object`)."""
+
 TABLE_CLEARANCE = 0.002
 """Metres: surface below this height is the learned SDF running into the table, which it never saw."""
+
+
+def shifts_of(rehearsals: int, metres: float, radians: float) -> tuple[Shift, ...]:
+    """Where each of a plan's rehearsals puts the staged shape: first where it was seen, then moved `metres`
+    in directions evenly around it, turned by `radians` one way and the other in turn."""
+    out: list[Shift] = [(0.0, 0.0, 0.0)]
+    for k in range(rehearsals - 1):
+        angle = 2 * np.pi * k / (rehearsals - 1)
+        out.append((metres * np.cos(angle), metres * np.sin(angle), radians * (-1) ** k))
+    return tuple(out)
 
 
 def lattice_surface(lattice: SampledSdf) -> np.ndarray:
@@ -47,31 +60,42 @@ class Rehearsal:
     def __init__(self, physics: PhysicsSettings):
         self.physics = physics
         self.sim: GraspSim | None = None
+        self.shifts: tuple[Shift, ...] = ((0.0, 0.0, 0.0),)
 
-    def stage(self, lattice: SampledSdf) -> str:
+    def stage(
+        self, lattice: SampledSdf, hold: bool = False, shifts: tuple[Shift, ...] = ((0.0, 0.0, 0.0),)
+    ) -> str:
         """Place the lattice's surface on the table of a new world; '' or why there is nothing to rehearse
-        on. A new world each plan: in one kept across plans, a rehearsal's outcome could depend on the
-        shapes staged before it (one of 48 quickstart plans did), and a trial shard would not repeat."""
+        on. `hold`: each rehearsal holds it there until the fingers close (`GraspSim.load_shape_at`);
+        `shifts`: a configuration passes once it lifts the shape at each of these poses (`shifts_of`). A new
+        world each plan: in one kept across plans, a rehearsal's outcome could depend on the shapes staged
+        before it (one of 48 quickstart plans did), and a trial shard would not repeat."""
         from recongen.grasps.sim import GraspSim  # pybullet only where plans are rehearsed
 
         self.close()
+        self.shifts = shifts
         world = lattice_surface(lattice)
         world = world[world[:, 2] > TABLE_CLEARANCE]
         if len(world) < 4:
             return "no reconstructed surface above the table"
         self.sim = GraspSim(self.physics, "arm")
         try:
-            self.sim.load_shape_at(world)
+            self.sim.load_shape_at(world, hold)
         except ObjectLoadError as err:
             return str(err)
         return ""
 
     def __call__(self, q: np.ndarray) -> str:
-        """'' when the configuration [23] lifts the staged shape, else why not (the trial's words)."""
+        """'' when the configuration [23] lifts the staged shape at each of its shifts, else why not at the
+        first that fails (the trial's words)."""
         if self.sim is None or self.sim.object is None:
             raise RuntimeError("stage a reconstruction before rehearsing on it")
-        outcome = self.sim.attempt_configuration(np.asarray(q[:7], float), np.asarray(q[7:], float))
-        return "" if outcome.label else outcome.reason
+        arm, hand = np.asarray(q[:7], float), np.asarray(q[7:], float)
+        for k, shift in enumerate(self.shifts):
+            outcome = self.sim.attempt_configuration(arm, hand, shift)
+            if not outcome.label:
+                return outcome.reason if k == 0 else f"{outcome.reason} (moved, rehearsal {k + 1})"
+        return ""
 
     def close(self) -> None:
         if self.sim is not None:

@@ -74,6 +74,14 @@ class PlanSettings:
     """Reconstruction-Grasping: a plan meeting the acceptance rule is also closed and lifted in simulation on
     the reconstructed object (`rehearsal.Rehearsal`); if that fails the next seed is solved, and the first
     plan meeting the rule is kept when none passes."""
+    rehearsal_hold: bool = False
+    """The rehearsal holds the reconstruction where it was seen until the fingers close, rather than letting
+    it settle first (`GraspSim.load_shape_at`)."""
+    rehearsals: int = 1
+    """Rehearsals a plan must all pass: the first on the shape where it was seen, the others on it moved by
+    `rehearsal_shift` (`rehearsal.shifts_of`)."""
+    rehearsal_shift: tuple[float, float] = (0.004, 0.035)
+    """Metres and radians the shape is moved and turned on the table for the rehearsals after the first."""
 
 
 @dataclass

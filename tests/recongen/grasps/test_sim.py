@@ -241,3 +241,49 @@ def test_settling_ends_once_the_object_lies_still_and_gives_up_after_five_second
         assert sim.settling_steps == 1200 and sim.unsettled.startswith("still moving 5 s")
     finally:
         sim.close()
+
+
+def test_a_held_shape_stays_where_it_was_seen_until_the_fingers_close() -> None:
+    # the post of the test above, staged as a reconstruction is: where it was seen, held, not settled
+    post = trimesh.creation.box((0.02, 0.02, 0.2))
+    post.apply_transform(trimesh.transformations.rotation_matrix(np.radians(6.5), (0, 1, 0)))
+    sim = GraspSim(PhysicsSettings(), "arm")
+    c = {"physicsClientId": sim.cid}
+    try:
+        _, quat = sim.load_shape_at(post.vertices + np.array([0.0, 0.0, 0.1]), hold=True)
+        assert sim.settling_steps == 0 and sim.held
+        assert np.ptp(Rotation.from_quat(quat).apply(post.vertices)[:, 2]) > 0.19  # upright, as placed
+        start = pb.getBasePositionAndOrientation(sim.object, **c)
+        hold = sim._hold()
+        sim._step(0.8)  # as long as the fingers take to close
+        held = pb.getBasePositionAndOrientation(sim.object, **c)
+        assert np.allclose(held[0], start[0], atol=1e-3) and abs(np.dot(held[1], start[1])) > 0.9999
+        pb.removeConstraint(hold, **c)
+        sim._step(2.0)
+        fallen = pb.getBasePositionAndOrientation(sim.object, **c)[0]
+        assert fallen[2] < start[0][2] - 0.05  # let go, it topples
+        # an attempt lets go of what it held: only the palm's mount is left
+        outcome = sim.attempt_configuration(np.zeros(7), np.zeros(16))
+        assert outcome.reason == "object not lifted" and pb.getNumConstraints(**c) == 1
+    finally:
+        sim.close()
+
+
+def test_an_attempt_can_start_from_the_object_moved_and_turned_on_the_table() -> None:
+    box = trimesh.creation.box(BOX)
+    sim = GraspSim(PhysicsSettings(), "arm")
+    c = {"physicsClientId": sim.cid}
+    try:
+        sim.load_object(box.vertices, box.volume, 0.3)
+        (x, y, z), orn = sim._rest
+        shift = (0.01, -0.02, 0.3)
+        # the arm straight up, the hand open and far above: the box is left where the attempt put it
+        assert sim.attempt_configuration(np.zeros(7), np.zeros(16), shift).reason == "object not lifted"
+        position, moved = pb.getBasePositionAndOrientation(sim.object, **c)
+        assert np.allclose(position, (x + 0.01, y - 0.02, z), atol=1e-3)
+        turn = Rotation.from_quat(moved) * Rotation.from_quat(orn).inv()
+        assert np.allclose(turn.as_rotvec(), (0.0, 0.0, 0.3), atol=1e-3)
+        sim.attempt_configuration(np.zeros(7), np.zeros(16))  # the next attempt: back where it settled
+        assert np.allclose(pb.getBasePositionAndOrientation(sim.object, **c)[0], (x, y, z), atol=1e-3)
+    finally:
+        sim.close()

@@ -11,10 +11,11 @@ from scipy.spatial.transform import Rotation
 
 from recongen.grasps.planner import _frame
 from recongen.grasps.settings import PhysicsSettings
+from recongen.grasps.sim import GraspOutcome
 from recongen.volume import DEFAULT_VOLUME
 from recontrain.planning.collision import SampledSdf
 from recontrain.planning.frames import ObjectFrame
-from recontrain.planning.rehearsal import Rehearsal, lattice_surface
+from recontrain.planning.rehearsal import Rehearsal, lattice_surface, shifts_of
 
 HALF = np.array([0.025, 0.025, 0.04])  # a 5 x 5 x 8 cm box
 CENTRE = np.array([0.01, -0.02, 0.04])  # resting on the table
@@ -81,3 +82,32 @@ def test_nothing_to_rehearse_on_without_a_surface(rehearsal: Rehearsal) -> None:
         rehearsal(np.zeros(23))
     below = _box_lattice(centre=np.array([0.0, 0.0, -0.06]))  # all of it under the table top
     assert rehearsal.stage(below) == "no reconstructed surface above the table"
+
+
+def test_shifted_rehearsals_go_evenly_around_and_turn_both_ways() -> None:
+    shifts = np.array(shifts_of(5, 0.004, 0.035))
+    assert shifts.shape == (5, 3) and not shifts[0].any()  # the first where the shape was seen
+    assert np.allclose(np.linalg.norm(shifts[1:, :2], axis=1), 0.004)
+    assert np.allclose(shifts[1:, :2].sum(0), 0.0, atol=1e-12)  # evenly around it
+    assert np.allclose(shifts[1:, 2], [0.035, -0.035, 0.035, -0.035])
+    assert shifts_of(1, 0.004, 0.035) == ((0.0, 0.0, 0.0),)
+
+
+def test_a_plan_passes_only_if_it_lifts_the_shape_at_every_shift(rehearsal: Rehearsal, monkeypatch) -> None:
+    assert rehearsal.stage(_box_lattice(), shifts=shifts_of(3, 0.004, 0.035)) == ""
+    tried, fails = [], {}
+
+    def attempt(arm, hand, shift):  # drops the shape at the shifts in `fails`
+        tried.append(shift)
+        lifted = shift not in fails
+        return GraspOutcome(lifted, 0.1 if lifted else 0.0, 3, "" if lifted else "object not lifted")
+
+    monkeypatch.setattr(rehearsal.sim, "attempt_configuration", attempt)
+    assert rehearsal(np.zeros(23)) == "" and tried == list(rehearsal.shifts)
+    tried.clear()
+    fails[rehearsal.shifts[1]] = True
+    assert rehearsal(np.zeros(23)) == "object not lifted (moved, rehearsal 2)"
+    assert tried == list(rehearsal.shifts[:2])  # the last is not tried
+    tried.clear()
+    fails[rehearsal.shifts[0]] = True
+    assert rehearsal(np.zeros(23)) == "object not lifted" and len(tried) == 1
