@@ -49,7 +49,8 @@ class BudgetSpent(Exception):
 def train_point(run: RunDir, k: int, minutes: float, scratch: Path) -> dict[str, Any]:
     """Train PointSDF on the first k views of each training mesh for `minutes`; its best epoch's model."""
     cfg = run.load_config()
-    s = dataclasses.replace(train_settings(cfg, "pointsdf"), epochs=100_000)  # the budget ends it
+    # the budget ends it; every epoch validated, as the curve's points
+    s = dataclasses.replace(train_settings(cfg, "pointsdf"), epochs=100_000, validate_from=0)
     train_set, val_set = train_and_val(run, split_of_meshes(run.stage_dir("meshes")), cfg, "pointsdf")
     train_set.first_rows(k)
     val_set.first_rows(VAL_VIEWS_PER_MESH)

@@ -43,7 +43,7 @@ def main() -> None:
     run = RunDir(a.run)
     cfg = run.load_config()
     a.select = a.select or cfg.train.select_by
-    s = dataclasses.replace(train_settings(cfg, "pointsdf"), epochs=a.epochs)
+    s = dataclasses.replace(train_settings(cfg, "pointsdf"), epochs=a.epochs, validate_from=0)  # every epoch
     sets = train_and_val(run, split_of_meshes(run.stage_dir("meshes")), cfg, "pointsdf")
     catalog = {m.mesh_id: m for m in read_catalog(run.stage_dir("meshes"))}
     views = run.stage_dir("views")

@@ -99,10 +99,8 @@ class TrainProgress:
     def epoch(self, model: str, m: dict[str, float]) -> None:
         score = f", val IoU {m['val_score']:.3f}" if "val_score" in m else ""  # train.select_by = "val_iou"
         score += f", val ROC-AUC {m['val_auc']:.3f}" if "val_auc" in m else ""  # a grasp net
-        text = (
-            f"{model} epoch {m['epoch']}: train {m['train_loss']:.4f}, val {m['val_loss']:.4f}{score} "
-            f"({m['seconds']:.1f} s)"
-        )
+        val = f"val {m['val_loss']:.4f}" if "val_loss" in m else "not validated (validate_from)"
+        text = f"{model} epoch {m['epoch']}: train {m['train_loss']:.4f}, {val}{score} ({m['seconds']:.1f} s)"
         if self._bar is not None and self._task is not None:
             self._bar.remove_task(self._task)  # the next epoch starts its bar from zero
             self._task = None

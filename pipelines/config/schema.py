@@ -222,6 +222,10 @@ class ModelTrainConfig:
     ema: float = bounded(0.0, lo=0, hi=1, hi_open=True)
     """Decay per step of an exponential moving average of the weights; > 0: that average is what each epoch
     validates and checkpoints (0: the last weights, as the authors)."""
+    validate_from: int = bounded(0, lo=0)
+    """Epochs trained before the first validation (batch-norm re-estimate, loss and score: a quarter of a
+    float32 PointSDF epoch): where no early epoch is ever the best, their time is saved. The last epoch is
+    always validated, and the weights are the same as validating every epoch."""
 
 
 @dataclass

@@ -94,7 +94,8 @@ def train_settings(cfg: PipelineConfig, model: str) -> TrainSettings:
     return TrainSettings(m.epochs, m.batch_size, m.lr, workers=t.loader_workers, device=t.device,
                          seed=cfg.run.seed, amp=t.amp, bn_batches=t.bn_recalibration_batches,
                          architecture=arch, cosine=m.lr_schedule == "cosine", ema=m.ema,
-                         sdf_clamp=t.sdf_clamp, geometry=t.geometry_cache)  # fmt: skip
+                         sdf_clamp=t.sdf_clamp, geometry=t.geometry_cache,
+                         validate_from=m.validate_from)  # fmt: skip
 
 
 def _train_prior(run: RunDir, splits: dict[str, str], cfg: PipelineConfig) -> dict[str, Any]:

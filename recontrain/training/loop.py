@@ -65,6 +65,9 @@ class TrainSettings:
     geometry: str = "auto"
     """Where the PointConv geometry of the clouds is cached: 'auto', 'memory', 'disk' or 'off'
     (`geometry_cache.with_geometry`)."""
+    validate_from: int = 0
+    """Epochs trained before the first validation (the batch-norm re-estimate, the loss and the score); the
+    last epoch is always validated, and the weights are those of a run validating every epoch."""
     sdf_clamp: float = 0.0
     """> 0: PointSDF's loss is DeepSDF's clamped L1, |clamp(f, -d, d) - clamp(s, -d, d)| with d this, where a
     prediction beyond d on the wrong side of its label is not clamped (`loss_of`); 0: the authors' MSE."""
@@ -176,20 +179,24 @@ def train_network(
                 on_step(i + 1, len(loader))
         sched.step()
         kept = average.net if average else net  # the weights this epoch validates and checkpoints
-        # only the kept weights are evaluated: training itself normalises by batch statistics
-        recalibrate_batch_norm(name, kept, _train_loader(train_set, s, epoch), device, s.bn_batches, amp)
-        distributed.average_batch_norm(kept)  # under DDP each rank saw its own batches
         total, count = distributed.sum_across([total, count], device)
-        val, val_auc = validate(name, kept, val_set, s.batch_size, device, amp, s.sdf_clamp)
-        metrics = {"epoch": epoch, "step": step, "train_loss": total / max(count, 1), "val_loss": val,
+        metrics = {"epoch": epoch, "step": step, "train_loss": total / max(count, 1),
                    "lr": opt.param_groups[0]["lr"]}  # fmt: skip
-        better = val < best
-        if val_auc is not None:  # a grasp net: the epoch of the best validation ROC-AUC (early stopping)
-            metrics["val_auc"] = val_auc
-            better, best_score = val_auc > best_score, max(best_score, val_auc)
-        elif score is not None and main:
-            metrics["val_score"] = value = score(kept, device)
-            better, best_score = value > best_score, max(best_score, value)
+        val, better = float("inf"), False
+        if epoch >= min(s.validate_from, s.epochs - 1):
+            # only the kept weights are evaluated: training itself normalises by batch statistics
+            recalibrate_batch_norm(name, kept, _train_loader(train_set, s, epoch), device, s.bn_batches, amp)
+            distributed.average_batch_norm(kept)  # under DDP each rank saw its own batches
+            val, val_auc = validate(name, kept, val_set, s.batch_size, device, amp, s.sdf_clamp)
+            metrics["val_loss"], better = val, val < best
+            if val_auc is not None:  # a grasp net: the epoch of the best validation ROC-AUC (early stopping)
+                metrics["val_auc"] = val_auc
+                better, best_score = val_auc > best_score, max(best_score, val_auc)
+            elif score is not None and main:
+                metrics["val_score"] = value = score(kept, device)
+                better, best_score = value > best_score, max(best_score, value)
+        else:
+            _draw_as_validation()
         metrics["seconds"] = time.perf_counter() - t0  # the whole epoch, its validation and score included
         ckpt = {"model": kept.state_dict(), "architecture": asdict(s.architecture),
                 "optimizer": opt.state_dict(), "scheduler": sched.state_dict(),
@@ -209,6 +216,13 @@ def train_network(
         if on_epoch and main:
             on_epoch(metrics)
     return metrics
+
+
+def _draw_as_validation() -> None:
+    """The one draw from the global generator that `validate` makes (its DataLoader's base seed for workers).
+    A skipped validation makes it too, so the dropout masks after it, and so the weights, do not depend on
+    `TrainSettings.validate_from`."""
+    torch.empty((), dtype=torch.int64).random_()
 
 
 def _encoder_state(net: nn.Module) -> dict[str, torch.Tensor]:

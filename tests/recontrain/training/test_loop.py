@@ -216,3 +216,30 @@ def test_best_checkpoint_by_score_and_the_score_survives_a_resume(tiny_run: Path
     assert torch.load(model_dir / "best.pt", weights_only=False)["epoch"] == 1  # 0.5 < 0.6 kept from before
     train_network("pointsdf", *views, model_dir, model_dir.parent, TrainSettings(5, 2, 1e-4), score=score)
     assert torch.load(model_dir / "best.pt", weights_only=False)["epoch"] == 4
+
+
+def test_epochs_before_validate_from_train_the_same_weights_unvalidated(
+    tiny_run: Path, tmp_path: Path
+) -> None:
+    splits = split_of_meshes(tiny_run / "meshes")
+    views = [ViewsDataset(tiny_run / "views", splits, s, 32) for s in ("train", "val")]
+    models = tmp_path / "models"
+    scored = []
+
+    def score(net: torch.nn.Module, device: torch.device) -> float:
+        scored.append(net)
+        return 0.5
+
+    # PointSDF's query branch has dropout: a validation's draw from the global generator would shift it
+    for name, start in (("every", 0), ("late", 2)):
+        s = TrainSettings(3, 2, 1e-4, ema=0.9, validate_from=start)
+        train_network("pointsdf", *views, models / name, models, s, score=score)
+    assert len(scored) == 3 + 1  # every epoch of the first run, the last of the second
+    late = _metrics(models / "late")
+    assert ["val_loss" in m for m in late] == [False, False, True] and "val_score" in late[2]
+    assert late[2]["val_loss"] == _metrics(models / "every")[2]["val_loss"]
+    every, skipped = (torch.load(models / d / "last.pt", weights_only=False) for d in ("every", "late"))
+    for key in ("model", "train_model"):
+        for k, value in every[key].items():  # the last epoch's statistics re-estimated in both
+            assert torch.equal(value, skipped[key][k]), (key, k)
+    assert torch.load(models / "late" / "best.pt", weights_only=False)["epoch"] == 2
