@@ -278,11 +278,11 @@ class TrainConfig:
     rather than the authors' MSE; a prediction beyond it on the wrong side still counts
     (`recontrain.training.losses.loss_of`)."""
     val_iou_views: int = bounded(2, lo=1)
-    """Views of each validation object that `select_by = "val_iou"` scores after every epoch (the first
-    valid ones): 10,000 network queries each."""
+    """Views of each validation object that `select_by = "val_iou"` scores after every validated epoch (the
+    first valid ones): 10,000 network queries each."""
     bn_recalibration_batches: int = bounded(16, lo=0)
-    """After each epoch, batch-norm statistics are re-estimated over this many training batches with the
-    epoch's final weights (0: keep the running averages, as the authors do)."""
+    """Before each validation, batch-norm statistics are re-estimated over this many training batches with
+    the epoch's final weights (0: keep the running averages, as the authors do)."""
     loader_workers: int = bounded(0, lo=0)
     """DataLoader worker processes (each opens its own HDF5 handles)."""
     geometry_cache: Literal["auto", "memory", "disk", "off"] = "auto"
@@ -360,14 +360,15 @@ class TrialConfig:
     on the reconstructed object (the learned SDF's surface, placed where it was seen) and goes on to the next
     seed if that fails; the first plan meeting the rule is kept if none passes (the paper's: False)."""
     rehearsal_hold: bool = False
-    """The rehearsal holds the reconstruction where it was seen until the fingers have closed, then lets it
-    go for the lift; False: it settles on the table first, and may topple where its hull's base is rounder
-    than the object's."""
+    """The rehearsal holds the reconstruction where it was seen until a finger touches it, then lets it shift
+    in the closing hand; False: it settles on the table first, and may topple where its hull's base is
+    rounder than the object's (docs/experiments.md, "Reconstructions held where they were seen, and
+    rehearsals on a moved shape")."""
     rehearsals: int = bounded(1, lo=1)
     """Rehearsals a plan must all pass: the first on the reconstruction where it was seen, each other on it
     moved `rehearsal_shift[0]` m on the table (in directions evenly around) and turned `rehearsal_shift[1]`
     rad: a grasp that holds only the shape exactly where the reconstruction put it is likely to miss the
-    object, which is not exactly there."""
+    object, which is not exactly there (the same entry: stricter, slower, not the quickstart's)."""
     rehearsal_shift: list[float] = field(default_factory=lambda: [0.004, 0.035])
     """Metres and radians of the rehearsals after the first (see `rehearsals`)."""
 

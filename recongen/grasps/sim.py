@@ -144,8 +144,10 @@ class GraspSim:
         """'' when the object last placed came to rest within SETTLE_SECONDS (`_settle`), else a warning."""
         self.settling_steps = 0
         """Simulation steps its settling took."""
+        self._shifted = False
+        """Whether the saved world holds the object moved off its settled pose (`_renew_object`)."""
         self.held = False
-        """Whether attempts hold the object where it was placed until the fingers close (`load_shape_at`)."""
+        """Whether attempts hold the object where placed until a finger touches it (`load_shape_at`)."""
 
     def close(self) -> None:
         p.disconnect(self.cid)
@@ -203,10 +205,13 @@ class GraspSim:
         lowered or raised to rest on the table, and let it settle: a reconstruction, whose pose is where it
         was seen. Its mass is the hull's volume times the density, about the hull's centre of mass.
 
-        `hold`: no settling; each attempt holds the shape where it was placed until the fingers have closed,
-        then lets it go for the lift. The object it stands for lay still there, which the hull of a
-        reconstruction, rounder or thinner at its base, may not (docs/experiments.md, "Reconstructions held
-        where they were seen")."""
+        `hold` (arm mode): no settling; each attempt holds the shape where it was placed (1 mm above the
+        table, as every body is put down) until a finger touches it, then lets it shift in the closing hand.
+        The object it stands for lay still there, which the hull of a reconstruction, rounder or thinner at
+        its base, may not (docs/experiments.md, "Reconstructions held where they were seen, and rehearsals
+        on a moved shape": not the quickstart's)."""
+        if hold and self.kuka is None:  # a floating attempt's approach would run with the shape unsettled
+            raise ValueError("a held shape needs the arm (mode 'arm'): it is held from the fingers' closing")
         return self.load_object(np.asarray(world_vertices, dtype=np.float64), None, 0.0, hold=hold)
 
     def _place(self) -> tuple[np.ndarray, np.ndarray]:
@@ -263,12 +268,13 @@ class GraspSim:
         """The saved world with a new body of the object at its settled pose, at rest, and no contact pairs
         cached by an attempt before: collision detection with the robot parked drops the robot's. `shift`:
         (dx, dy, dyaw), the pose moved on the table by dx, dy (m) and turned by dyaw (rad) about the vertical
-        through its centre of mass."""
+        through its centre of mass; the saved world then holds the moved body until the next renewal."""
         c = {"physicsClientId": self.cid}
         p.restoreState(self._state, **c)
         if self._rest is None:  # no object loaded (remove_object clears both)
             return
-        if any(shift):
+        self._shifted = any(shift)
+        if self._shifted:
             (x, y, z), orn = self._rest
             turn = Rotation.from_euler("z", shift[2]) * Rotation.from_quat(orn)
             self._new_body((x + shift[0], y + shift[1], z), turn.as_quat())
@@ -486,7 +492,9 @@ class GraspSim:
             hold, before = self._hold(), self.steps
             self._step(ph.close_time, until=lambda: self.fingers_touching() > 0)
             p.removeConstraint(hold, **c)
-            self._step(ph.close_time - (self.steps - before) * ph.time_step)
+            left = ph.close_time - (self.steps - before) * ph.time_step
+            if left > ph.time_step / 2:
+                self._step(left)
         else:
             self._step(ph.close_time)
         path = position + np.linspace(0, 1, 64)[:, None] * np.array([0.0, 0.0, ph.lift_height])
@@ -541,6 +549,8 @@ class GraspSim:
         configuration."""
         if self.kuka is None:
             raise ValueError("path checks need the arm (mode 'arm')")
+        if self._shifted:  # the path is checked against the object where it settled
+            self._renew_object()
         p.restoreState(self._state, physicsClientId=self.cid)
         start = np.concatenate([np.zeros(len(arm)), np.clip(np.zeros(16), LOWER, UPPER)])
         target = np.concatenate([arm, hand])

@@ -66,7 +66,7 @@ class Rehearsal:
         self, lattice: SampledSdf, hold: bool = False, shifts: tuple[Shift, ...] = ((0.0, 0.0, 0.0),)
     ) -> str:
         """Place the lattice's surface on the table of a new world; '' or why there is nothing to rehearse
-        on. `hold`: each rehearsal holds it there until the fingers close (`GraspSim.load_shape_at`);
+        on. `hold`: each rehearsal holds it there until a finger touches it (`GraspSim.load_shape_at`);
         `shifts`: a configuration passes once it lifts the shape at each of these poses (`shifts_of`). A new
         world each plan: in one kept across plans, a rehearsal's outcome could depend on the shapes staged
         before it (one of 48 quickstart plans did), and a trial shard would not repeat."""

@@ -75,7 +75,7 @@ class PlanSettings:
     the reconstructed object (`rehearsal.Rehearsal`); if that fails the next seed is solved, and the first
     plan meeting the rule is kept when none passes."""
     rehearsal_hold: bool = False
-    """The rehearsal holds the reconstruction where it was seen until the fingers close, rather than letting
+    """The rehearsal holds the reconstruction where it was seen until a finger touches it, rather than letting
     it settle first (`GraspSim.load_shape_at`)."""
     rehearsals: int = 1
     """Rehearsals a plan must all pass: the first on the shape where it was seen, the others on it moved by

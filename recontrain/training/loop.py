@@ -1,7 +1,7 @@
 """The training loop of every network on the views and grasps datasets: Adam with the papers' schedules
-(docs/reference.md#authors-code, #grasp-net), gradient clipping, batch-norm statistics re-estimated after
-each epoch, a checkpoint every epoch written atomically, the best-on-validation kept, resume from the latest
-checkpoint, and one metrics.jsonl line per epoch."""
+(docs/reference.md#authors-code, #grasp-net), gradient clipping, batch-norm statistics re-estimated before
+each validation (every epoch, or from `validate_from`), a checkpoint every epoch written atomically, the
+best-on-validation kept, resume from the latest checkpoint, and one metrics.jsonl line per epoch."""
 
 from __future__ import annotations
 
@@ -265,7 +265,10 @@ def _train_loader(data: Dataset, s: TrainSettings, epoch: int) -> DataLoader:
     if distributed.world_size() > 1:
         sampler = DistributedSampler(data, shuffle=True, seed=s.seed, drop_last=drop_last)
         sampler.set_epoch(epoch)
-        return DataLoader(data, s.batch_size, sampler=sampler, **kw)
+        # its own generator, as below: the workers' base seed drawn from the global one would move the
+        # dropout masks with how often a run re-estimates its batch-norm statistics (`validate_from`)
+        generator = torch.Generator().manual_seed(s.seed + epoch)
+        return DataLoader(data, s.batch_size, sampler=sampler, generator=generator, **kw)
     return DataLoader(
         data, s.batch_size, shuffle=True, generator=torch.Generator().manual_seed(s.seed + epoch), **kw
     )

@@ -243,7 +243,7 @@ def test_settling_ends_once_the_object_lies_still_and_gives_up_after_five_second
         sim.close()
 
 
-def test_a_held_shape_stays_where_it_was_seen_until_the_fingers_close() -> None:
+def test_a_held_shape_stays_where_it_was_seen_until_let_go() -> None:
     # the post of the test above, staged as a reconstruction is: where it was seen, held, not settled
     post = trimesh.creation.box((0.02, 0.02, 0.2))
     post.apply_transform(trimesh.transformations.rotation_matrix(np.radians(6.5), (0, 1, 0)))
@@ -267,6 +267,30 @@ def test_a_held_shape_stays_where_it_was_seen_until_the_fingers_close() -> None:
         assert outcome.reason == "object not lifted" and pb.getNumConstraints(**c) == 1
     finally:
         sim.close()
+    with pytest.raises(ValueError, match="needs the arm"):
+        GraspSim(PhysicsSettings(), "floating").load_shape_at(post.vertices, hold=True)
+
+
+def test_a_held_shape_is_let_go_once_a_finger_touches_it(monkeypatch) -> None:
+    box = trimesh.creation.box(BOX)
+    sim = GraspSim(PhysicsSettings(), "arm")
+    released, checks = [], iter(range(100))
+    remove = pb.removeConstraint
+
+    def let_go(constraint: int, **kw) -> None:
+        released.append(sim.steps)
+        remove(constraint, **kw)
+
+    monkeypatch.setattr(sim_module.p, "removeConstraint", let_go)
+    monkeypatch.setattr(sim, "fingers_touching", lambda: int(next(checks) >= 2))  # from the third check on
+    try:
+        sim.load_shape_at(box.vertices + np.array([0.0, 0.0, 0.1]), hold=True)
+        start = sim.steps
+        sim.attempt_configuration(np.zeros(7), np.zeros(16))
+        # released at the third check, 8 steps apart; the close still runs its 0.8 s (192 steps)
+        assert released == [start + 24] and sim.steps - start >= 192
+    finally:
+        sim.close()
 
 
 def test_an_attempt_can_start_from_the_object_moved_and_turned_on_the_table() -> None:
@@ -283,6 +307,9 @@ def test_an_attempt_can_start_from_the_object_moved_and_turned_on_the_table() ->
         assert np.allclose(position, (x + 0.01, y - 0.02, z), atol=1e-3)
         turn = Rotation.from_quat(moved) * Rotation.from_quat(orn).inv()
         assert np.allclose(turn.as_rotvec(), (0.0, 0.0, 0.3), atol=1e-3)
+        sim.path_collision(np.zeros(7), np.zeros(16))  # a path is checked against the object where it settled
+        assert np.allclose(pb.getBasePositionAndOrientation(sim.object, **c)[0], (x, y, z), atol=1e-6)
+        sim.attempt_configuration(np.zeros(7), np.zeros(16), shift)
         sim.attempt_configuration(np.zeros(7), np.zeros(16))  # the next attempt: back where it settled
         assert np.allclose(pb.getBasePositionAndOrientation(sim.object, **c)[0], (x, y, z), atol=1e-3)
     finally:

@@ -93,6 +93,12 @@ def test_shifted_rehearsals_go_evenly_around_and_turn_both_ways() -> None:
     assert shifts_of(1, 0.004, 0.035) == ((0.0, 0.0, 0.0),)
 
 
+def test_a_held_rehearsal_stages_its_shape_unsettled(rehearsal: Rehearsal) -> None:
+    assert rehearsal.stage(_box_lattice(), hold=True) == ""
+    assert rehearsal.sim.held and rehearsal.sim.settling_steps == 0
+    assert rehearsal.stage(_box_lattice()) == "" and not rehearsal.sim.held
+
+
 def test_a_plan_passes_only_if_it_lifts_the_shape_at_every_shift(rehearsal: Rehearsal, monkeypatch) -> None:
     assert rehearsal.stage(_box_lattice(), shifts=shifts_of(3, 0.004, 0.035)) == ""
     tried, fails = [], {}

@@ -231,15 +231,18 @@ def test_epochs_before_validate_from_train_the_same_weights_unvalidated(
         return 0.5
 
     # PointSDF's query branch has dropout: a validation's draw from the global generator would shift it
-    for name, start in (("every", 0), ("late", 2)):
+    for name, start in (("every", 0), ("second", 1), ("past", 10)):
         s = TrainSettings(3, 2, 1e-4, ema=0.9, validate_from=start)
         train_network("pointsdf", *views, models / name, models, s, score=score)
-    assert len(scored) == 3 + 1  # every epoch of the first run, the last of the second
-    late = _metrics(models / "late")
-    assert ["val_loss" in m for m in late] == [False, False, True] and "val_score" in late[2]
-    assert late[2]["val_loss"] == _metrics(models / "every")[2]["val_loss"]
-    every, skipped = (torch.load(models / d / "last.pt", weights_only=False) for d in ("every", "late"))
-    for key in ("model", "train_model"):
-        for k, value in every[key].items():  # the last epoch's statistics re-estimated in both
-            assert torch.equal(value, skipped[key][k]), (key, k)
-    assert torch.load(models / "late" / "best.pt", weights_only=False)["epoch"] == 2
+    assert len(scored) == 3 + 2 + 1  # every epoch; from the second; only the last, always validated
+    every = _metrics(models / "every")
+    for name, validated in (("second", [False, True, True]), ("past", [False, False, True])):
+        lines = _metrics(models / name)
+        assert ["val_loss" in m for m in lines] == validated and "val_score" in lines[2]
+        assert lines[2]["val_loss"] == every[2]["val_loss"]
+        kept = torch.load(models / name / "last.pt", weights_only=False)
+        reference = torch.load(models / "every" / "last.pt", weights_only=False)
+        for key in ("model", "train_model"):
+            for k, value in reference[key].items():  # the last epoch's statistics re-estimated in all
+                assert torch.equal(value, kept[key][k]), (name, key, k)
+        assert torch.load(models / name / "best.pt", weights_only=False)["epoch"] == validated.index(True)
