@@ -306,16 +306,20 @@ class TrainConfig:
 @dataclass
 class EvaluateConfig:
     resolution: int = 128
-    """Final MISE grid resolution for mesh extraction, 32 times a power of two (the paper: 512)."""
+    """Final MISE grid resolution for mesh extraction, `mise_start` times a power of two (the paper: 512)."""
+    mise_start: int = bounded(32, lo=4)
+    """MISE's first grid, evaluated everywhere; each finer one only near the surface (Occupancy Networks: 32
+    for 128). A coarser start costs fewer queries and can miss a part thinner than its cells."""
     views_per_object: int = bounded(4, lo=0, lo_open=True)
     """Test views reconstructed per held-out object (the first valid ones)."""
     gallery_objects: int = bounded(4, lo=0, lo_open=True)
     """Test objects shown in the report's gallery and SDF slices."""
 
     def check(self, key: str, cfg: PipelineConfig) -> None:
-        r = self.resolution
-        if r < 32 or r % 32 or (r // 32) & (r // 32 - 1):
-            raise ConfigError(f"{key}.resolution: MISE starts at 32^3 and doubles: 32, 64, 128, ..., got {r}")
+        r, s = self.resolution, self.mise_start
+        if r < s or r % s or (r // s) & (r // s - 1):
+            raise ConfigError(f"{key}.resolution: MISE starts at {s}^3 (evaluate.mise_start) and doubles: "
+                              f"{s}, {2 * s}, {4 * s}, ..., got {r}")  # fmt: skip
 
 
 @dataclass

@@ -124,7 +124,10 @@ def _reconstruction(
         raise BadInput("the views stage has no valid views of test-split objects to evaluate")
     nets = {name: load_trained(name, run.root / "models", device) for name in RECON_MODELS}
     volume = volume_of(cfg)
-    res = evaluate_reconstruction(views, nets, cfg.evaluate.resolution, device, cfg.run.seed, on_view, volume)
+    e = cfg.evaluate
+    res = evaluate_reconstruction(
+        views, nets, e.resolution, device, cfg.run.seed, on_view, volume, e.mise_start
+    )
     write_rows(res.rows, out / "reconstruction.csv")
     info.update({"test_objects": len({v.mesh.mesh_id for v in views}), "test_views": len(views)})
     shown = list(dict.fromkeys(e.view.mesh.mesh_id for e in res.examples))[: cfg.evaluate.gallery_objects]

@@ -106,16 +106,17 @@ def evaluate_reconstruction(
     seed: int = 0,
     on_view: Callable[[int, int], None] | None = None,
     volume: Volume = DEFAULT_VOLUME,
+    start: int = 32,
 ) -> ReconResults:
     """Both reconstruction models (RECON_MODELS, trained) on every test view, with all three metrics against
-    the true mesh; PointSDF meshed in the reconstruction volume."""
+    the true mesh; PointSDF meshed in the reconstruction volume by MISE from a `start`^3 grid."""
     results, seen = ReconResults(), set()
     for i, view in enumerate(views):
         gt = true_mesh(view.mesh, view.mesh_to_object)
         for name, net in nets.items():
             t0 = time.perf_counter()
             if name == "pointsdf":
-                ex = pointsdf_mesh(net, view.points, resolution, device, volume)
+                ex = pointsdf_mesh(net, view.points, resolution, device, volume, start)
                 mesh, queries = ex.mesh, ex.queries
             else:
                 mesh, queries = voxelcnn_mesh(net, view.points, device), 32**3

@@ -57,10 +57,15 @@ class PointSDFField:
 
 
 def pointsdf_mesh(
-    net: nn.Module, points: np.ndarray, resolution: int, device: torch.device, volume: Volume = DEFAULT_VOLUME
+    net: nn.Module,
+    points: np.ndarray,
+    resolution: int,
+    device: torch.device,
+    volume: Volume = DEFAULT_VOLUME,
+    start: int = 32,
 ) -> Extraction:
     field: SdfFn = PointSDFField(net, points, device)
-    return mise(field, resolution, volume=volume)
+    return mise(field, resolution, start, volume=volume)
 
 
 @torch.no_grad()

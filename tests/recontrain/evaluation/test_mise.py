@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 import trimesh
 
+from recongen.volume import DEFAULT_VOLUME
 from recontrain.evaluation.metrics import surface_metrics
 from recontrain.evaluation.mise import dense_grid, mise, occupancy_mesh
 
@@ -50,3 +51,15 @@ def test_occupancy_mesh_of_a_voxel_ball() -> None:
     mesh = occupancy_mesh((x**2 + y**2 + z**2 < 0.3**2).astype(np.float32))
     assert mesh is not None and mesh.is_watertight
     assert mesh.volume == pytest.approx(4 / 3 * np.pi * 0.3**3, rel=0.1)
+
+
+def test_a_coarser_start_finds_the_same_surface_in_fewer_queries() -> None:
+    coarse, fine = CountingSphere(0.25), CountingSphere(0.25)
+    a, b = mise(coarse, resolution=64, start=16), mise(fine, resolution=64, start=32)
+    assert a.mesh is not None and b.mesh is not None and a.queries < 0.8 * b.queries
+    assert np.allclose(np.sort(a.mesh.vertices, axis=0), np.sort(b.mesh.vertices, axis=0), atol=1e-6)
+    # a slab thinner than the start's cells, through a 32^3 grid's plane between two of the 16^3 one's
+    middle = DEFAULT_VOLUME.lo[2] + 2 * DEFAULT_VOLUME.half / 32 * 17
+    slab = lambda p: np.abs(p[:, 2] - middle) - 0.02  # noqa: E731
+    assert mise(slab, resolution=64, start=32).mesh is not None
+    assert mise(slab, resolution=64, start=16).mesh is None
