@@ -346,6 +346,14 @@ class BallField:
         return (np.linalg.norm(queries, axis=1) - 0.4).astype(np.float32)
 
 
+class EmptyField(BallField):
+    """Stands in for a PointSDF that puts every query outside: no surface. (A one-epoch net draws none on
+    some CPUs and a few faces on others.)"""
+
+    def __call__(self, queries: np.ndarray) -> np.ndarray:
+        return np.ones(len(queries), dtype=np.float32)
+
+
 def _reconstruct_from_a_depth_frame(run: Path) -> None:
     """`reconstruct` on a depth PNG of a box on the table: the mesh in metres in the world frame of the camera
     pose, around the box; each bad input one line, exit 2, nothing written."""
@@ -360,7 +368,9 @@ def _reconstruct_from_a_depth_frame(run: Path) -> None:
     out = run / "recon" / "box.ply"
     args = ["reconstruct", "--run", str(run), "--depth", str(png), "--intrinsics", k,
             "--camera-pose", str(run / "pose.txt"), "-o", str(out), "--resolution", "32"]  # fmt: skip
-    failed = recon_grasp_here(*args)  # a one-epoch net draws no surface: said, and nothing written
+    with pytest.MonkeyPatch.context() as mp:  # a net that draws no surface: said, and nothing written
+        mp.setattr(reconstruct_module, "PointSDFField", EmptyField)
+        failed = recon_grasp_here(*args)
     assert_one_line_error(failed, "PointSDF found no surface")
     assert not out.exists()
     with pytest.MonkeyPatch.context() as mp:  # a net that draws a ball of radius 0.4 at the cloud's centre
