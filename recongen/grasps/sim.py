@@ -168,6 +168,8 @@ class GraspSim:
         shape is the compound of its connected parts' hulls; else the hull of all its vertices. Its mass is
         `volume` (None: the hull's) times the density, about its centre of mass (`centre_of_mass`); `hold`:
         see `load_shape_at`."""
+        if hold and self.kuka is None:  # a floating attempt's approach would run with the shape unsettled
+            raise ValueError("a held shape needs the arm (mode 'arm'): it is held from the fingers' closing")
         c = {"physicsClientId": self.cid}
         self.held = hold
         shape = -1
@@ -210,8 +212,6 @@ class GraspSim:
         The object it stands for lay still there, which the hull of a reconstruction, rounder or thinner at
         its base, may not (docs/experiments.md, "Reconstructions held where they were seen, and rehearsals
         on a moved shape": not the quickstart's)."""
-        if hold and self.kuka is None:  # a floating attempt's approach would run with the shape unsettled
-            raise ValueError("a held shape needs the arm (mode 'arm'): it is held from the fingers' closing")
         return self.load_object(np.asarray(world_vertices, dtype=np.float64), None, 0.0, hold=hold)
 
     def _place(self) -> tuple[np.ndarray, np.ndarray]:

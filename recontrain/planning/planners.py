@@ -146,15 +146,14 @@ class Planners:
             unrehearsed=unrehearsed,
         )
 
-    def rehearsal_on(self, lattice: SampledSdf, settings: PlanSettings | None = None) -> Rehearsal | str:
+    def rehearsal_on(self, lattice: SampledSdf, settings: PlanSettings) -> Rehearsal | str:
         """The planners' rehearsal with this reconstruction staged in a new world as `settings` ask
         (`PlanSettings.rehearsal_hold`, `rehearsals`, `rehearsal_shift`), or why it could not be staged (the
         plan is then taken on the acceptance rule alone, and records why)."""
-        s = settings or PlanSettings()
         if self._rehearsal is None:
             self._rehearsal = Rehearsal(self.physics)
-        shifts = shifts_of(s.rehearsals, *s.rehearsal_shift)
-        return self._rehearsal.stage(lattice, s.rehearsal_hold, shifts) or self._rehearsal
+        shifts = shifts_of(settings.rehearsals, *settings.rehearsal_shift)
+        return self._rehearsal.stage(lattice, settings.rehearsal_hold, shifts) or self._rehearsal
 
     def plan(
         self, method: str, obs: Observation, rng: np.random.Generator, settings: PlanSettings | None = None
