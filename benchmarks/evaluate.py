@@ -10,6 +10,10 @@ would take hours here). Target (issue 6): MISE at most 5% of the dense queries a
 
 from __future__ import annotations
 
+import recongen  # noqa: F401  (first: pins OpenBLAS's kernels before numpy loads)
+
+# isort: split
+
 import time
 
 import numpy as np

@@ -25,6 +25,10 @@ on each collection's test objects (as the report splits them).
 
 from __future__ import annotations
 
+import recongen  # noqa: F401  (first: pins OpenBLAS's kernels before numpy loads)
+
+# isort: split
+
 import argparse
 from collections.abc import Callable
 from functools import partial

@@ -22,6 +22,10 @@ docs/experiments.md, "Grasp data: 5,000 attempts" and "Grasp labels under other 
 
 from __future__ import annotations
 
+import recongen  # noqa: F401  (first: pins OpenBLAS's kernels before numpy loads)
+
+# isort: split
+
 import argparse
 import contextlib
 from collections import Counter

@@ -8,6 +8,10 @@ Target (issue 4): >= 10 attempts/s in floating mode; a success rate between 20% 
 
 from __future__ import annotations
 
+import recongen  # noqa: F401  (first: pins OpenBLAS's kernels before numpy loads)
+
+# isort: split
+
 import argparse
 import collections
 import tempfile

@@ -18,6 +18,10 @@ Target (issue 20): the largest point reaches a held-out random_urdfs test IoU of
 
 from __future__ import annotations
 
+import recongen  # noqa: F401  (first: pins OpenBLAS's kernels before numpy loads)
+
+# isort: split
+
 import argparse
 import contextlib
 import dataclasses

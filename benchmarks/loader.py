@@ -9,6 +9,10 @@ Target (issue 20): the loader costs at most 10% over the model alone.
 
 from __future__ import annotations
 
+import recongen  # noqa: F401  (first: pins OpenBLAS's kernels before numpy loads)
+
+# isort: split
+
 import argparse
 import itertools
 import time

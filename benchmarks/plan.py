@@ -14,6 +14,10 @@ as its trials do; the naive baseline has no lattice to mesh, so it never rehears
 
 from __future__ import annotations
 
+import recongen  # noqa: F401  (first: pins OpenBLAS's kernels before numpy loads)
+
+# isort: split
+
 import argparse
 import dataclasses
 import time

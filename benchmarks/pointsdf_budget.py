@@ -13,6 +13,10 @@ reach a target, and whether the validation score picks good epochs.
 
 from __future__ import annotations
 
+import recongen  # noqa: F401  (first: pins OpenBLAS's kernels before numpy loads)
+
+# isort: split
+
 import argparse
 import dataclasses
 import tempfile

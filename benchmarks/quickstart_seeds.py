@@ -12,6 +12,10 @@ them (and the numbers as JSON beside).
 
 from __future__ import annotations
 
+import recongen  # noqa: F401  (first: pins OpenBLAS's kernels before numpy loads)
+
+# isort: split
+
 import argparse
 import json
 import platform

@@ -9,6 +9,10 @@ recongen/store/shards.py (COMPRESSION) is the one this measures as the best size
 
 from __future__ import annotations
 
+import recongen  # noqa: F401  (first: pins OpenBLAS's kernels before numpy loads)
+
+# isort: split
+
 import tempfile
 import time
 from pathlib import Path

@@ -12,6 +12,10 @@ Target (issue 5): the neighbourhood version at least 3x faster.
 
 from __future__ import annotations
 
+import recongen  # noqa: F401  (first: pins OpenBLAS's kernels before numpy loads)
+
+# isort: split
+
 import argparse
 import time
 

@@ -20,6 +20,10 @@ views/s on the built-in one.
 
 from __future__ import annotations
 
+import recongen  # noqa: F401  (first: pins OpenBLAS's kernels before numpy loads)
+
+# isort: split
+
 import argparse
 import tempfile
 import time

@@ -3,3 +3,5 @@ grasp nets and the grasp prior), data (datasets over a run's shards, the encoder
 (the loop, losses, schedules, checkpoints, DDP, best-epoch selection), evaluation (MISE, the Occupancy
 Networks metrics, the grasp classifiers' scores, the report) and planning (kinematics, grasp synthesis, the
 planners and their trials)."""
+
+import recongen  # noqa: F401  (pins OpenBLAS's kernels before numpy loads)

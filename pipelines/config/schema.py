@@ -372,7 +372,8 @@ class TrialConfig:
     """Rehearsals a plan must all pass: the first on the reconstruction where it was seen, each other on it
     moved `rehearsal_shift[0]` m on the table (in directions evenly around) and turned `rehearsal_shift[1]`
     rad: a grasp that holds only the shape exactly where the reconstruction put it is likely to miss the
-    object, which is not exactly there (the same entry: stricter, slower, not the quickstart's)."""
+    object, which is not exactly there (the same entry; the quickstart's 3: "Three rehearsals a plan, again
+    on the validation objects, on the Zen 4 EPYC")."""
     rehearsal_shift: list[float] = field(default_factory=lambda: [0.004, 0.035])
     """Metres and radians of the rehearsals after the first (see `rehearsals`)."""
 
