@@ -15,6 +15,7 @@ PINNED_CORE = "Haswell"
 
 
 def has_avx2_fma() -> bool:
+    """Whether the CPU lists AVX2 and FMA, which the Haswell kernels need (Linux: /proc/cpuinfo; else no)."""
     try:
         with open("/proc/cpuinfo") as info:
             for line in info:
@@ -38,7 +39,7 @@ def pin_blas_kernels() -> str | None:
             "numpy was imported before recon-grasp: OpenBLAS kept this CPU's own kernels, so grasp labels "
             f"may differ from another CPU's; set OPENBLAS_CORETYPE={PINNED_CORE} before starting Python",
             RuntimeWarning,
-            stacklevel=3,
+            stacklevel=2,
         )
         return None
     os.environ["OPENBLAS_CORETYPE"] = PINNED_CORE  # inherited by every worker process, spawned or forked
