@@ -18,6 +18,7 @@ from skimage import measure
 
 from recongen.grasps.settings import ObjectLoadError, PhysicsSettings
 from recontrain.planning.collision import SampledSdf
+from recontrain.planning.synthesis import Rehearsed
 
 if TYPE_CHECKING:
     from recongen.grasps.sim import GraspSim
@@ -85,17 +86,18 @@ class Rehearsal:
             return str(err)
         return ""
 
-    def __call__(self, q: np.ndarray) -> str:
+    def __call__(self, q: np.ndarray) -> Rehearsed:
         """'' when the configuration [23] lifts the staged shape at each of its shifts, else why not at the
-        first that fails (the trial's words)."""
+        first that fails (the trial's words); and how many it lifted it at before that one."""
         if self.sim is None or self.sim.object is None:
             raise RuntimeError("stage a reconstruction before rehearsing on it")
         arm, hand = np.asarray(q[:7], float), np.asarray(q[7:], float)
         for k, shift in enumerate(self.shifts):
             outcome = self.sim.attempt_configuration(arm, hand, shift)
             if not outcome.label:
-                return outcome.reason if k == 0 else f"{outcome.reason} (moved, rehearsal {k + 1})"
-        return ""
+                why = outcome.reason if k == 0 else f"{outcome.reason} (moved, rehearsal {k + 1})"
+                return Rehearsed(why, k)
+        return Rehearsed("", len(self.shifts))
 
     def close(self) -> None:
         if self.sim is not None:

@@ -15,6 +15,7 @@ from __future__ import annotations
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from typing import NamedTuple
 
 import numpy as np
 import torch
@@ -72,8 +73,8 @@ class PlanSettings:
     """Where the learned SDF holds (the views stage's reconstruction volume); the distance to it outside."""
     rehearse: bool = False
     """Reconstruction-Grasping: a plan meeting the acceptance rule is also closed and lifted in simulation on
-    the reconstructed object (`rehearsal.Rehearsal`); if that fails the next seed is solved, and the first
-    plan meeting the rule is kept when none passes."""
+    the reconstructed object (`rehearsal.Rehearsal`); if that fails the next seed is solved, and the plan
+    meeting the rule that passed the most rehearsals is kept when none passes them all."""
     rehearsal_hold: bool = False
     """The rehearsal holds the reconstruction where it was seen until a finger touches it, rather than letting
     it settle first (`GraspSim.load_shape_at`)."""
@@ -102,6 +103,15 @@ class Plan:
     rehearsal: str = "off"
     """The plan's rehearsal on the reconstruction: '' when it lifted it, else why not; 'off' when none ran,
     'off: ' and why where the reconstruction could not be staged for one (`GraspProblem.unrehearsed`)."""
+    rehearsals_passed: int = 0
+    """Of its `PlanSettings.rehearsals`, how many it passed before the first that failed (all: it lifted)."""
+
+
+class Rehearsed(NamedTuple):
+    """A rehearsal's outcome: '' or why not at the first of its poses that failed, and how many passed."""
+
+    why: str
+    passed: int
 
 
 class GraspProblem:
@@ -118,7 +128,7 @@ class GraspProblem:
         settings: PlanSettings = PlanSettings(),
         table_top: float = 0.0,
         object_coarse: WorldSdf | None = None,
-        rehearse: Callable[[np.ndarray], str] | None = None,
+        rehearse: Callable[[np.ndarray], Rehearsed] | None = None,
         unrehearsed: str = "off",
         coarse_error: float | None = None,
     ):
@@ -280,9 +290,10 @@ class GraspProblem:
 
     def plan(self, seeds: list[np.ndarray]) -> Plan:
         """Solve from each seed in turn until one is accepted (h above the threshold, cost below the bound and
-        no collision) and, with `rehearse`, lifts the modelled object in its rehearsal; else the first
-        accepted one, else the best feasible solution found, marked not accepted."""
-        t0, best, first_accepted, diagnostics = time.perf_counter(), None, None, []
+        no collision) and, with `rehearse`, lifts the modelled object in its rehearsal; else the accepted one
+        that passed the most of its rehearsals (the first of those), else the best feasible solution found,
+        marked not accepted."""
+        t0, best, dropped, diagnostics = time.perf_counter(), None, None, []
         for i, seed in enumerate(seeds[: self.s.max_seeds]):
             x, info = self.solve(np.clip(seed, self.robot.lower, self.robot.upper))
             with torch.no_grad():
@@ -301,17 +312,19 @@ class GraspProblem:
             plan = Plan(x, cost, h, t["log_g"][0].item(), d_object, d_table, accepted, 0.0, i + 1,
                         rehearsal=self.unrehearsed)  # fmt: skip
             if accepted and self.rehearse is not None:
-                plan.rehearsal = self.rehearse(x)
+                plan.rehearsal, plan.rehearsals_passed = self.rehearse(x)
                 info["rehearsal"] = plan.rehearsal or "lifted"
+                info["rehearsals_passed"] = plan.rehearsals_passed
                 if plan.rehearsal:  # met the rule but dropped the object: keep it in hand, try the next seed
-                    first_accepted = plan if first_accepted is None else first_accepted
+                    if dropped is None or plan.rehearsals_passed > dropped.rehearsals_passed:
+                        dropped = plan  # the one that held the shape at more of its poses, first on ties
                     continue
             if best is None or accepted or self._rank(plan) > self._rank(best):
                 best = plan
             if accepted:
                 break
         else:  # no seed both met the rule and passed its rehearsal
-            best = first_accepted if first_accepted is not None else best
+            best = dropped if dropped is not None else best
         if best is None:
             raise ValueError("grasp synthesis needs at least one seed")
         best.seconds, best.diagnostics, best.seeds_tried = (

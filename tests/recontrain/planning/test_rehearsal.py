@@ -68,11 +68,11 @@ def test_rehearsals_report_what_the_trial_would(rehearsal: Rehearsal) -> None:
         return np.array([pb.getJointState(sim.kuka, j, physicsClientId=sim.cid)[0] for j in sim.arm_joints])
 
     inside, above = arm_at(0.04), arm_at(0.30)
-    assert (
-        rehearsal(np.concatenate([inside, np.zeros(16)]))
-        == "planned configuration: hand penetrates the object"
+    assert rehearsal(np.concatenate([inside, np.zeros(16)])) == (
+        "planned configuration: hand penetrates the object",
+        0,
     )
-    assert rehearsal(np.concatenate([above, np.zeros(16)])) == "object not lifted"
+    assert rehearsal(np.concatenate([above, np.zeros(16)])) == ("object not lifted", 0)
 
 
 def test_nothing_to_rehearse_on_without_a_surface(rehearsal: Rehearsal) -> None:
@@ -109,11 +109,11 @@ def test_a_plan_passes_only_if_it_lifts_the_shape_at_every_shift(rehearsal: Rehe
         return GraspOutcome(lifted, 0.1 if lifted else 0.0, 3, "" if lifted else "object not lifted")
 
     monkeypatch.setattr(rehearsal.sim, "attempt_configuration", attempt)
-    assert rehearsal(np.zeros(23)) == "" and tried == list(rehearsal.shifts)
+    assert rehearsal(np.zeros(23)) == ("", 3) and tried == list(rehearsal.shifts)
     tried.clear()
     fails[rehearsal.shifts[1]] = True
-    assert rehearsal(np.zeros(23)) == "object not lifted (moved, rehearsal 2)"
+    assert rehearsal(np.zeros(23)) == ("object not lifted (moved, rehearsal 2)", 1)
     assert tried == list(rehearsal.shifts[:2])  # the last is not tried
     tried.clear()
     fails[rehearsal.shifts[0]] = True
-    assert rehearsal(np.zeros(23)) == "object not lifted" and len(tried) == 1
+    assert rehearsal(np.zeros(23)) == ("object not lifted", 0) and len(tried) == 1

@@ -13,7 +13,7 @@ from recontrain.planning.frames import ObjectFrame, classifier_input
 from recontrain.planning.planners import arm_base
 from recontrain.planning.robot_model import ArmHand
 from recontrain.planning.seeding import arm_ik
-from recontrain.planning.synthesis import GraspProblem, PlanSettings
+from recontrain.planning.synthesis import GraspProblem, PlanSettings, Rehearsed
 
 
 @pytest.fixture(scope="module")
@@ -230,9 +230,9 @@ SEEDS = [SEED, SEED + np.r_[0.1, np.zeros(22)], SEED + np.r_[-0.1, np.zeros(22)]
 def test_a_plan_dropped_in_its_rehearsal_gives_way_to_the_next_seed(robot: ArmHand) -> None:
     tried: list[np.ndarray] = []
 
-    def rehearse(q: np.ndarray) -> str:
+    def rehearse(q: np.ndarray) -> Rehearsed:
         tried.append(q)
-        return "object not lifted" if len(tried) == 1 else ""
+        return Rehearsed("object not lifted", 0) if len(tried) == 1 else Rehearsed("", 1)
 
     plan = _accepted_everywhere(robot, rehearse).plan(SEEDS)
     assert plan.accepted and plan.rehearsal == "" and plan.seeds_tried == 2
@@ -243,9 +243,9 @@ def test_a_plan_dropped_in_its_rehearsal_gives_way_to_the_next_seed(robot: ArmHa
 def test_with_no_plan_passing_its_rehearsal_the_first_accepted_one_is_kept(robot: ArmHand) -> None:
     tried: list[np.ndarray] = []
 
-    def rehearse(q: np.ndarray) -> str:
+    def rehearse(q: np.ndarray) -> Rehearsed:
         tried.append(q)
-        return "only 1 finger(s) touching"
+        return Rehearsed("only 1 finger(s) touching", 0)
 
     plan = _accepted_everywhere(robot, rehearse).plan(SEEDS)
     assert plan.accepted and plan.rehearsal == "only 1 finger(s) touching" and plan.seeds_tried == 3
@@ -255,3 +255,19 @@ def test_with_no_plan_passing_its_rehearsal_the_first_accepted_one_is_kept(robot
     assert np.array_equal(unrehearsed.q, plan.q)
     why = "off: no reconstructed surface above the table"  # what the planners say when none can be staged
     assert _accepted_everywhere(robot, None, why).plan(SEEDS).rehearsal == why
+
+
+def test_with_no_plan_passing_every_rehearsal_the_one_passing_most_is_kept(robot: ArmHand) -> None:
+    tried: list[np.ndarray] = []
+    passed = [0, 2, 2]  # the second and third seeds' plans lift the shape where seen and once moved
+
+    def rehearse(q: np.ndarray) -> Rehearsed:
+        tried.append(q)
+        return Rehearsed(
+            f"object not lifted (moved, rehearsal {passed[len(tried) - 1] + 1})", passed[len(tried) - 1]
+        )
+
+    plan = _accepted_everywhere(robot, rehearse).plan(SEEDS)
+    assert plan.seeds_tried == 3 and plan.rehearsals_passed == 2 and np.array_equal(plan.q, tried[1])
+    assert plan.rehearsal == "object not lifted (moved, rehearsal 3)"
+    assert [d["rehearsals_passed"] for d in plan.diagnostics] == passed
