@@ -362,7 +362,8 @@ class TrialConfig:
     rehearse: bool = False
     """Reconstruction-Grasping sets each plan that meets the acceptance rule, closes and lifts it in pybullet
     on the reconstructed object (the learned SDF's surface, placed where it was seen) and goes on to the next
-    seed if that fails; the first plan meeting the rule is kept if none passes (the paper's: False)."""
+    seed if that fails; if none passes, the plan meeting the rule that passed the most `rehearsals` is kept
+    (the paper's: False)."""
     rehearsal_hold: bool = False
     """The rehearsal holds the reconstruction where it was seen until a finger touches it, then lets it shift
     in the closing hand; False: it settles on the table first, and may topple where its hull's base is
