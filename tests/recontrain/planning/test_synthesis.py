@@ -240,7 +240,7 @@ def test_a_plan_dropped_in_its_rehearsal_gives_way_to_the_next_seed(robot: ArmHa
     assert [d["rehearsal"] for d in plan.diagnostics] == ["object not lifted", "lifted"]
 
 
-def test_with_no_plan_passing_its_rehearsal_the_first_accepted_one_is_kept(robot: ArmHand) -> None:
+def test_with_no_plan_passing_its_rehearsal_the_first_of_equals_is_kept(robot: ArmHand) -> None:
     tried: list[np.ndarray] = []
 
     def rehearse(q: np.ndarray) -> Rehearsed:
