@@ -9,7 +9,7 @@ from pathlib import Path
 from typing import Any
 
 from pipelines.config.loader import with_overrides
-from pipelines.config.schema import PipelineConfig
+from pipelines.config.schema import PipelineConfig, TrialConfig
 from pipelines.engine.driver import Progress, StageRun, drive_stage
 from pipelines.engine.executors import make_executor
 from pipelines.engine.lock import RunLock
@@ -35,8 +35,9 @@ def _check_planned(run: RunDir, settings: dict[str, Any], models: str) -> None:
     planned = run.read_plan(TRIALS.name)
     if not planned:
         return
-    was = planned[0]
-    changed = [f"trial.{k}" for k in settings if was["trial"].get(k) != settings[k]]
+    was, defaults = planned[0], dataclasses.asdict(TrialConfig())
+    # a key the plan lacks is newer than it: the trials were made as its default makes them
+    changed = [f"trial.{k}" for k in settings if was["trial"].get(k, defaults.get(k)) != settings[k]]
     if was.get("models") != models:
         changed.append("the trained models")
     if changed:
