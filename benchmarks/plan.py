@@ -6,10 +6,11 @@ Baseline, in the same run: the naive planner, which asks the network (or the vox
 and keeps torch's and BLAS's default threads. Targets (issue 7): under 2 s per plan (the paper: 37.8 s), and
 fewer penetrations for Reconstruction-Grasping.
 
-    python benchmarks/plan.py --run runs/quickstart [--plans 6] [--no-baseline]
+    python benchmarks/plan.py --run runs/quickstart [--plans 6] [--no-baseline] [--set trial.KEY=VALUE ...]
 
 Both planners plan with the run's trial settings (`trial.alpha`, `trial.solve_beta`, `trial.rehearse`, ...),
-as its trials do; the naive baseline has no lattice to mesh, so it never rehearses.
+as its trials do, or as `--set` changes them; the naive baseline has no lattice to mesh, so it never
+rehearses, and solves its seeds in turn.
 """
 
 from __future__ import annotations
@@ -26,6 +27,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from pipelines.config.loader import with_overrides
 from pipelines.engine.rundir import RunDir
 from pipelines.stages.trials import plan_settings
 from recongen.meshes.catalog import read_catalog
@@ -38,7 +40,7 @@ from recontrain.planning.trials import penetration
 
 def naive_plan(planners: Planners, method: str, obs, rng: np.random.Generator, settings: PlanSettings):  # type: ignore[no-untyped-def]
     """The same solver without the stand-in SDF and with default threading."""
-    settings = dataclasses.replace(settings, sdf_grid=0)
+    settings = dataclasses.replace(settings, sdf_grid=0, seeds_together=False)
     problem = planners.problem(method, obs, settings)
     seeds = prior_seeds(planners.prior, planners.robot, obs.frame, planners.base, settings.max_seeds, rng)
     return problem.plan(seeds)
@@ -49,8 +51,10 @@ def main() -> None:
     ap.add_argument("--run", type=Path, default=Path("runs/quickstart"))
     ap.add_argument("--plans", type=int, default=6, help="held-out objects to plan for")
     ap.add_argument("--no-baseline", action="store_true", help="skip the naive planner")
+    ap.add_argument("--set", action="append", default=[], metavar="trial.KEY=VALUE",
+                    help="plan with this trial setting instead of the run's")  # fmt: skip
     args = ap.parse_args()
-    cfg = RunDir(args.run).load_config()
+    cfg = with_overrides(RunDir(args.run).load_config(), args.set, ("trial",))
     planners = Planners.of_run(args.run / "models", cfg.grasps.planner, cfg.grasps.physics)
     settings = plan_settings(cfg)
     catalog = {m.mesh_id: m for m in read_catalog(args.run / "meshes")}

@@ -359,6 +359,12 @@ class TrialConfig:
     link_candidates: int = bounded(4, lo=0, lo_open=True)
     """Reconstruction-Grasping: points per link where the learned SDF itself is asked at each solver step,
     those its coarse lattice puts nearest the object."""
+    seeds_together: list[str] = field(default_factory=list)
+    """The learned planners that solve a plan's seeds all at once, their SLSQP runs in lockstep and each
+    evaluation batched over them, then take them in turn as if solved one by one: a plan's slowest cases
+    about halved, its fastest slower (the first seed would have done). Off in the quickstart: on the
+    validation objects Reconstruction-Grasping lost 12 scenes more than it gained (docs/experiments.md,
+    "Seeds solved together")."""
     rehearse: bool = False
     """Reconstruction-Grasping sets each plan that meets the acceptance rule, closes and lifts it in pybullet
     on the reconstructed object (the learned SDF's surface, placed where it was seen) and goes on to the next
@@ -385,6 +391,10 @@ class TrialConfig:
         if not m or any(x not in TRIAL_PLANNERS for x in m) or len(set(m)) < len(m):
             names = ", ".join(map(repr, TRIAL_PLANNERS))
             raise ConfigError(f"{key}.methods: distinct ones of {names}, got {m}")
+        learned = TRIAL_PLANNERS[:2]  # the heuristic planner solves nothing
+        if any(x not in learned for x in self.seeds_together):
+            names = ", ".join(map(repr, learned))
+            raise ConfigError(f"{key}.seeds_together: some of {names}, got {self.seeds_together}")
         if len(self.rehearsal_shift) != 2 or min(self.rehearsal_shift) < 0:
             raise ConfigError(
                 f"{key}.rehearsal_shift: [metres, radians], neither negative, got {self.rehearsal_shift}"

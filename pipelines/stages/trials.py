@@ -63,8 +63,9 @@ def plan_settings(cfg: PipelineConfig, trial: TrialConfig | None = None) -> Any:
     t = trial or cfg.trial
     return PlanSettings(max_seeds=t.max_seeds, volume=volume_of(cfg), seed_grasps=t.seed_grasps,
                         alpha=t.alpha, solve_beta=t.solve_beta, rehearse=t.rehearse, ftol=t.solve_ftol,
-                        candidates=t.link_candidates, rehearsal_hold=t.rehearsal_hold,
-                        rehearsals=t.rehearsals, rehearsal_shift=tuple(t.rehearsal_shift),
+                        candidates=t.link_candidates, seeds_together=tuple(t.seeds_together),
+                        rehearsal_hold=t.rehearsal_hold, rehearsals=t.rehearsals,
+                        rehearsal_shift=tuple(t.rehearsal_shift),
                         hull_slack=t.hull_slack if t.carve_hull else None)  # fmt: skip
 
 

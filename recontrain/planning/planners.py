@@ -173,7 +173,7 @@ class Planners:
                 seeds = prior_seeds(self.prior, self.robot, obs.frame, self.base, settings.max_seeds, rng,
                                     score=problem.seed_score, pool=settings.seed_pool,
                                     component=-1 if settings.seed_grasps == "side" else None)  # fmt: skip
-            return problem.plan(seeds)
+            return problem.plan(seeds, together=method in settings.seeds_together)
 
     def heuristic_seeds(
         self, problem: GraspProblem, obs: Observation, settings: PlanSettings, rng: np.random.Generator

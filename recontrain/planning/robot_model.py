@@ -173,14 +173,16 @@ class ArmHand:
         pts = self._points.to(t)
         return torch.einsum("blij,lpj->blpi", t[..., :3, :3], pts) + t[:, :, None, :3, 3]
 
-    def jacobian_of(self, k: Kinematics, links: torch.Tensor, which: torch.Tensor) -> torch.Tensor:
+    def jacobian_of(
+        self, k: Kinematics, links: torch.Tensor, which: torch.Tensor, row: int = 0
+    ) -> torch.Tensor:
         """[M, 3, 23] geometric Jacobians d point / d q of M link points (link index [M] into link_names,
-        point index [M]) of the first configuration of `k`; revolute joints only (iiwa and Allegro)."""
+        point index [M]) of configuration `row` of `k`; revolute joints only (iiwa and Allegro)."""
         with torch.no_grad():
-            t = torch.stack([k.poses[self.link_names[i]][0] for i in links.tolist()])  # [M, 4, 4]
+            t = torch.stack([k.poses[self.link_names[i]][row] for i in links.tolist()])  # [M, 4, 4]
             local = self._points.to(t)[links, which]
             world = torch.einsum("mij,mj->mi", t[:, :3, :3], local) + t[:, :3, 3]
-            axes, at = k.axes[0].detach(), k.at[0].detach()
+            axes, at = k.axes[row].detach(), k.at[row].detach()
             jac = torch.linalg.cross(axes[None].expand(len(links), -1, -1), world[:, None] - at[None], dim=-1)
             return (jac * self._moved_by.to(jac)[links][..., None]).transpose(1, 2)
 

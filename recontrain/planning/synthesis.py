@@ -15,7 +15,8 @@ from __future__ import annotations
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import NamedTuple
+from functools import partial
+from typing import Any, NamedTuple
 
 import numpy as np
 import torch
@@ -23,6 +24,7 @@ from scipy.optimize import minimize
 
 from recongen.volume import DEFAULT_VOLUME, Volume
 from recontrain.planning.frames import ObjectFrame, classifier_input
+from recontrain.planning.lockstep import in_lockstep
 from recontrain.planning.robot_model import ArmHand
 
 WorldSdf = Callable[[torch.Tensor], torch.Tensor]
@@ -83,6 +85,11 @@ class PlanSettings:
     `rehearsal_shift` (`rehearsal.shifts_of`)."""
     rehearsal_shift: tuple[float, float] = (0.004, 0.035)
     """Metres and radians the shape is moved and turned on the table for the rehearsals after the first."""
+    seeds_together: tuple[str, ...] = ()
+    """The learned planners (`planners.METHODS`) that solve all `max_seeds` seeds at once, their SLSQP runs
+    in lockstep with each evaluation batched over them (`GraspProblem.solve_together`), then take the
+    solutions in turn: five seeds in about the time of two or three solved alone, and more work where the
+    first would do (docs/experiments.md, "Seeds solved together")."""
 
 
 @dataclass
@@ -96,7 +103,8 @@ class Plan:
     accepted: bool
     seconds: float
     seeds_tried: int
-    """Seeds solved before stopping (the plan is the accepted one, or the best)."""
+    """Seeds taken in turn before stopping (the plan is the accepted one, or the best); solved together
+    (`PlanSettings.seeds_together`), all of them were solved."""
     diagnostics: list[dict[str, object]] = field(default_factory=list)
     """Per seed: SLSQP's status, message, iterations, the start and end cost of what it minimised (the hinge
     at `solve_beta`), then Eq. 4's cost and the rest of the acceptance rule at its solution."""
@@ -198,80 +206,95 @@ class GraspProblem:
         return value
 
     def _nearest(self, pts: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
-        """Per link and obstacle (object, table), the point of the link [L, P, 3] nearest it: its distance
-        [2L], the SDF's gradient there [2L, 3] and which link point it is [2L]."""
-        rows = torch.arange(len(pts))
-        table = self._table(pts)  # [L, P]
+        """Per configuration, link and obstacle (object, table), the point of the link [B, L, P, 3] nearest
+        it: its distance [B, 2L], the SDF's gradient there [B, 2L, 3] and which link point it is [B, 2L]."""
+        b, n_links, n_points = pts.shape[:3]
+        rows, links = torch.arange(b)[:, None], torch.arange(n_links)[None]
+        table = self._table(pts)  # [B, L, P]
         table_which = table.argmin(-1)
         if self.object_coarse is None:
-            candidates = torch.arange(pts.shape[1]).expand(len(pts), -1)
+            candidates = torch.arange(n_points).expand(b, n_links, -1)
             sub = pts.detach().clone().requires_grad_(True)
-            near = self.object_sdf(sub)  # [L, P]
+            near = self.object_sdf(sub)  # [B, L, P]
         else:  # the exact SDF only at each close link's few nearest points by the stand-in
             approx = self.object_coarse(pts)
-            k = min(self.s.candidates, pts.shape[1])
-            candidates = approx.topk(k, -1, largest=False).indices  # [L, k]
+            k = min(self.s.candidates, n_points)
+            candidates = approx.topk(k, -1, largest=False).indices  # [B, L, k]
             close = approx.amin(-1) < self.s.exact_within
-            sub = pts[rows[:, None], candidates].detach().requires_grad_(True)
+            sub = pts[rows[..., None], links[..., None], candidates].detach().requires_grad_(True)
             near = self.object_coarse(sub).clone()
-            if close.any():
+            if close.any():  # every configuration's close points in one query of the network
                 near[close] = self.object_sdf(sub[close])
         (grads,) = torch.autograd.grad(near.sum(), sub)  # each point's value depends on it alone
         best = near.argmin(-1)
-        up = torch.tensor([0.0, 0.0, 1.0], dtype=pts.dtype).expand(len(pts), 3)  # the table's gradient
-        distance = torch.cat([near[rows, best], table[rows, table_which]]).detach()
-        which = torch.cat([candidates[rows, best], table_which])
-        return distance, torch.cat([grads[rows, best], up]), which
+        up = torch.tensor([0.0, 0.0, 1.0], dtype=pts.dtype).expand(b, n_links, 3)  # the table's gradient
+        distance = torch.cat([near[rows, links, best], table[rows, links, table_which]], 1).detach()
+        which = torch.cat([candidates[rows, links, best], table_which], 1)
+        return distance, torch.cat([grads[rows, links, best], up], 1), which
 
-    def _values_and_gradients(self, x: np.ndarray) -> tuple[dict[str, np.ndarray], dict[str, np.ndarray]]:
-        """The cost and constraints at x with their gradients, from one FK pass. A link's constraint is its
-        nearest point's SDF (the min over its points), so its gradient is that SDF's gradient times the
-        point's Jacobian."""
-        q = torch.tensor(x[None], dtype=torch.float64, requires_grad=True)
+    def _values_and_gradients(self, xs: np.ndarray) -> list[tuple[dict[str, Any], dict[str, np.ndarray]]]:
+        """For each row of xs [B, 23]: the cost and constraints with their gradients, from one FK pass of
+        them all. A link's constraint is its nearest point's SDF (the min over its points), so its gradient
+        is that SDF's gradient times the point's Jacobian."""
+        q = torch.tensor(xs, dtype=torch.float64, requires_grad=True)
         k = self.robot.state(q, self.base)
-        cost = self._scores(q, k.palm, self.s.solve_beta)[0][0]
-        (cost_grad,) = torch.autograd.grad(cost, q)
+        cost = self._scores(q, k.palm, self.s.solve_beta)[0]
+        (cost_grad,) = torch.autograd.grad(cost.sum(), q)  # each row's cost depends on its q alone
         with torch.no_grad():  # the constraints' gradients come from the geometric Jacobian, not autograd
-            pts = self.robot.points_of(k)[0]
+            pts = self.robot.points_of(k)
         distance, sdf_grad, which = self._nearest(pts)
         n_links = len(self.robot.link_names)
         links = torch.arange(2 * n_links) % n_links
-        jac = self.robot.jacobian_of(k, links, which)  # [2L, 3, 23]
-        cons_jac = torch.einsum("ci,cij->cj", sdf_grad, jac)
-        values = {"cost": cost.item(), "cons": (distance - self.s.margin).numpy()}
-        return values, {"cost": cost_grad[0].numpy(), "cons": cons_jac.numpy()}
+        out = []
+        for row in range(len(xs)):
+            jac = self.robot.jacobian_of(k, links, which[row], row)  # [2L, 3, 23]
+            cons_jac = torch.einsum("ci,cij->cj", sdf_grad[row], jac)
+            values = {"cost": cost[row].item(), "cons": (distance[row] - self.s.margin).numpy()}
+            out.append((values, {"cost": cost_grad[row].numpy(), "cons": cons_jac.numpy()}))
+        return out
 
-    def solve(self, q0: np.ndarray) -> tuple[np.ndarray, dict[str, object]]:
-        """SLSQP from q0; constraints: every link's minimum distance to object and table above the margin."""
-        cache: dict[bytes, tuple[dict[str, np.ndarray], dict[str, np.ndarray]]] = {}
+    def _minimize(
+        self, q0: np.ndarray, evaluate: Callable[[np.ndarray], tuple[dict[str, Any], dict[str, np.ndarray]]]
+    ) -> tuple[np.ndarray, dict[str, object]]:
+        """SLSQP from q0 with `evaluate` (x -> values, gradients); constraints: every link's minimum distance
+        to object and table above the margin."""
+        cache: dict[bytes, tuple[dict[str, Any], dict[str, np.ndarray]]] = {}
 
-        def evaluate(x: np.ndarray) -> tuple[dict[str, np.ndarray], dict[str, np.ndarray]]:
+        def cached(x: np.ndarray) -> tuple[dict[str, Any], dict[str, np.ndarray]]:
             key = x.tobytes()
             if key not in cache:  # SLSQP asks for the value and the gradient at the same x separately
                 cache.clear()
-                cache[key] = self._values_and_gradients(x)
+                cache[key] = evaluate(x)
             return cache[key]
 
-        start = evaluate(q0)[0]["cost"]
+        start = cached(q0)[0]["cost"]
         res = minimize(
-            lambda x: (evaluate(x)[0]["cost"], evaluate(x)[1]["cost"]),
+            lambda x: (cached(x)[0]["cost"], cached(x)[1]["cost"]),
             q0,
             jac=True,
             method="SLSQP",
             bounds=self.bounds,
             constraints=[
-                {
-                    "type": "ineq",
-                    "fun": lambda x: evaluate(x)[0]["cons"],
-                    "jac": lambda x: evaluate(x)[1]["cons"],
-                }
+                {"type": "ineq", "fun": lambda x: cached(x)[0]["cons"], "jac": lambda x: cached(x)[1]["cons"]}
             ],
             options={"maxiter": self.s.max_iterations, "ftol": self.s.ftol},
         )
         x = np.clip(res.x, self.robot.lower, self.robot.upper)
         info = {"status": int(res.status), "message": str(res.message), "iterations": int(res.nit),
-                "start_cost": float(start), "end_cost": float(evaluate(x)[0]["cost"])}  # fmt: skip
+                "start_cost": float(start), "end_cost": float(cached(x)[0]["cost"])}  # fmt: skip
         return x, info
+
+    def solve(self, q0: np.ndarray) -> tuple[np.ndarray, dict[str, object]]:
+        """SLSQP from q0 (`_minimize`), its evaluations one at a time."""
+        return self._minimize(q0, lambda x: self._values_and_gradients(x[None])[0])
+
+    def solve_together(self, starts: list[np.ndarray]) -> list[tuple[np.ndarray, dict[str, object]]]:
+        """`solve` from each start, the SLSQP runs in lockstep with their evaluations batched
+        (`lockstep.in_lockstep`): each run takes the steps it would alone, up to the batch's rounding."""
+        if len(starts) < 2:
+            return [self.solve(q0) for q0 in starts]
+        jobs = [partial(self._minimize, q0) for q0 in starts]
+        return in_lockstep(jobs, self._values_and_gradients)
 
     def _why_not(self, h: float, cost: float, near: dict[str, tuple[float, str]]) -> str:
         """Why a solution misses the acceptance rule, in words ('' when it meets it)."""
@@ -288,14 +311,18 @@ class GraspProblem:
         clear = min(plan.min_object_distance, plan.min_table_distance) >= self.s.margin - 1e-4
         return clear, -plan.cost, plan.probability
 
-    def plan(self, seeds: list[np.ndarray]) -> Plan:
+    def plan(self, seeds: list[np.ndarray], together: bool = False) -> Plan:
         """Solve from each seed in turn until one is accepted (h above the threshold, cost below the bound and
         no collision) and, with `rehearse`, lifts the modelled object in its rehearsal; else the accepted one
         that passed the most of its rehearsals (the first of those), else the best feasible solution found,
-        marked not accepted."""
+        marked not accepted. `together`: every seed is solved first (`solve_together`), then each solution is
+        taken in turn as above; each run is the one it would be alone up to the batch's float rounding,
+        which a rehearsal, like any simulation, can turn into another outcome."""
         t0, best, dropped, diagnostics = time.perf_counter(), None, None, []
-        for i, seed in enumerate(seeds[: self.s.max_seeds]):
-            x, info = self.solve(np.clip(seed, self.robot.lower, self.robot.upper))
+        starts = [np.clip(seed, self.robot.lower, self.robot.upper) for seed in seeds[: self.s.max_seeds]]
+        solved = self.solve_together(starts) if together else None
+        for i, start in enumerate(starts):
+            x, info = solved[i] if solved is not None else self.solve(start)
             with torch.no_grad():
                 t = self.terms(torch.tensor(x[None], dtype=torch.float64))
             near = {what: (t[what][0].min().item(), self.robot.link_names[int(t[what][0].argmin())])

@@ -4,8 +4,11 @@ from __future__ import annotations
 
 from pathlib import Path
 
+import pytest
+
 from pipelines.config.loader import load_pipeline
 from pipelines.engine.rundir import RunDir
+from pipelines.errors import ConfigError
 from pipelines.jobs.generate import ExecOptions, generate
 from pipelines.stages.trials import TrialsStage, plan_settings, trial_objects
 from recongen.meshes.catalog import read_catalog
@@ -27,10 +30,12 @@ def test_trials_take_the_split_they_are_told(tmp_path: Path) -> None:
 
 def test_trial_keys_become_the_synthesis_settings() -> None:
     sets = ["trial.alpha=0.25", "trial.solve_beta=-1", "trial.max_seeds=3", "trial.solve_ftol=0.01",
-            "trial.link_candidates=2"]  # fmt: skip
+            "trial.link_candidates=2", 'trial.seeds_together=["partial-view"]']  # fmt: skip
     s = plan_settings(load_pipeline("quickstart", sets))
     assert (s.alpha, s.solve_beta, s.beta, s.max_seeds) == (0.25, -1.0, -2.0, 3)  # acceptance keeps Eq. 4's
-    assert (s.ftol, s.candidates) == (0.01, 2)
+    assert (s.ftol, s.candidates, s.seeds_together) == (0.01, 2, ("partial-view",))
+    with pytest.raises(ConfigError, match="seeds_together"):  # the heuristic planner has no seeds to solve
+        load_pipeline("quickstart", ['trial.seeds_together=["heuristic"]'])
     assert s.hull_slack is None  # the learned SDF uncarved unless asked
     carved = plan_settings(load_pipeline("quickstart", ["trial.carve_hull=true", "trial.hull_slack=0.004"]))
     assert carved.hull_slack == 0.004

@@ -143,12 +143,12 @@ def test_gradients_match_finite_differences(robot: ArmHand) -> None:
     problem = GraspProblem(robot, _base(), frame, ball, lambda c: -(c[:, :6] ** 2).sum(-1) / 10,
                            lambda c: -(c[:, 6:] ** 2).sum(-1), PlanSettings(beta=0.0))  # fmt: skip
     x = SEED + np.random.default_rng(0).normal(0, 0.05, 23)
-    _, grads = problem._values_and_gradients(x)
+    _, grads = problem._values_and_gradients(x[None])[0]
     eps = 1e-6
     for j in range(23):
         dx = np.zeros(23)
         dx[j] = eps
-        hi, lo = problem._values_and_gradients(x + dx)[0], problem._values_and_gradients(x - dx)[0]
+        hi, lo = (v for v, _ in problem._values_and_gradients(np.stack([x + dx, x - dx])))
         assert (hi["cost"] - lo["cost"]) / (2 * eps) == pytest.approx(grads["cost"][j], rel=1e-4, abs=1e-6)
         fd = (hi["cons"] - lo["cons"]) / (2 * eps)  # the nearest point does not change within eps here
         assert np.allclose(fd, grads["cons"][:, j], rtol=1e-4, atol=1e-6)
@@ -271,3 +271,56 @@ def test_with_no_plan_passing_every_rehearsal_the_one_passing_most_is_kept(robot
     assert plan.seeds_tried == 3 and plan.rehearsals_passed == 2 and np.array_equal(plan.q, tried[1])
     assert plan.rehearsal == "object not lifted (moved, rehearsal 3)"
     assert [d["rehearsals_passed"] for d in plan.diagnostics] == passed
+
+
+def _ball_problem(robot: ArmHand, coarse: bool, **settings: object) -> GraspProblem:
+    """A ball in the hand of SEED, the palm drawn to a point above it; with `coarse`, the ball's SDF also
+    sampled on a lattice, so that each link's nearest points are picked by it as the learned SDF's are."""
+    palm = robot.palm(torch.tensor(SEED[None]), torch.tensor(_base()))[0]
+    centre = palm[:3, 3] + 0.06 * palm[:3, 2]
+    frame = ObjectFrame(np.eye(3), np.zeros(3), centre.numpy(), 1 / 0.12)
+
+    def ball(points: torch.Tensor) -> torch.Tensor:
+        return torch.linalg.norm(points - centre.to(points), dim=-1) - 0.05
+
+    lattice = None
+    if coarse:
+        axes = [np.linspace(DEFAULT_VOLUME.lo[k], DEFAULT_VOLUME.hi[k], 16) for k in range(3)]
+        nodes = np.stack(np.meshgrid(*axes, indexing="ij"), -1)  # object frame: the ball's centre at 0
+        values = torch.tensor(np.linalg.norm(nodes, axis=-1) - 0.05 * frame.scale)
+        lattice = SampledSdf(values, DEFAULT_VOLUME, frame, align_corners=True)
+    target = torch.tensor([0.0, 0.0, 1.3])
+
+    def log_h(config: torch.Tensor) -> torch.Tensor:
+        return -((config[:, :3] - target) ** 2).sum(-1)
+
+    s = PlanSettings(alpha=0.0, beta=0.0, margin=0.002, max_iterations=40, max_seeds=3, **settings)  # type: ignore[arg-type]
+    error = None if lattice is None else lattice.error
+    return GraspProblem(robot, _base(), frame, ball, log_h, lambda c: torch.zeros(len(c)), s,
+                        object_coarse=lattice, coarse_error=error)  # fmt: skip
+
+
+@pytest.mark.parametrize("coarse", [False, True])
+def test_a_batch_of_configurations_is_evaluated_as_each_alone(robot: ArmHand, coarse: bool) -> None:
+    problem = _ball_problem(robot, coarse)
+    xs = np.stack(SEEDS) + np.random.default_rng(1).normal(0, 0.02, (3, 23))
+    together = problem._values_and_gradients(xs)
+    for x, (values, grads) in zip(xs, together, strict=True):
+        alone_values, alone_grads = problem._values_and_gradients(x[None])[0]
+        assert values["cost"] == pytest.approx(alone_values["cost"], rel=1e-9, abs=1e-12)
+        for got, want in ((values["cons"], alone_values["cons"]), (grads["cost"], alone_grads["cost"]),
+                          (grads["cons"], alone_grads["cons"])):  # fmt: skip
+            assert np.allclose(got, want, rtol=1e-9, atol=1e-12)
+
+
+def test_seeds_solved_together_give_the_plan_of_seeds_solved_in_turn(robot: ArmHand) -> None:
+    in_turn = _ball_problem(robot, coarse=True).plan(SEEDS)
+    together = _ball_problem(robot, coarse=True).plan(SEEDS, together=True)
+    assert together.seeds_tried == in_turn.seeds_tried and together.accepted == in_turn.accepted
+    assert np.allclose(together.q, in_turn.q, atol=1e-6)
+    iterations = [[d["iterations"] for d in p.diagnostics] for p in (in_turn, together)]
+    assert iterations[0] == iterations[1]
+    solved = _ball_problem(robot, coarse=True).solve_together(list(np.stack(SEEDS)))
+    for start, (x, info) in zip(SEEDS, solved, strict=True):
+        alone, alone_info = _ball_problem(robot, coarse=True).solve(start)
+        assert np.allclose(x, alone, atol=1e-6) and info["iterations"] == alone_info["iterations"]
