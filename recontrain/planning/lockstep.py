@@ -74,14 +74,14 @@ def in_lockstep(
             order = sorted(asked)
             rows = np.stack([asked.pop(i) for i in order])
         try:
-            out = batch(rows)
+            out = list(zip(order, batch(rows), strict=True))  # one answer a request, or a failure
         except BaseException as err:  # the waiting solvers must be released first
             with cond:
                 failures.append(err)
                 cond.notify_all()
             break
         with cond:
-            answers.update(zip(order, out, strict=True))
+            answers.update(out)
             cond.notify_all()
     for t in threads:
         t.join()

@@ -53,3 +53,8 @@ def test_a_failing_batch_releases_every_waiting_solver() -> None:
 
     with pytest.raises(RuntimeError, match="network failed"):
         in_lockstep([_halving(1.0, 3), _halving(2.0, 3)], batch)
+
+
+def test_a_batch_answering_too_few_requests_is_an_error_not_a_hang() -> None:
+    with pytest.raises(ValueError):
+        in_lockstep([_halving(1.0, 3), _halving(2.0, 3)], lambda rows: [0.0])
