@@ -40,7 +40,7 @@ from recontrain.planning.trials import penetration
 
 def naive_plan(planners: Planners, method: str, obs, rng: np.random.Generator, settings: PlanSettings):  # type: ignore[no-untyped-def]
     """The same solver without the stand-in SDF and with default threading."""
-    settings = dataclasses.replace(settings, sdf_grid=0, seeds_together=False)
+    settings = dataclasses.replace(settings, sdf_grid=0)
     problem = planners.problem(method, obs, settings)
     seeds = prior_seeds(planners.prior, planners.robot, obs.frame, planners.base, settings.max_seeds, rng)
     return problem.plan(seeds)
