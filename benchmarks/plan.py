@@ -29,6 +29,7 @@ import torch
 
 from pipelines.config.loader import with_overrides
 from pipelines.engine.rundir import RunDir
+from pipelines.errors import ConfigError
 from pipelines.stages.trials import plan_settings
 from recongen.meshes.catalog import read_catalog
 from recontrain.planning.observations import grasp_scenes
@@ -54,7 +55,10 @@ def main() -> None:
     ap.add_argument("--set", action="append", default=[], metavar="trial.KEY=VALUE",
                     help="plan with this trial setting instead of the run's")  # fmt: skip
     args = ap.parse_args()
-    cfg = with_overrides(RunDir(args.run).load_config(), args.set, ("trial",))
+    try:
+        cfg = with_overrides(RunDir(args.run).load_config(), args.set, ("trial",))
+    except ConfigError as err:
+        ap.error(str(err))
     planners = Planners.of_run(args.run / "models", cfg.grasps.planner, cfg.grasps.physics)
     settings = plan_settings(cfg)
     catalog = {m.mesh_id: m for m in read_catalog(args.run / "meshes")}
