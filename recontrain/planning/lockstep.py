@@ -85,7 +85,6 @@ def in_lockstep(
             cond.notify_all()
     for t in threads:
         t.join()
-    first = next((f for f in failures if not isinstance(f, LockstepFailed)), None)
-    if first is not None or failures:
-        raise first or failures[0]
+    if failures:  # the cause, not a solver released because of it
+        raise next((f for f in failures if not isinstance(f, LockstepFailed)), failures[0])
     return results  # type: ignore[return-value]

@@ -80,6 +80,15 @@ def test_a_solve_beta_above_beta_raises_the_score_past_where_eq4_stops(robot: Ar
     assert cost_beyond == 0.0  # the reported cost, the acceptance rule's, is Eq. 4's at beta = -2
 
 
+def _ball_lattice(frame: ObjectFrame, radius: float) -> SampledSdf:
+    """The SDF of a ball of `radius` metres at the frame's centre, sampled on a 16^3 lattice over the volume,
+    as the planners sample the learned SDF."""
+    axes = [np.linspace(DEFAULT_VOLUME.lo[k], DEFAULT_VOLUME.hi[k], 16) for k in range(3)]
+    nodes = np.stack(np.meshgrid(*axes, indexing="ij"), -1)  # object frame: the ball's centre at 0
+    values = torch.tensor(np.linalg.norm(nodes, axis=-1) - radius * frame.scale)
+    return SampledSdf(values, DEFAULT_VOLUME, frame, align_corners=True)
+
+
 def test_the_acceptance_check_asks_the_exact_sdf_only_where_the_lattice_cannot_vouch(robot: ArmHand) -> None:
     q0 = torch.tensor(SEED[None])
     palm = robot.palm(q0, torch.tensor(_base()))[0]
@@ -91,10 +100,7 @@ def test_the_acceptance_check_asks_the_exact_sdf_only_where_the_lattice_cannot_v
         asked.append(points[..., 0].numel())
         return torch.linalg.norm(points - torch.as_tensor(centre).to(points), dim=-1) - 0.04
 
-    axes = [np.linspace(DEFAULT_VOLUME.lo[k], DEFAULT_VOLUME.hi[k], 16) for k in range(3)]
-    nodes = np.stack(np.meshgrid(*axes, indexing="ij"), -1)  # object frame: the ball's centre at 0
-    lattice = SampledSdf(torch.tensor(np.linalg.norm(nodes, axis=-1) - 0.04 * frame.scale), DEFAULT_VOLUME,
-                         frame, align_corners=True)  # fmt: skip
+    lattice = _ball_lattice(frame, 0.04)
     settings = PlanSettings(margin=0.005)
     terms = {}
     for error in (None, lattice.error):
@@ -273,7 +279,7 @@ def test_with_no_plan_passing_every_rehearsal_the_one_passing_most_is_kept(robot
     assert [d["rehearsals_passed"] for d in plan.diagnostics] == passed
 
 
-def _ball_problem(robot: ArmHand, coarse: bool, **settings: object) -> GraspProblem:
+def _ball_problem(robot: ArmHand, coarse: bool) -> GraspProblem:
     """A ball in the hand of SEED, the palm drawn to a point above it; with `coarse`, the ball's SDF also
     sampled on a lattice, so that each link's nearest points are picked by it as the learned SDF's are."""
     palm = robot.palm(torch.tensor(SEED[None]), torch.tensor(_base()))[0]
@@ -283,18 +289,13 @@ def _ball_problem(robot: ArmHand, coarse: bool, **settings: object) -> GraspProb
     def ball(points: torch.Tensor) -> torch.Tensor:
         return torch.linalg.norm(points - centre.to(points), dim=-1) - 0.05
 
-    lattice = None
-    if coarse:
-        axes = [np.linspace(DEFAULT_VOLUME.lo[k], DEFAULT_VOLUME.hi[k], 16) for k in range(3)]
-        nodes = np.stack(np.meshgrid(*axes, indexing="ij"), -1)  # object frame: the ball's centre at 0
-        values = torch.tensor(np.linalg.norm(nodes, axis=-1) - 0.05 * frame.scale)
-        lattice = SampledSdf(values, DEFAULT_VOLUME, frame, align_corners=True)
+    lattice = _ball_lattice(frame, 0.05) if coarse else None
     target = torch.tensor([0.0, 0.0, 1.3])
 
     def log_h(config: torch.Tensor) -> torch.Tensor:
         return -((config[:, :3] - target) ** 2).sum(-1)
 
-    s = PlanSettings(alpha=0.0, beta=0.0, margin=0.002, max_iterations=40, max_seeds=3, **settings)  # type: ignore[arg-type]
+    s = PlanSettings(alpha=0.0, beta=0.0, margin=0.002, max_iterations=40, max_seeds=3)
     error = None if lattice is None else lattice.error
     return GraspProblem(robot, _base(), frame, ball, log_h, lambda c: torch.zeros(len(c)), s,
                         object_coarse=lattice, coarse_error=error)  # fmt: skip
