@@ -86,10 +86,11 @@ class PlanSettings:
     rehearsal_shift: tuple[float, float] = (0.004, 0.035)
     """Metres and radians the shape is moved and turned on the table for the rehearsals after the first."""
     seeds_together: tuple[str, ...] = ()
-    """The learned planners (`planners.METHODS`) that solve all `max_seeds` seeds at once, their SLSQP runs
-    in lockstep with each evaluation batched over them (`GraspProblem.solve_together`), then take the
-    solutions in turn: five seeds in about the time of two or three solved alone, and more work where the
-    first would do (docs/experiments.md, "Seeds solved together")."""
+    """The learned planners (`planners.METHODS`) that, when a plan's first seed is not taken, solve all its
+    other seeds at once, their SLSQP runs in lockstep with each evaluation batched over them
+    (`GraspProblem.solve_together`), then take the solutions in turn: four seeds in about the time of two
+    solved alone, and a plan that the first seed makes as fast as in turn (docs/experiments.md, "Seeds solved
+    together", "The first seed alone, the others together")."""
 
 
 @dataclass
@@ -104,7 +105,7 @@ class Plan:
     seconds: float
     seeds_tried: int
     """Seeds taken in turn before stopping (the plan is the accepted one, or the best); solved together
-    (`PlanSettings.seeds_together`), all of them were solved."""
+    (`PlanSettings.seeds_together`), all of them were solved where it is over 1."""
     diagnostics: list[dict[str, object]] = field(default_factory=list)
     """Per seed: SLSQP's status, message, iterations, the start and end cost of what it minimised (the hinge
     at `solve_beta`), then Eq. 4's cost and the rest of the acceptance rule at its solution."""
@@ -315,14 +316,17 @@ class GraspProblem:
         """Solve from each seed in turn until one is accepted (h above the threshold, cost below the bound and
         no collision) and, with `rehearse`, lifts the modelled object in its rehearsal; else the accepted one
         that passed the most of its rehearsals (the first of those), else the best feasible solution found,
-        marked not accepted. `together`: every seed is solved first (`solve_together`), then each solution is
-        taken in turn as above; each run is the one it would be alone up to the batch's float rounding,
-        which a rehearsal, like any simulation, can turn into another outcome."""
+        marked not accepted. `together`: the first seed is solved alone, as in turn; if it is not taken, all
+        the others are solved at once (`solve_together`), then their solutions taken in turn as above. Each
+        of those runs is the one it would be alone up to the batch's float rounding, which a rehearsal, like
+        any simulation, can turn into another outcome."""
         t0, best, dropped, diagnostics = time.perf_counter(), None, None, []
         starts = [np.clip(seed, self.robot.lower, self.robot.upper) for seed in seeds[: self.s.max_seeds]]
-        solved = self.solve_together(starts) if together else None
+        solved: dict[int, tuple[np.ndarray, dict[str, object]]] = {}
         for i, start in enumerate(starts):
-            x, info = solved[i] if solved is not None else self.solve(start)
+            if together and i == 1:  # the first seed was not taken: solve every other one at once
+                solved = dict(enumerate(self.solve_together(starts[1:]), start=1))
+            x, info = solved.pop(i) if i in solved else self.solve(start)
             with torch.no_grad():
                 t = self.terms(torch.tensor(x[None], dtype=torch.float64))
             near = {what: (t[what][0].min().item(), self.robot.link_names[int(t[what][0].argmin())])

@@ -314,6 +314,27 @@ def test_a_batch_of_configurations_is_evaluated_as_each_alone(robot: ArmHand, co
             assert np.allclose(got, want, rtol=1e-9, atol=1e-12)
 
 
+@pytest.mark.parametrize("first_lifts", [True, False])
+def test_together_the_first_seed_is_solved_alone_and_the_rest_only_if_it_is_not_taken(
+    robot: ArmHand, first_lifts: bool
+) -> None:
+    lifted, dropped = Rehearsed("", 1), Rehearsed("object not lifted", 0)
+    outcomes = iter([lifted] if first_lifts else [dropped, lifted])
+    problem = _accepted_everywhere(robot, lambda q: next(outcomes))
+    batches: list[int] = []
+    solve_together = problem.solve_together
+
+    def counted(starts: list[np.ndarray]) -> list[tuple[np.ndarray, dict[str, object]]]:
+        batches.append(len(starts))
+        return solve_together(starts)
+
+    problem.solve_together = counted  # type: ignore[method-assign]
+    plan = problem.plan(SEEDS, together=True)
+    assert batches == ([] if first_lifts else [len(SEEDS) - 1])  # the others at once, once
+    assert plan.seeds_tried == (1 if first_lifts else 2) and plan.rehearsal == ""
+    assert len(plan.diagnostics) == plan.seeds_tried  # what was solved but not taken is not recorded
+
+
 def test_seeds_solved_together_give_the_plan_of_seeds_solved_in_turn(robot: ArmHand) -> None:
     in_turn = _ball_problem(robot, coarse=True).plan(SEEDS)
     together = _ball_problem(robot, coarse=True).plan(SEEDS, together=True)
