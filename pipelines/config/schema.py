@@ -360,11 +360,11 @@ class TrialConfig:
     """Reconstruction-Grasping: points per link where the learned SDF itself is asked at each solver step,
     those its coarse lattice puts nearest the object."""
     seeds_together: list[str] = field(default_factory=list)
-    """The learned planners that solve a plan's seeds all at once, their SLSQP runs in lockstep and each
-    evaluation batched over them, then take them in turn as if solved one by one: a plan's slowest cases
-    about halved, its fastest slower (the first seed would have done). Off in the quickstart: on the
-    validation objects Reconstruction-Grasping lost 12 scenes more than it gained (docs/experiments.md,
-    "Seeds solved together")."""
+    """The learned planners that, when a plan's first seed is not taken, solve all its other seeds at once,
+    their SLSQP runs in lockstep and each evaluation batched over them, then take them in turn as if solved
+    one by one: the plans that try every seed take about a quarter less time. Off in the quickstart: the
+    median plan gains 7% and two-seed plans lose (docs/experiments.md, "The first seed alone, the others
+    together")."""
     rehearse: bool = False
     """Reconstruction-Grasping sets each plan that meets the acceptance rule, closes and lifts it in pybullet
     on the reconstructed object (the learned SDF's surface, placed where it was seen) and goes on to the next
