@@ -3,6 +3,8 @@ optimisation from a colliding seed ends collision-free, within the joint limits,
 
 from __future__ import annotations
 
+from collections.abc import Callable
+
 import numpy as np
 import pytest
 import torch
@@ -279,7 +281,9 @@ def test_with_no_plan_passing_every_rehearsal_the_one_passing_most_is_kept(robot
     assert [d["rehearsals_passed"] for d in plan.diagnostics] == passed
 
 
-def _ball_problem(robot: ArmHand, coarse: bool) -> GraspProblem:
+def _ball_problem(
+    robot: ArmHand, coarse: bool, rehearse: Callable[[np.ndarray], Rehearsed] | None = None
+) -> GraspProblem:
     """A ball in the hand of SEED, the palm drawn to a point above it; with `coarse`, the ball's SDF also
     sampled on a lattice, so that each link's nearest points are picked by it as the learned SDF's are."""
     palm = robot.palm(torch.tensor(SEED[None]), torch.tensor(_base()))[0]
@@ -298,7 +302,18 @@ def _ball_problem(robot: ArmHand, coarse: bool) -> GraspProblem:
     s = PlanSettings(alpha=0.0, beta=0.0, margin=0.002, max_iterations=40, max_seeds=3)
     error = None if lattice is None else lattice.error
     return GraspProblem(robot, _base(), frame, ball, log_h, lambda c: torch.zeros(len(c)), s,
-                        object_coarse=lattice, coarse_error=error)  # fmt: skip
+                        object_coarse=lattice, coarse_error=error, rehearse=rehearse)  # fmt: skip
+
+
+def _dropping_the_first() -> Callable[[np.ndarray], Rehearsed]:
+    """A rehearsal that drops the first plan it is given and lifts every later one."""
+    calls: list[np.ndarray] = []
+
+    def rehearse(q: np.ndarray) -> Rehearsed:
+        calls.append(q)
+        return Rehearsed("object not lifted", 0) if len(calls) == 1 else Rehearsed("", 1)
+
+    return rehearse
 
 
 @pytest.mark.parametrize("coarse", [False, True])
@@ -336,8 +351,10 @@ def test_together_the_first_seed_is_solved_alone_and_the_rest_only_if_it_is_not_
 
 
 def test_seeds_solved_together_give_the_plan_of_seeds_solved_in_turn(robot: ArmHand) -> None:
-    in_turn = _ball_problem(robot, coarse=True).plan(SEEDS)
-    together = _ball_problem(robot, coarse=True).plan(SEEDS, together=True)
+    # the first seed's plan dropped, so that the others are solved in lockstep
+    in_turn = _ball_problem(robot, True, _dropping_the_first()).plan(SEEDS)
+    together = _ball_problem(robot, True, _dropping_the_first()).plan(SEEDS, together=True)
+    assert in_turn.seeds_tried == 2
     assert together.seeds_tried == in_turn.seeds_tried and together.accepted == in_turn.accepted
     assert np.allclose(together.q, in_turn.q, atol=1e-6)
     iterations = [[d["iterations"] for d in p.diagnostics] for p in (in_turn, together)]
