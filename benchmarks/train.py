@@ -3,11 +3,13 @@ view) with PointConv's density over each neighbourhood against the same encoder 
 (the public PyTorch port's way), in one run; the same step under bfloat16 autocast wherever oneDNN runs it
 (`DNNL_MAX_CPU_ISA=AVX512_CORE` shows an AVX512 CPU without bfloat16 instructions); the quickstart's PointSDF
 step (max head, 16 local neighbours, 512 SDF points) with the encoder's geometry cached
-(`recontrain/data/geometry_cache.py`) against recomputed every step; and the grasp net and VoxelCNN.
+(`recontrain/data/geometry_cache.py`) against recomputed every step; in float32, the pointwise layers' weight
+gradients as training forms them (`recontrain/models/tall_linear.py`) against plain F.linear's, interleaved;
+and the grasp net and VoxelCNN.
 
 Target (issue 5): the neighbourhood version at least 3x faster.
 
-    python benchmarks/train.py [--steps 3]
+    python benchmarks/train.py [--steps 3] [--rounds 16]
 """
 
 from __future__ import annotations
@@ -17,6 +19,8 @@ import recongen  # noqa: F401  (first: pins OpenBLAS's kernels before numpy load
 # isort: split
 
 import argparse
+import contextlib
+import statistics
 import time
 
 import torch
@@ -33,7 +37,9 @@ from recontrain.models.pointconv import (
     knn,
 )
 from recontrain.models.pointsdf import PointSDF
+from recontrain.models.tall_linear import plain_weight_gradients
 from recontrain.models.voxelcnn import VoxelCNN
+from recontrain.training.allocator import retain_freed_memory
 from recontrain.training.precision import native_bfloat16
 
 
@@ -136,10 +142,49 @@ def cached_geometry_rates(points: torch.Tensor, steps: int) -> None:
           f"{(time.perf_counter() - start) * 1e3:.0f} ms per batch")  # fmt: skip
 
 
+def tall_linear_rates(points: torch.Tensor, rounds: int) -> None:
+    """The quickstart's PointSDF step (geometry cached) and a scratch grasp net's step in float32, their
+    pointwise layers' weight gradients as (x^T g)^T (`tall_linear`, what training runs) against MKL's g^T x
+    (plain F.linear), the two interleaved step by step: this machine's speed drifts within minutes."""
+    torch.manual_seed(0)
+    net, queries, sdf = _quickstart_pointsdf(len(points))
+    pointsdf = _pointsdf_step(net, points, queries, sdf, net.encoder.geometry(points), False)
+    grasp = GraspNet(PointConvEncoder(head="max"))
+    extent, config = torch.rand(len(points), 3), torch.randn(len(points), 14)
+    label = torch.randint(0, 2, (len(points),)).float()
+    opt = torch.optim.Adam(grasp.parameters(), lr=1e-3)
+
+    def grasp_step() -> None:
+        opt.zero_grad()
+        F.binary_cross_entropy_with_logits(grasp(points, extent, config), label).backward()
+        opt.step()
+
+    for label_, step in (
+        ("PointSDF step (quickstart)", pointsdf),
+        ("grasp net step (PointConv, scratch)", grasp_step),
+    ):
+        step()  # warm-up
+        times: dict[bool, list[float]] = {True: [], False: []}
+        for _ in range(rounds):
+            for tall in (True, False):
+                with contextlib.nullcontext() if tall else plain_weight_gradients():
+                    start = time.perf_counter()
+                    step()
+                    times[tall].append(time.perf_counter() - start)
+        ours, plain = statistics.median(times[True]), statistics.median(times[False])
+        print(f"float32 {label_}, pointwise weight gradients as (x^T g)^T: {ours:.3f} s median of {rounds} "
+              f"(fastest {min(times[True]):.3f}) against {plain:.3f} s as g^T x (fastest "
+              f"{min(times[False]):.3f}): {plain / ours:.2f}x")  # fmt: skip
+
+
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--steps", type=int, default=3)
+    ap.add_argument(
+        "--rounds", type=int, default=16, help="interleaved steps of each float32 weight gradient"
+    )
     args = ap.parse_args()
+    retain_freed_memory()  # as training runs
     torch.manual_seed(0)
     b, n, q = 16, 1000, 256
     points, queries, sdf = torch.rand(b, n, 3) - 0.5, torch.rand(b, q, 3) - 0.5, torch.rand(b, q) - 0.5
@@ -159,6 +204,7 @@ def main() -> None:
     print(f"  speed-up {speedup:.2f}x (target >= 3x): {'PASS' if speedup >= 3 else 'FAIL'}")
     bf16_rates(points, queries, sdf, args.steps)
     cached_geometry_rates(points, args.steps)
+    tall_linear_rates(points, args.rounds)
     density_kernels(points)
     nb, big_n = 4, 4096  # a denser cloud, where the N^2 kernel starts to dominate the step
     big = torch.rand(nb, big_n, 3) - 0.5

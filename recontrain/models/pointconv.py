@@ -15,6 +15,8 @@ from typing import Any, Literal, NamedTuple, get_args
 import torch
 from torch import nn
 
+from recontrain.models.tall_linear import tall_linear
+
 
 def farthest_point_sample(xyz: torch.Tensor, npoint: int) -> torch.Tensor:
     """[B, npoint] indices. Starts from the point farthest from the cloud's mean, so the result (and its
@@ -78,7 +80,10 @@ class PointwiseMLP(nn.Sequential):
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         """[..., C_in] -> [..., C_out]."""
-        return super().forward(x.reshape(-1, x.shape[-1])).reshape(*x.shape[:-1], -1)
+        h = x.reshape(-1, x.shape[-1])
+        for layer in self:
+            h = tall_linear(layer, h) if isinstance(layer, nn.Linear) else layer(h)
+        return h.reshape(*x.shape[:-1], -1)
 
     def _load_from_state_dict(self, state_dict: dict, prefix: str, *args: Any, **kwargs: Any) -> None:
         # checkpoints written before these layers hold 1x1 Conv2d weights [C_out, C_in, 1, 1]: the same maths

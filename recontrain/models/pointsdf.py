@@ -18,6 +18,7 @@ import torch.nn.functional as F
 from torch import nn
 
 from recontrain.models.pointconv import LayerGeometry, PointConvEncoder, gather, knn
+from recontrain.models.tall_linear import tall_linear
 
 LOCAL_WIDTH = 64
 QUERY_CHUNK = 16_384  # queries per k-nearest search: bounds the [Q, N] distance matrix of a large batch
@@ -74,8 +75,8 @@ class _Neighbourhood(nn.Module):
         # in place on the Linear's own [B Q k, C] output: on a view of an N-D output autograd would copy the
         # whole base back (docs/experiments.md, "Training steps: freed memory kept, then reverted")
         x = torch.cat([rel, rel[..., d].norm(dim=-1, keepdim=True)], dim=-1)
-        h = torch.relu_(first(x.flatten(0, 2)))
-        h = F.linear(h, second.weight).reshape(*rel.shape[:3], -1)
+        h = torch.relu_(tall_linear(first, x.flatten(0, 2)))
+        h = tall_linear(second, h, bias=False).reshape(*rel.shape[:3], -1)
         # max_k relu(h_k + b) = relu(max_k h_k + b): the bias and the last ReLU on the [B, Q] maxima only,
         # and max's backward a scatter to the argmax (docs/experiments.md, "Local features: the last ReLU
         # after the max")
