@@ -21,7 +21,7 @@ from recongen.store.records import done_shard_paths
 from recongen.volume import DEFAULT_VOLUME, Volume
 from recontrain.data.datasets import GraspClouds
 from recontrain.evaluation.classifiers import calibration_curve, classifier_scores, within_object_roc_auc
-from recontrain.evaluation.metrics import mesh_metrics
+from recontrain.evaluation.metrics import Truth, mesh_metrics
 from recontrain.evaluation.object_bootstrap import object_bootstrap
 from recontrain.evaluation.reconstruct import load_trained, pointsdf_mesh, true_mesh, voxelcnn_mesh
 from recontrain.training.calibration import expected_calibration_error, logits_of
@@ -113,6 +113,7 @@ def evaluate_reconstruction(
     results, seen = ReconResults(), set()
     for i, view in enumerate(views):
         gt = true_mesh(view.mesh, view.mesh_to_object)
+        truth = Truth.of(gt, seed=seed)  # the models' meshes of a view are scored against the same truth
         for name, net in nets.items():
             t0 = time.perf_counter()
             if name == "pointsdf":
@@ -121,7 +122,7 @@ def evaluate_reconstruction(
             else:
                 mesh, queries = voxelcnn_mesh(net, view.points, device), 32**3
             seconds = time.perf_counter() - t0
-            m = asdict(mesh_metrics(mesh, gt, seed=seed))
+            m = asdict(mesh_metrics(mesh, truth))
             results.rows.append({"mesh_id": view.mesh.mesh_id, "group": group_of(view.mesh.mesh_id),
                                  "view_index": view.view_index, "model": name, **m, "queries": queries,
                                  "seconds": seconds})  # fmt: skip

@@ -5,7 +5,7 @@ from __future__ import annotations
 import pytest
 import trimesh
 
-from recontrain.evaluation.metrics import mesh_metrics
+from recontrain.evaluation.metrics import Truth, mesh_metrics
 
 
 def test_identical_meshes_score_perfectly() -> None:
@@ -30,3 +30,14 @@ def test_open_meshes_get_a_volume_and_an_empty_prediction_scores_zero() -> None:
     assert mesh_metrics(holed, ball).iou > 0.99
     empty = mesh_metrics(None, ball)
     assert empty.iou == 0.0 and empty.normal_consistency == 0.0 and empty.chamfer_l1 > 0.5
+
+
+@pytest.mark.parametrize("normalise", [True, False])
+def test_a_truth_prepared_once_scores_every_prediction_as_the_mesh_itself(normalise: bool) -> None:
+    truth_mesh = trimesh.creation.box((0.3, 0.5, 0.8))
+    truth = Truth.of(truth_mesh, normalise, seed=3)
+    sizes = [(0.25, 0.5, 0.7), (0.35, 0.45, 0.9)]  # boxes: 12 faces keep the winding numbers cheap
+    predictions = [trimesh.creation.box(size).apply_translation((0.02, 0, 0)) for size in sizes]
+    for pred in predictions:  # the same truth twice: nothing of the first scoring leaks into the second
+        assert mesh_metrics(pred, truth) == mesh_metrics(pred, truth_mesh, normalise, seed=3)
+    assert mesh_metrics(predictions[0], truth) != mesh_metrics(predictions[0], truth_mesh, normalise, seed=4)
