@@ -43,7 +43,7 @@ def normalising_transform(gt: trimesh.Trimesh) -> np.ndarray:
 KD_LEAF = 64
 """Points per KD-tree leaf: a prediction's samples lie off the truth's surface, where a query visits many
 leaves, and at 64 (scipy's default: 16) the queries of the test meshes take a quarter less time, with the
-same neighbours (docs/experiments.md, "Evaluation: the truth once per view, larger KD-tree leaves")."""
+same neighbours (docs/experiments.md, "Evaluation: the truth once a view, larger KD-tree leaves")."""
 
 
 def _tree(points: np.ndarray) -> cKDTree:
