@@ -159,7 +159,7 @@ def tall_linear_rates(points: torch.Tensor, rounds: int) -> None:
         F.binary_cross_entropy_with_logits(grasp(points, extent, config), label).backward()
         opt.step()
 
-    for label_, step in (
+    for what, step in (
         ("PointSDF step (quickstart)", pointsdf),
         ("grasp net step (PointConv, scratch)", grasp_step),
     ):
@@ -172,7 +172,7 @@ def tall_linear_rates(points: torch.Tensor, rounds: int) -> None:
                     step()
                     times[tall].append(time.perf_counter() - start)
         ours, plain = statistics.median(times[True]), statistics.median(times[False])
-        print(f"float32 {label_}, pointwise weight gradients as (x^T g)^T: {ours:.3f} s median of {rounds} "
+        print(f"float32 {what}, pointwise weight gradients as (x^T g)^T: {ours:.3f} s median of {rounds} "
               f"(fastest {min(times[True]):.3f}) against {plain:.3f} s as g^T x (fastest "
               f"{min(times[False]):.3f}): {plain / ours:.2f}x")  # fmt: skip
 
