@@ -142,6 +142,20 @@ def cached_geometry_rates(points: torch.Tensor, steps: int) -> None:
           f"{(time.perf_counter() - start) * 1e3:.0f} ms per batch")  # fmt: skip
 
 
+def _grasp_step(points: torch.Tensor, grasp: GraspNet):  # type: ignore[no-untyped-def]
+    """One Adam step of a scratch grasp net on one random attempt a cloud of `points`."""
+    extent, config = torch.rand(len(points), 3), torch.randn(len(points), 14)
+    label = torch.randint(0, 2, (len(points),)).float()
+    opt = torch.optim.Adam(grasp.parameters(), lr=1e-3)
+
+    def step() -> None:
+        opt.zero_grad()
+        F.binary_cross_entropy_with_logits(grasp(points, extent, config), label).backward()
+        opt.step()
+
+    return step
+
+
 def tall_linear_rates(points: torch.Tensor, rounds: int) -> None:
     """The quickstart's PointSDF step (geometry cached) and a scratch grasp net's step in float32, their
     pointwise layers' weight gradients as (x^T g)^T (`tall_linear`, what training runs) against MKL's g^T x
@@ -149,16 +163,7 @@ def tall_linear_rates(points: torch.Tensor, rounds: int) -> None:
     torch.manual_seed(0)
     net, queries, sdf = _quickstart_pointsdf(len(points))
     pointsdf = _pointsdf_step(net, points, queries, sdf, net.encoder.geometry(points), False)
-    grasp = GraspNet(PointConvEncoder(head="max"))
-    extent, config = torch.rand(len(points), 3), torch.randn(len(points), 14)
-    label = torch.randint(0, 2, (len(points),)).float()
-    opt = torch.optim.Adam(grasp.parameters(), lr=1e-3)
-
-    def grasp_step() -> None:
-        opt.zero_grad()
-        F.binary_cross_entropy_with_logits(grasp(points, extent, config), label).backward()
-        opt.step()
-
+    grasp_step = _grasp_step(points, GraspNet(PointConvEncoder(head="max")))
     for what, step in (
         ("PointSDF step (quickstart)", pointsdf),
         ("grasp net step (PointConv, scratch)", grasp_step),
@@ -215,15 +220,7 @@ def main() -> None:
     print(f"encoder forward + backward, batch {nb} x {big_n} points: neighbourhood "
           f"{big_rates['neighbourhood']:.2f} samples/s, all N {big_rates['all N']:.2f} samples/s, "
           f"speed-up {big_rates['neighbourhood'] / big_rates['all N']:.2f}x")  # fmt: skip
-    grasp = GraspNet(PointConvEncoder())
-    extent, config, label = torch.rand(b, 3), torch.randn(b, 14), torch.randint(0, 2, (b,)).float()
-    opt = torch.optim.Adam(grasp.parameters(), lr=1e-3)
-
-    def grasp_step() -> None:
-        opt.zero_grad()
-        F.binary_cross_entropy_with_logits(grasp(points, extent, config), label).backward()
-        opt.step()
-
+    grasp_step = _grasp_step(points, GraspNet(PointConvEncoder()))
     print(f"grasp net (PointConv, scratch): {samples_per_second(grasp_step, b, args.steps):.1f} samples/s")
     vox = VoxelCNN()
     target = (torch.rand(b, 32, 32, 32) < 0.2).float()

@@ -51,19 +51,15 @@ def _tree(points: np.ndarray) -> cKDTree:
     return cKDTree(points, leafsize=KD_LEAF, balanced_tree=False, compact_nodes=False)
 
 
-def _iou_points(n: int, seed: int) -> np.ndarray:
-    return np.random.default_rng(seed).uniform(-IOU_BOX, IOU_BOX, (n, 3))
-
-
 @dataclass
 class Truth:
-    """A true mesh, normalised or not, and what every prediction of it is scored against, computed once: its
-    inside mask at the IoU points, its surface samples with their normals, and their KD-tree."""
+    """A true mesh, normalised or not, and what every prediction of it is scored against, computed once: the
+    IoU points and its inside mask there, its surface samples with their normals, and their KD-tree."""
 
-    mesh: trimesh.Trimesh
     transform: np.ndarray
     """What the truth was normalised by (`normalising_transform`; the identity when it was not): the
     predictions are moved by it too."""
+    points: np.ndarray
     inside: np.ndarray
     samples: np.ndarray
     normals: np.ndarray
@@ -75,17 +71,17 @@ class Truth:
            surface_points: int = SURFACE_POINTS) -> Truth:  # fmt: skip
         m = normalising_transform(gt) if normalise else np.eye(4)
         mesh = gt.copy().apply_transform(m) if normalise else gt
-        inside = MeshScene(mesh.vertices, mesh.faces).inside(_iou_points(iou_points, seed))
+        points = np.random.default_rng(seed).uniform(-IOU_BOX, IOU_BOX, (iou_points, 3))
+        inside = MeshScene(mesh.vertices, mesh.faces).inside(points) if iou_points else np.zeros(0, bool)
         samples, normals = _surface(mesh, surface_points, seed)
-        return cls(mesh, m, inside, samples, normals, _tree(samples), seed)
+        return cls(m, points, inside, samples, normals, _tree(samples), seed)
 
 
 def iou(pred: trimesh.Trimesh, gt: trimesh.Trimesh | Truth, n: int = IOU_POINTS, seed: int = 0) -> float:
     """|A and B| / |A or B| on n uniform points in [-0.55, 0.55]^3; inside by winding number, so open meshes
-    (scans, broken CAD) are handled. A `Truth` brings its own points and seed."""
+    (scans, broken CAD) are handled. A `Truth` brings its own points."""
     truth = gt if isinstance(gt, Truth) else Truth.of(gt, False, seed, n, 0)
-    pts = _iou_points(len(truth.inside), truth.seed)
-    return occupancy_iou(MeshScene(pred.vertices, pred.faces).inside(pts), truth.inside)
+    return occupancy_iou(MeshScene(pred.vertices, pred.faces).inside(truth.points), truth.inside)
 
 
 def occupancy_iou(a: np.ndarray, b: np.ndarray) -> float:
