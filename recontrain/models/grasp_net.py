@@ -74,7 +74,16 @@ def probe_distances(
     scale = 1.0 / (1.03 * extent.amax(-1))  # object-frame units per metre
     rotation = rpy_matrix(config[:, 3:6])  # palm axes in the object frame
     at = config[:, None, :3] + (probes.to(config) @ rotation.transpose(1, 2)) * scale[:, None, None]
-    return torch.cdist(at, points.to(config)).amin(-1) / scale[:, None]
+    points = points.to(config)
+    if not (torch.is_grad_enabled() and at.requires_grad):
+        return torch.cdist(at, points).amin(-1) / scale[:, None]
+    # The same minimum, differentiated through the nearest point alone: amin's backward over the [M, K, N]
+    # distances (the planner's every evaluation) cost twice the forward (docs/experiments.md, "Probe
+    # distances differentiated through the nearest point")
+    with torch.no_grad():
+        nearest = torch.cdist(at, points).argmin(-1)
+    on = torch.gather(points, 1, nearest[..., None].expand(-1, -1, 3))
+    return torch.linalg.vector_norm(at - on, dim=-1) / scale[:, None]
 
 
 def attempts_probe_distances(

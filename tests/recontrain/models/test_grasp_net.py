@@ -67,6 +67,28 @@ def test_probe_distances_are_metres_from_palm_fixed_points_to_the_cloud() -> Non
     assert not np.allclose(twice, got)  # the extent sets the scale: the same cloud of a larger object
 
 
+def test_probe_distances_differentiated_through_the_nearest_point_match_the_plain_minimum() -> None:
+    torch.manual_seed(1)
+    points, extent = torch.rand(4, 200, 3).double() - 0.5, torch.rand(4, 3).double() * 0.1 + 0.05
+    base = torch.cat([torch.rand(4, 3) - 0.5, torch.rand(4, 3) * 3, torch.zeros(4, 8)], 1).double()
+    probes = probe_lattice(3, GRASP_REGION_CENTRE)
+    config = base.clone().requires_grad_(True)
+    near = probe_distances(points, extent, config, probes)  # the planner's path: a config with a gradient
+    (grad,) = torch.autograd.grad(near.sum(), config)
+    plain = base.clone().requires_grad_(True)
+    scale = 1.0 / (1.03 * extent.amax(-1))
+    at = (
+        plain[:, None, :3]
+        + (probes.double() @ rpy_matrix(plain[:, 3:6]).transpose(1, 2)) * scale[:, None, None]
+    )
+    want = torch.cdist(at, points).amin(-1) / scale[:, None]  # amin's own backward
+    (want_grad,) = torch.autograd.grad(want.sum(), plain)
+    assert torch.allclose(near, want, rtol=0, atol=1e-12)
+    assert torch.allclose(grad, want_grad, rtol=1e-9, atol=1e-12) and grad[:, :6].abs().min() > 0
+    with torch.no_grad():  # without a gradient: the plain minimum itself, so cached training probes keep bits
+        assert torch.equal(probe_distances(points, extent, base, probes), want.detach())
+
+
 def test_probe_distances_of_many_attempts_match_one_pass_and_feed_the_hand_branch_in_range() -> None:
     torch.manual_seed(0)
     points, extent = torch.rand(7, 50, 3) - 0.5, torch.rand(7, 3) * 0.1 + 0.05
