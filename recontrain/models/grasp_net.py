@@ -65,17 +65,25 @@ def probe_lattice(side: int, centre: tuple[float, float, float] = (0.0, 0.0, 0.0
     return cube + torch.tensor(centre, dtype=cube.dtype)
 
 
+def probe_points(
+    extent: torch.Tensor, config: torch.Tensor, probes: torch.Tensor
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """The palm-frame probes [K, 3] (metres) of each attempt in its cloud's object frame [M, K, 3], and each
+    cloud's scale [M] (object-frame units per metre; the object frame scales the cloud's longest extent to
+    1/1.03); differentiable in the configs [M, 14]."""
+    scale = 1.0 / (1.03 * extent.amax(-1))
+    rotation = rpy_matrix(config[:, 3:6])  # palm axes in the object frame
+    return config[:, None, :3] + (probes.to(config) @ rotation.transpose(1, 2)) * scale[:, None, None], scale
+
+
 def probe_distances(
     points: torch.Tensor, extent: torch.Tensor, config: torch.Tensor, probes: torch.Tensor
 ) -> torch.Tensor:
     """Metres from each palm-frame probe [K, 3] of each attempt to its cloud's nearest point: clouds [M, N, 3]
-    and extents [M, 3], one per attempt, configs [M, 14] -> [M, K]; differentiable in the config. The object
-    frame scales the cloud's longest extent (metres) to 1/1.03, which gives each cloud's scale."""
-    scale = 1.0 / (1.03 * extent.amax(-1))  # object-frame units per metre
-    rotation = rpy_matrix(config[:, 3:6])  # palm axes in the object frame
-    at = config[:, None, :3] + (probes.to(config) @ rotation.transpose(1, 2)) * scale[:, None, None]
+    and extents [M, 3], one per attempt, configs [M, 14] -> [M, K]; differentiable in the config."""
+    at, scale = probe_points(extent, config, probes)
     points = points.to(config)
-    if not (torch.is_grad_enabled() and at.requires_grad):
+    if not at.requires_grad:  # no gradient asked (or none allowed, under no_grad)
         return torch.cdist(at, points).amin(-1) / scale[:, None]
     # The same minimum, differentiated through the nearest point alone: amin's backward over the [M, K, N]
     # distances (the planner's every evaluation) cost twice the forward (docs/experiments.md, "Probe

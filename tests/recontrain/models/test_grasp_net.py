@@ -21,6 +21,7 @@ from recontrain.models.grasp_net import (
     probe_distances,
     probe_features,
     probe_lattice,
+    probe_points,
     rpy_matrix,
 )
 
@@ -76,11 +77,7 @@ def test_probe_distances_differentiated_through_the_nearest_point_match_the_plai
     near = probe_distances(points, extent, config, probes)  # the planner's path: a config with a gradient
     (grad,) = torch.autograd.grad(near.sum(), config)
     plain = base.clone().requires_grad_(True)
-    scale = 1.0 / (1.03 * extent.amax(-1))
-    at = (
-        plain[:, None, :3]
-        + (probes.double() @ rpy_matrix(plain[:, 3:6]).transpose(1, 2)) * scale[:, None, None]
-    )
+    at, scale = probe_points(extent, plain, probes)
     want = torch.cdist(at, points).amin(-1) / scale[:, None]  # amin's own backward
     (want_grad,) = torch.autograd.grad(want.sum(), plain)
     assert torch.allclose(near, want, rtol=0, atol=1e-12)
