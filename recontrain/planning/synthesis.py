@@ -123,6 +123,20 @@ class Rehearsed(NamedTuple):
     passed: int
 
 
+class Evaluation:
+    """One configuration's cost and constraints (`values`), and their `gradients`, formed on first use."""
+
+    def __init__(self, values: dict[str, Any], form: Callable[[], dict[str, np.ndarray]]):
+        self.values, self._form = values, form
+        self._gradients: dict[str, np.ndarray] | None = None
+
+    @property
+    def gradients(self) -> dict[str, np.ndarray]:
+        if self._gradients is None:
+            self._gradients = self._form()
+        return self._gradients
+
+
 class GraspProblem:
     """One planning problem: a robot, its base, the object's SDF and the scores, as functions of q."""
 
@@ -206,9 +220,10 @@ class GraspProblem:
             value = value.masked_scatter(ask, self.object_sdf(pts[ask]))
         return value
 
-    def _nearest(self, pts: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    def _nearest(self, pts: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, Callable[[], torch.Tensor]]:
         """Per configuration, link and obstacle (object, table), the point of the link [B, L, P, 3] nearest
-        it: its distance [B, 2L], the SDF's gradient there [B, 2L, 3] and which link point it is [B, 2L]."""
+        it: its distance [B, 2L], which link point it is [B, 2L], and a function giving the SDF's gradient
+        there [B, 2L, 3] (one backward through the SDF, to be called at most once)."""
         b, n_links, n_points = pts.shape[:3]
         rows, links = torch.arange(b)[:, None], torch.arange(n_links)[None]
         table = self._table(pts)  # [B, L, P]
@@ -226,68 +241,95 @@ class GraspProblem:
             near = self.object_coarse(sub).clone()
             if close.any():  # every configuration's close points in one query of the network
                 near[close] = self.object_sdf(sub[close])
-        (grads,) = torch.autograd.grad(near.sum(), sub)  # each point's value depends on it alone
         best = near.argmin(-1)
-        up = torch.tensor([0.0, 0.0, 1.0], dtype=pts.dtype).expand(b, n_links, 3)  # the table's gradient
         distance = torch.cat([near[rows, links, best], table[rows, links, table_which]], 1).detach()
         which = torch.cat([candidates[rows, links, best], table_which], 1)
-        return distance, torch.cat([grads[rows, links, best], up], 1), which
 
-    def _values_and_gradients(self, xs: np.ndarray) -> list[tuple[dict[str, Any], dict[str, np.ndarray]]]:
-        """For each row of xs [B, 23]: the cost and constraints with their gradients, from one FK pass of
-        them all. A link's constraint is its nearest point's SDF (the min over its points), so its gradient
-        is that SDF's gradient times the point's Jacobian."""
+        def gradient() -> torch.Tensor:
+            (grads,) = torch.autograd.grad(near.sum(), sub)  # each point's value depends on it alone
+            up = torch.tensor([0.0, 0.0, 1.0], dtype=pts.dtype).expand(b, n_links, 3)  # the table's gradient
+            return torch.cat([grads[rows, links, best], up], 1)
+
+        return distance, which, gradient
+
+    def _evaluate(self, xs: np.ndarray) -> list[Evaluation]:
+        """For each row of xs [B, 23]: the cost and constraints, from one FK pass of them all, with their
+        gradients formed from the same pass only when first asked (SLSQP asks at about half the points it
+        evaluates: its line search's rejected steps need values alone). A link's constraint is its nearest
+        point's SDF (the min over its points), so its gradient is that SDF's gradient times the point's
+        Jacobian."""
         q = torch.tensor(xs, dtype=torch.float64, requires_grad=True)
         k = self.robot.state(q, self.base)
         cost = self._scores(q, k.palm, self.s.solve_beta)[0]
-        (cost_grad,) = torch.autograd.grad(cost.sum(), q)  # each row's cost depends on its q alone
         with torch.no_grad():  # the constraints' gradients come from the geometric Jacobian, not autograd
             pts = self.robot.points_of(k)
-        distance, sdf_grad, which = self._nearest(pts)
+        distance, which, sdf_gradient = self._nearest(pts)
         n_links = len(self.robot.link_names)
         links = torch.arange(2 * n_links) % n_links
-        out = []
-        for row in range(len(xs)):
-            jac = self.robot.jacobian_of(k, links, which[row], row)  # [2L, 3, 23]
-            cons_jac = torch.einsum("ci,cij->cj", sdf_grad[row], jac)
-            values = {"cost": cost[row].item(), "cons": (distance[row] - self.s.margin).numpy()}
-            out.append((values, {"cost": cost_grad[row].numpy(), "cons": cons_jac.numpy()}))
-        return out
+        formed: list[list[dict[str, np.ndarray]]] = []
+
+        def gradients(row: int) -> dict[str, np.ndarray]:
+            if not formed:  # every row's at once: one backward each through the cost and the SDF
+                (cost_grad,) = torch.autograd.grad(cost.sum(), q)  # each row's cost depends on its q alone
+                sdf_grad = sdf_gradient()
+                formed.append([
+                    {"cost": cost_grad[r].numpy(),
+                     "cons": torch.einsum("ci,cij->cj", sdf_grad[r],
+                                          self.robot.jacobian_of(k, links, which[r], r)).numpy()}
+                    for r in range(len(xs))
+                ])  # fmt: skip
+            return formed[0][row]
+
+        return [
+            Evaluation(
+                {"cost": cost[row].item(), "cons": (distance[row] - self.s.margin).numpy()},
+                partial(gradients, row),
+            )
+            for row in range(len(xs))
+        ]
+
+    def _values_and_gradients(self, xs: np.ndarray) -> list[tuple[dict[str, Any], dict[str, np.ndarray]]]:
+        """`_evaluate`'s values and gradients of each row of xs [B, 23], the gradients formed at once."""
+        return [(e.values, e.gradients) for e in self._evaluate(xs)]
 
     def _minimize(
-        self, q0: np.ndarray, evaluate: Callable[[np.ndarray], tuple[dict[str, Any], dict[str, np.ndarray]]]
+        self, q0: np.ndarray, evaluate: Callable[[np.ndarray], Evaluation]
     ) -> tuple[np.ndarray, dict[str, object]]:
-        """SLSQP from q0 with `evaluate` (x -> values, gradients); constraints: every link's minimum distance
+        """SLSQP from q0 with `evaluate` (x -> its `Evaluation`); constraints: every link's minimum distance
         to object and table above the margin."""
-        cache: dict[bytes, tuple[dict[str, Any], dict[str, np.ndarray]]] = {}
+        cache: dict[bytes, Evaluation] = {}
 
-        def cached(x: np.ndarray) -> tuple[dict[str, Any], dict[str, np.ndarray]]:
+        def at(x: np.ndarray) -> Evaluation:
             key = x.tobytes()
-            if key not in cache:  # SLSQP asks for the value and the gradient at the same x separately
+            if key not in cache:  # SLSQP asks for the values and the gradients at the same x separately
                 cache.clear()
                 cache[key] = evaluate(x)
             return cache[key]
 
-        start = cached(q0)[0]["cost"]
+        start = at(q0).values["cost"]
         res = minimize(
-            lambda x: (cached(x)[0]["cost"], cached(x)[1]["cost"]),
+            lambda x: at(x).values["cost"],
             q0,
-            jac=True,
+            jac=lambda x: at(x).gradients["cost"],
             method="SLSQP",
             bounds=self.bounds,
             constraints=[
-                {"type": "ineq", "fun": lambda x: cached(x)[0]["cons"], "jac": lambda x: cached(x)[1]["cons"]}
+                {
+                    "type": "ineq",
+                    "fun": lambda x: at(x).values["cons"],
+                    "jac": lambda x: at(x).gradients["cons"],
+                }
             ],
             options={"maxiter": self.s.max_iterations, "ftol": self.s.ftol},
         )
         x = np.clip(res.x, self.robot.lower, self.robot.upper)
         info = {"status": int(res.status), "message": str(res.message), "iterations": int(res.nit),
-                "start_cost": float(start), "end_cost": float(cached(x)[0]["cost"])}  # fmt: skip
+                "start_cost": float(start), "end_cost": float(at(x).values["cost"])}  # fmt: skip
         return x, info
 
     def solve(self, q0: np.ndarray) -> tuple[np.ndarray, dict[str, object]]:
         """SLSQP from q0 (`_minimize`), its evaluations one at a time."""
-        return self._minimize(q0, lambda x: self._values_and_gradients(x[None])[0])
+        return self._minimize(q0, lambda x: self._evaluate(x[None])[0])
 
     def solve_together(self, starts: list[np.ndarray]) -> list[tuple[np.ndarray, dict[str, object]]]:
         """`solve` from each start, the SLSQP runs in lockstep with their evaluations batched
@@ -295,7 +337,9 @@ class GraspProblem:
         if len(starts) < 2:
             return [self.solve(q0) for q0 in starts]
         jobs = [partial(self._minimize, q0) for q0 in starts]
-        return in_lockstep(jobs, self._values_and_gradients)
+        # each batch's gradients formed at once: the solvers' threads would otherwise share one backward
+        return in_lockstep(jobs, lambda xs: [Evaluation(v, partial(dict, g)) for v, g in
+                                             self._values_and_gradients(xs)])  # fmt: skip
 
     def _why_not(self, h: float, cost: float, near: dict[str, tuple[float, str]]) -> str:
         """Why a solution misses the acceptance rule, in words ('' when it meets it)."""

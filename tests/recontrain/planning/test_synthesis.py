@@ -4,6 +4,7 @@ optimisation from a colliding seed ends collision-free, within the joint limits,
 from __future__ import annotations
 
 from collections.abc import Callable
+from functools import partial
 
 import numpy as np
 import pytest
@@ -15,7 +16,7 @@ from recontrain.planning.frames import ObjectFrame, classifier_input
 from recontrain.planning.planners import arm_base
 from recontrain.planning.robot_model import ArmHand
 from recontrain.planning.seeding import arm_ik
-from recontrain.planning.synthesis import GraspProblem, PlanSettings, Rehearsed
+from recontrain.planning.synthesis import Evaluation, GraspProblem, PlanSettings, Rehearsed
 
 
 @pytest.fixture(scope="module")
@@ -327,6 +328,33 @@ def test_a_batch_of_configurations_is_evaluated_as_each_alone(robot: ArmHand, co
         for got, want in ((values["cons"], alone_values["cons"]), (grads["cost"], alone_grads["cost"]),
                           (grads["cons"], alone_grads["cons"])):  # fmt: skip
             assert np.allclose(got, want, rtol=1e-9, atol=1e-12)
+
+
+@pytest.mark.parametrize("coarse", [False, True])
+def test_a_solve_forms_gradients_only_where_asked_and_ends_as_with_all_of_them(
+    robot: ArmHand, coarse: bool
+) -> None:
+    problem = _ball_problem(robot, coarse)
+    counts = {"evaluated": 0, "formed": 0}
+
+    def eager(x: np.ndarray) -> Evaluation:
+        values, grads = problem._values_and_gradients(x[None])[0]
+        return Evaluation(values, partial(dict, grads))
+
+    def counted(x: np.ndarray) -> Evaluation:
+        (lazy,) = problem._evaluate(x[None])
+        counts["evaluated"] += 1
+
+        def form() -> dict[str, np.ndarray]:
+            counts["formed"] += 1
+            return lazy.gradients
+
+        return Evaluation(lazy.values, form)
+
+    want = problem._minimize(SEED, eager)
+    got = problem._minimize(SEED, counted)
+    assert np.array_equal(got[0], want[0]) and got[1] == want[1]  # the same steps, to the bit
+    assert 0 < counts["formed"] < counts["evaluated"]  # the line search's rejected points had values alone
 
 
 @pytest.mark.parametrize("first_lifts", [True, False])
