@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import dataclasses
 import itertools
-from functools import cache
+from functools import cache, partial
 from pathlib import Path
 from typing import Any
 
@@ -96,13 +96,11 @@ class TrialsStage(Stage):
         planners = planners_of(run, cfg)
         report = progress_reporter(run.stage_dir(self.name), task.index)  # each trial moves the bar
         with McapLog(run.log_path(self.name, task.index)) as log:
-            sim = GraspSim(cfg.grasps.physics, "arm")
+            new_sim = partial(GraspSim, cfg.grasps.physics, "arm")  # a world for each trial
             try:
-                rows = run_trials(mesh, settings, planners, sim, task.seed, log, report)
+                rows = run_trials(mesh, settings, planners, new_sim, task.seed, log, report)
             except ObjectLoadError as err:
                 raise ShardSkipped(str(err), {"mesh_id": mesh.mesh_id}) from None
-            finally:
-                sim.close()
             if not rows:
                 raise ShardSkipped("the cameras saw nothing of the object", {"mesh_id": mesh.mesh_id})
             success = np.array(rows["success"])

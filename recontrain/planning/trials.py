@@ -5,9 +5,10 @@ set in pybullet, closed and lifted 15 cm."""
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -47,18 +48,30 @@ def penetration(planners: Planners, q: np.ndarray, truth: MeshScene) -> float:
     return float(truth.distance(pts[inside]).max()) if inside.any() else 0.0
 
 
+@contextlib.contextmanager
+def _world(new_sim: Callable[[], Any]) -> Iterator[Any]:
+    sim = new_sim()
+    try:
+        yield sim
+    finally:
+        sim.close()
+
+
 def run_trials(
     mesh: CatalogMesh,
     t: TrialSettings,
     planners: Planners,
-    sim: Any,
+    new_sim: Callable[[], Any],
     seed: int,
     log: McapLog,
     on_trial: Callable[[int], None] | None = None,
 ) -> dict[str, list[Any]]:
-    """Every trial on one catalog mesh, as shard columns. `sim` is a GraspSim in arm mode; every random draw
-    comes from `seed` and the trial's place in the grid, so a shard made twice gives the same rows.
-    `on_trial(n)` is told after each trial how many are done (for the progress bar)."""
+    """Every trial on one catalog mesh, as shard columns. `new_sim()` makes a GraspSim in arm mode: each
+    orientation is settled in a world of its own, and each trial is executed in another, the object settled
+    there anew to the same pose, bit for bit. So no trial depends on the executions before it, which in one
+    shared world moved a later trial's lift (docs/experiments.md, "Each trial in a world of its own"). Every
+    random draw comes from `seed` and the trial's place in the grid, so a shard made twice gives the same
+    rows. `on_trial(n)` is told after each trial how many are done (for the progress bar)."""
     scene = MeshScene(mesh.vertices, mesh.faces)
     physical = mesh.vertices * mesh.scale
     one_view = dataclasses.replace(t.sensor, views=1)
@@ -66,9 +79,10 @@ def run_trials(
     rows: dict[str, list[Any]] = {}
     trial = 0
     for o, yaw in enumerate(yaws):
-        obj_pos, obj_quat = sim.load_object(physical, mesh.volume, float(yaw), mesh.faces)
-        if sim.unsettled:
-            log.log(f"{mesh.mesh_id}: {sim.unsettled} (orientation {o})", "warning")
+        with _world(new_sim) as sim:
+            obj_pos, obj_quat = sim.load_object(physical, mesh.volume, float(yaw), mesh.faces)
+            if sim.unsettled:
+                log.log(f"{mesh.mesh_id}: {sim.unsettled} (orientation {o})", "warning")
         world = physical @ Rotation.from_quat(obj_quat).as_matrix().T + obj_pos
         truth = MeshScene(world, mesh.faces)
         for k, placement in enumerate(t.placements):
@@ -93,7 +107,12 @@ def run_trials(
                 start = time.perf_counter()
                 plan = planners.plan(method, obs, np.random.default_rng((seed, o, k, m)), t.plan)
                 seconds = time.perf_counter() - start  # all of it, set-up and seeds too, as the heuristic's
-                result = _execute(planners, sim, plan, truth, t)
+                with _world(new_sim) as sim:
+                    pose = sim.load_object(physical, mesh.volume, float(yaw), mesh.faces)
+                    if not all(np.array_equal(a, b) for a, b in zip(pose, (obj_pos, obj_quat), strict=True)):
+                        log.log(f"{mesh.mesh_id}: trial {trial} settled the object elsewhere than it was "
+                                "seen", "warning")  # fmt: skip
+                    result = _execute(planners, sim, plan, truth, t)
                 t_ns = trial * 1_000_000_000
                 palm = planners.robot.palm(torch.as_tensor(plan.q[None]), torch.as_tensor(planners.base))[0]
                 palm_quat = Rotation.from_matrix(palm[:3, :3].numpy()).as_quat()

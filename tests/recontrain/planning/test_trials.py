@@ -99,6 +99,34 @@ def test_a_configurations_outcome_does_not_depend_on_the_attempts_before_it(arm_
     assert any(fingers > 0 for _, _, fingers, _ in first)  # the hand touches the box: the attempts interact
 
 
+def test_a_world_of_its_own_settles_and_executes_alike_whatever_ran_before() -> None:
+    """What `run_trials` relies on: each trial's new world settles the object to the pose it was seen in, to
+    the bit, and a configuration's outcome there does not depend on the executions of other worlds."""
+    box = trimesh.creation.box(BOX)
+    down = Rotation.from_matrix(_frame(np.array([0, 0, -1.0]), np.array([1.0, 0, 0]))).as_quat()
+
+    def world() -> tuple[GraspSim, tuple[np.ndarray, np.ndarray]]:
+        sim = GraspSim(PhysicsSettings(), "arm")
+        return sim, sim.load_object(box.vertices, box.volume, 0.3)
+
+    def executed(palm: tuple[float, float, float]) -> tuple[tuple[np.ndarray, np.ndarray], float, int, str]:
+        sim, pose = world()
+        try:
+            sim._park()
+            assert sim._set_palm(np.array(palm), down) == ""
+            out = sim.attempt_configuration(_arm_joints(sim), np.full(16, 0.1))
+            return pose, out.lift, out.fingers, out.reason  # the lift to the last bit
+        finally:
+            sim.close()
+
+    first = executed((0.0, 0.0, 0.10))
+    other = executed((0.005, 0.0, 0.12))  # another execution in another world between the two
+    again = executed((0.0, 0.0, 0.10))
+    assert all(np.array_equal(a, b) for a, b in zip(first[0], again[0], strict=True))
+    assert first[1:] == again[1:] and first[2] > 0  # the hand touched the box
+    assert other[1] != first[1]  # the other execution was another one
+
+
 def test_penetration_is_judged_between_the_planners_points() -> None:
     robot, base = ArmHand(), _base()
     q = torch.zeros(23, dtype=torch.float64)
