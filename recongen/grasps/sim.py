@@ -79,7 +79,8 @@ class GraspSim:
     execution also starts from a new object body set at the settled pose, the parked robot's cached pairs
     cleared. Its outcome then does not depend on the executions before it (docs/experiments.md, "Trials
     isolated from one another", "Grasp attempts isolated from one another" and "Objects settled until at
-    rest")."""
+    rest"), nearly: in arm mode a trial's lift still moved with the executions before it about once in 50,
+    so the trials give each execution a world of its own ("Each trial in a world of its own")."""
 
     def __init__(self, physics: PhysicsSettings, mode: str = "floating"):
         if mode not in ("floating", "arm"):
