@@ -3,6 +3,7 @@ planned configuration is executed, or refused, as the paper's trials need."""
 
 from __future__ import annotations
 
+from pathlib import Path
 from types import SimpleNamespace
 
 import numpy as np
@@ -15,11 +16,15 @@ from scipy.spatial.transform import Rotation
 from recongen.grasps.planner import _frame
 from recongen.grasps.settings import PhysicsSettings
 from recongen.grasps.sim import GraspSim
+from recongen.meshes.catalog import CatalogMesh
 from recongen.meshes.scene import MeshScene
 from recongen.robots import allegro_urdf
+from recongen.store.mcap_log import McapLog
+from recongen.views.settings import ViewSettings
 from recontrain.planning.planners import arm_base
 from recontrain.planning.robot_model import ArmHand, link_check_points
-from recontrain.planning.trials import penetration
+from recontrain.planning.synthesis import Plan
+from recontrain.planning.trials import TrialSettings, penetration, run_trials
 
 BOX = (0.05, 0.05, 0.08)
 
@@ -125,6 +130,55 @@ def test_a_world_of_its_own_settles_and_executes_alike_whatever_ran_before() -> 
     assert all(np.array_equal(a, b) for a, b in zip(first[0], again[0], strict=True))
     assert first[1:] == again[1:] and first[2] > 0  # the hand touched the box
     assert other[1] != first[1]  # the other execution was another one
+
+
+def test_a_trial_does_not_depend_on_the_other_planners_executions(tmp_path: Path) -> None:
+    box = trimesh.creation.box(BOX)
+    mesh = CatalogMesh("test/box", "test", "test", "box.obj", np.eye(4), BOX[2], np.array(BOX) / BOX[2],
+                       box.volume, True, box.vertices / BOX[2], box.faces)  # fmt: skip
+    down = Rotation.from_matrix(_frame(np.array([0, 0, -1.0]), np.array([1.0, 0, 0]))).as_quat()
+    sim = GraspSim(PhysicsSettings(), "arm")
+    sim.load_object(box.vertices, box.volume, 0.3)
+    grasps = []
+    for palm in ((0.0, 0.0, 0.10), (0.005, 0.0, 0.12)):  # top grasps of the box, by IK
+        sim._park()
+        assert sim._set_palm(np.array(palm), down) == ""
+        grasps.append(np.concatenate([_arm_joints(sim), np.full(16, 0.1)]))
+    sim.close()
+    settings = TrialSettings(ViewSettings(views=1), orientations=2, placements=("high",),
+                             methods=("other", "kept"), path_steps=4)  # fmt: skip
+
+    def trials(other: np.ndarray, name: str) -> dict[str, list]:  # type: ignore[type-arg]
+        def plan(method: str, *_: object) -> Plan:
+            q = other if method == "other" else grasps[0]
+            return Plan(q, 0.0, 1.0, 0.0, 0.01, 0.01, True, 0.0, 1)
+
+        planners = SimpleNamespace(robot=ArmHand(points_per_link=8), base=arm_base(), plan=plan)
+        made: list[GraspSim] = []
+
+        def new_sim() -> GraspSim:
+            made.append(GraspSim(PhysicsSettings(), "arm"))
+            return made[-1]
+
+        with McapLog(tmp_path / f"{name}.mcap") as log:
+            rows = run_trials(mesh, settings, planners, new_sim, 0, log)  # type: ignore[arg-type]
+        assert len(made) == 2 + 4  # a world for each orientation and another for each of its 2 trials
+        for world in made:  # each closed after its use
+            with pytest.raises(pb.error):
+                pb.getNumBodies(physicsClientId=world.cid)
+        return rows
+
+    first, again = (
+        trials(grasps[1], "first"),
+        trials(np.zeros(23), "again"),
+    )  # the other planner's plans differ
+    kept = [i for i, m in enumerate(first["method"]) if m == "kept"]
+    assert len(kept) == 2 and all(first["method"][i] == again["method"][i] for i in kept)
+    for key in ("lift_height", "finger_contacts", "failure", "object_pose"):
+        assert all(np.array_equal(first[key][i], again[key][i]) for i in kept), key  # to the last bit
+    assert any(first["finger_contacts"][i] > 0 for i in kept)  # the hand touched the box
+    other = [i for i in range(len(first["method"])) if i not in kept]
+    assert any(first["lift_height"][i] != again["lift_height"][i] for i in other)
 
 
 def test_penetration_is_judged_between_the_planners_points() -> None:
