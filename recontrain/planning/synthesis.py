@@ -15,7 +15,7 @@ from __future__ import annotations
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from functools import partial
+from functools import cache, partial
 from typing import Any, NamedTuple
 
 import numpy as np
@@ -266,24 +266,22 @@ class GraspProblem:
         distance, which, sdf_gradient = self._nearest(pts)
         n_links = len(self.robot.link_names)
         links = torch.arange(2 * n_links) % n_links
-        formed: list[list[dict[str, np.ndarray]]] = []
 
-        def gradients(row: int) -> dict[str, np.ndarray]:
-            if not formed:  # every row's at once: one backward each through the cost and the SDF
-                (cost_grad,) = torch.autograd.grad(cost.sum(), q)  # each row's cost depends on its q alone
-                sdf_grad = sdf_gradient()
-                formed.append([
-                    {"cost": cost_grad[r].numpy(),
-                     "cons": torch.einsum("ci,cij->cj", sdf_grad[r],
-                                          self.robot.jacobian_of(k, links, which[r], r)).numpy()}
-                    for r in range(len(xs))
-                ])  # fmt: skip
-            return formed[0][row]
+        @cache  # every row's at once: one backward each through the cost and the SDF
+        def gradients() -> list[dict[str, np.ndarray]]:
+            (cost_grad,) = torch.autograd.grad(cost.sum(), q)  # each row's cost depends on its q alone
+            sdf_grad = sdf_gradient()
+            return [
+                {"cost": cost_grad[r].numpy(),
+                 "cons": torch.einsum("ci,cij->cj", sdf_grad[r],
+                                      self.robot.jacobian_of(k, links, which[r], r)).numpy()}
+                for r in range(len(xs))
+            ]  # fmt: skip
 
         return [
             Evaluation(
                 {"cost": cost[row].item(), "cons": (distance[row] - self.s.margin).numpy()},
-                partial(gradients, row),
+                lambda row=row: gradients()[row],
             )
             for row in range(len(xs))
         ]

@@ -49,10 +49,14 @@ def penetration(planners: Planners, q: np.ndarray, truth: MeshScene) -> float:
 
 
 @contextlib.contextmanager
-def _world(new_sim: Callable[[], Any]) -> Iterator[Any]:
+def _settled(
+    new_sim: Callable[[], Any], mesh: CatalogMesh, yaw: float
+) -> Iterator[tuple[Any, tuple[np.ndarray, np.ndarray]]]:
+    """A new world with the mesh settled on its table at this yaw, and the pose it settled in; closed
+    afterwards."""
     sim = new_sim()
     try:
-        yield sim
+        yield sim, sim.load_object(mesh.vertices * mesh.scale, mesh.volume, yaw, mesh.faces)
     finally:
         sim.close()
 
@@ -79,8 +83,7 @@ def run_trials(
     rows: dict[str, list[Any]] = {}
     trial = 0
     for o, yaw in enumerate(yaws):
-        with _world(new_sim) as sim:
-            obj_pos, obj_quat = sim.load_object(physical, mesh.volume, float(yaw), mesh.faces)
+        with _settled(new_sim, mesh, float(yaw)) as (sim, (obj_pos, obj_quat)):
             if sim.unsettled:
                 log.log(f"{mesh.mesh_id}: {sim.unsettled} (orientation {o})", "warning")
         world = physical @ Rotation.from_quat(obj_quat).as_matrix().T + obj_pos
@@ -107,8 +110,7 @@ def run_trials(
                 start = time.perf_counter()
                 plan = planners.plan(method, obs, np.random.default_rng((seed, o, k, m)), t.plan)
                 seconds = time.perf_counter() - start  # all of it, set-up and seeds too, as the heuristic's
-                with _world(new_sim) as sim:
-                    pose = sim.load_object(physical, mesh.volume, float(yaw), mesh.faces)
+                with _settled(new_sim, mesh, float(yaw)) as (sim, pose):
                     if not all(np.array_equal(a, b) for a, b in zip(pose, (obj_pos, obj_quat), strict=True)):
                         log.log(f"{mesh.mesh_id}: trial {trial} settled the object elsewhere than it was "
                                 "seen", "warning")  # fmt: skip

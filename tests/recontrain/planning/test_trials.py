@@ -147,13 +147,14 @@ def test_a_trial_does_not_depend_on_the_other_planners_executions(tmp_path: Path
     sim.close()
     settings = TrialSettings(ViewSettings(views=1), orientations=2, placements=("high",),
                              methods=("other", "kept"), path_steps=4)  # fmt: skip
+    robot = ArmHand(points_per_link=8)
 
     def trials(other: np.ndarray, name: str) -> dict[str, list]:  # type: ignore[type-arg]
         def plan(method: str, *_: object) -> Plan:
             q = other if method == "other" else grasps[0]
             return Plan(q, 0.0, 1.0, 0.0, 0.01, 0.01, True, 0.0, 1)
 
-        planners = SimpleNamespace(robot=ArmHand(points_per_link=8), base=arm_base(), plan=plan)
+        planners = SimpleNamespace(robot=robot, base=arm_base(), plan=plan)
         made: list[GraspSim] = []
 
         def new_sim() -> GraspSim:
@@ -168,10 +169,8 @@ def test_a_trial_does_not_depend_on_the_other_planners_executions(tmp_path: Path
                 pb.getNumBodies(physicsClientId=world.cid)
         return rows
 
-    first, again = (
-        trials(grasps[1], "first"),
-        trials(np.zeros(23), "again"),
-    )  # the other planner's plans differ
+    first = trials(grasps[1], "first")
+    again = trials(np.zeros(23), "again")  # the other planner executes another configuration
     kept = [i for i, m in enumerate(first["method"]) if m == "kept"]
     assert len(kept) == 2 and all(first["method"][i] == again["method"][i] for i in kept)
     for key in ("lift_height", "finger_contacts", "failure", "object_pose"):
