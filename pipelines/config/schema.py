@@ -226,6 +226,15 @@ class ModelTrainConfig:
     """Epochs trained before the first validation (batch-norm re-estimate, loss and score: a quarter of a
     float32 PointSDF epoch): where no early epoch is ever the best, their time is saved. The last epoch is
     always validated, and the weights are the same as validating every epoch."""
+    members: int = bounded(1, lo=1)
+    """A Scratch grasp net as an ensemble of this many, each with its own encoder and head, trained side by
+    side on the same batches and their logits averaged (1: one net, the authors'; `GraspNet`). Members err
+    apart where one net's training seed moves its score (docs/experiments.md, "An ensemble of three
+    VoxelCNN-Scratch nets")."""
+    cloud_copies: int = bounded(1, lo=1)
+    """A grasp net with an encoder trains on this many copies of each training cloud: the cloud itself and
+    copies thinned and jittered by `train.cloud_keep` and `train.cloud_jitter`, one drawn per cloud each epoch
+    (1: the clouds as seen, the authors'; `recontrain/data/cloud_copies.py`). Ignored by the other nets."""
 
 
 @dataclass
@@ -295,7 +304,16 @@ class TrainConfig:
     """bfloat16 mixed precision where the device has native bfloat16: CUDA, or a CPU with AVX512-BF16 or AMX,
     where training steps run faster; ignored elsewhere, where bfloat16 would be emulated and slower."""
 
+    cloud_keep: float = bounded(0.5, lo=0, lo_open=True, hi=1)
+    """Each thinned copy of a training cloud (`cloud_copies`) keeps a share of its points drawn uniformly
+    from [cloud_keep, 1], refilled to the cloud's size by repeats."""
+    cloud_jitter: float = bounded(0.002, lo=0)
+    """Metres: the standard deviation of the Gaussian noise each point of a thinned copy is moved by."""
+
     def check(self, key: str, cfg: PipelineConfig) -> None:
+        for name in ("pointsdf", "voxelcnn", "grasp_pointsdf_fixed", "grasp_voxelcnn_fixed", "grasp_blind"):
+            if getattr(self, name).members != 1:
+                raise ConfigError(f"{key}.{name}.members: only the Scratch grasp nets can be ensembles")
         if len(self.probe_centre) != 3:
             raise ConfigError(f"{key}.probe_centre: give [x, y, z] in metres, got {self.probe_centre}")
         if self.local_neighbours > cfg.views.points_per_cloud:

@@ -90,12 +90,13 @@ def train_settings(cfg: PipelineConfig, model: str) -> TrainSettings:
     m = getattr(cfg.train, model.replace("-", "_"))
     t = cfg.train
     arch = Architecture(t.encoder_head, t.query_dropout, t.local_neighbours, t.hand_probes, t.grasp_head,
-                        tuple(t.probe_centre))  # fmt: skip
+                        tuple(t.probe_centre), m.members)  # fmt: skip
     return TrainSettings(m.epochs, m.batch_size, m.lr, workers=t.loader_workers, device=t.device,
                          seed=cfg.run.seed, amp=t.amp, bn_batches=t.bn_recalibration_batches,
                          architecture=arch, cosine=m.lr_schedule == "cosine", ema=m.ema,
                          sdf_clamp=t.sdf_clamp, geometry=t.geometry_cache,
-                         validate_from=m.validate_from)  # fmt: skip
+                         validate_from=m.validate_from, cloud_copies=m.cloud_copies,
+                         cloud_keep=t.cloud_keep, cloud_jitter=t.cloud_jitter)  # fmt: skip
 
 
 def _train_prior(run: RunDir, splits: dict[str, str], cfg: PipelineConfig) -> dict[str, Any]:

@@ -50,4 +50,6 @@ def with_geometry(data: Dataset, net: torch.nn.Module, device: torch.device, sto
     fits = len(data) * geometry_bytes(encoder) <= CACHE_BYTES  # type: ignore[arg-type]
     if store == "memory" or (store == "auto" and fits):
         return WithGeometry(data, encoder, device)
-    return WithStoredGeometry(data, encoder, device) if hasattr(data, "source") else data
+    # copies of a cloud (`cloud_copies`) share its shard row, by which the store would key them
+    in_shards = hasattr(data, "source") and getattr(data, "copies", 1) == 1
+    return WithStoredGeometry(data, encoder, device) if in_shards else data

@@ -48,6 +48,9 @@ class Architecture:
     probe_centre: tuple[float, float, float] = (0.0, 0.0, 0.0)
     """The probe lattice's centre in the palm frame, metres: the palm itself in checkpoints from before it
     was recorded, `recongen.robots.GRASP_REGION_CENTRE` as the pipelines train them now."""
+    grasp_members: int = 1
+    """Members of a Scratch grasp net's ensemble, each with its own encoder and head, their logits averaged
+    (1: one net, the authors'; `GraspNet`)."""
 
 
 AUTHORS_ARCHITECTURE = Architecture()
@@ -68,10 +71,10 @@ def layout_of(name: str, arch: Architecture) -> tuple[Any, ...]:
         return arch.encoder_head, arch.query_dropout, arch.local_neighbours
     probes = (arch.hand_probes, tuple(arch.probe_centre) if arch.hand_probes else None)
     if name == "grasp-pointsdf-scratch":
-        return arch.encoder_head, *probes, arch.grasp_head
+        return arch.encoder_head, *probes, arch.grasp_head, arch.grasp_members
     if name == "grasp-blind":
         return (arch.grasp_head,)
-    return (*probes, arch.grasp_head) if name.startswith("grasp-") else ()
+    return (*probes, arch.grasp_head, arch.grasp_members) if name.startswith("grasp-") else ()
 
 
 def architecture_of(checkpoint: dict[str, Any]) -> Architecture:
@@ -92,7 +95,7 @@ def build_network(name: str, models_dir: Path, arch: Architecture = AUTHORS_ARCH
     if name == "grasp-blind":
         return GraspNet(None, head=arch.grasp_head)  # the grasp configuration and the cloud's extent alone
     # the grasp net's own, not its encoder's checkpoint's
-    probes, head, centre = arch.hand_probes, arch.grasp_head, arch.probe_centre
+    probes, head, centre, members = arch.hand_probes, arch.grasp_head, arch.probe_centre, arch.grasp_members
     checkpoint: dict[str, Any] = {}
     if name in ENCODER_OF:
         best = models_dir / ENCODER_OF[name] / "best.pt"
@@ -100,10 +103,16 @@ def build_network(name: str, models_dir: Path, arch: Architecture = AUTHORS_ARCH
             raise FileNotFoundError(f"{name} needs a trained {ENCODER_OF[name]}: train it first")
         checkpoint = torch.load(best, map_location="cpu", weights_only=True)
         arch = architecture_of(checkpoint)
-    encoder: nn.Module = PointConvEncoder(head=arch.encoder_head) if "pointsdf" in name else VoxelEncoder()
+
+    def new_encoder() -> nn.Module:
+        return PointConvEncoder(head=arch.encoder_head) if "pointsdf" in name else VoxelEncoder()
+
+    encoder = new_encoder()
     if checkpoint:
         state = checkpoint["model"]
         encoder.load_state_dict(
             {k[len("encoder.") :]: v for k, v in state.items() if k.startswith("encoder.")}
         )
-    return GraspNet(encoder, fixed=name in ENCODER_OF, probes=probes, head=head, probe_centre=centre)
+        return GraspNet(encoder, fixed=True, probes=probes, head=head, probe_centre=centre)
+    return GraspNet(encoder, probes=probes, head=head, probe_centre=centre, members=members,
+                    new_encoder=new_encoder)  # fmt: skip

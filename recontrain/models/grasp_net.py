@@ -20,6 +20,12 @@ it meets the cloud; from a few thousand attempts that costs about 0.07 of test R
 256-wide embedding lets the head learn the few training objects by heart (docs/experiments.md, "Grasp-head
 layout", "A flat grasp head in the nets").
 
+With `members` > 1 (not the authors') a Scratch net is an ensemble: as many encoders and heads, trained side
+by side on the same batches, each on its own loss, and scored by the mean of their logits. One net's training
+seed alone moves VoxelCNN-Scratch's test ROC-AUC by up to 0.008; members that start apart err apart, and
+their mean ranks better than any of them (docs/experiments.md, "An ensemble of three VoxelCNN-Scratch nets",
+"VoxelCNN-Scratch as an ensemble of three").
+
 The net carries what training learnt about its data beside its weights, as buffers: the input statistics,
 the positive-class weight of its loss, and the Platt scaling and decision threshold fitted on the
 validation split after training (`calibrate`), so a loaded model's probabilities mean what they say.
@@ -28,6 +34,7 @@ validation split after training (`calibrate`), so a loaded model's probabilities
 from __future__ import annotations
 
 import contextlib
+from collections.abc import Callable
 from typing import Literal
 
 import torch
@@ -123,6 +130,33 @@ def _fc(c_in: int, c_out: int) -> nn.Sequential:
     return nn.Sequential(nn.Linear(c_in, c_out), nn.ReLU(inplace=True))
 
 
+def _head_parts(e: int, probes: int, head: GraspHead) -> dict[str, nn.Module | None]:
+    """The trainable parts after the encoder, for an embedding of `e` numbers (`GraspNet`'s layouts)."""
+    if head == "flat":
+        width = (16 if e else 0) + 3 + CONFIG_SIZE + probes**3
+        return {
+            "squeeze": nn.Sequential(nn.Dropout(0.5), _fc(e, 16)) if e else None,
+            "head": nn.Sequential(_fc(width, 128), nn.Dropout(0.1), _fc(128, 64), nn.Linear(64, 1)),
+        }
+    return {
+        "cloud": nn.Sequential(_fc(e + 3, 128), _fc(128, 64)),
+        "config": nn.Sequential(_fc(CONFIG_SIZE, 14), _fc(14, 8)),
+        "hand": nn.Sequential(_fc(probes**3, 64), _fc(64, 32)) if probes else None,
+        "head": nn.Sequential(_fc(64 + 8 + (32 if probes else 0), 64), _fc(64, 32), nn.Linear(32, 1)),
+    }
+
+
+class _Member(nn.Module):
+    """A further member of an ensemble `GraspNet`: its own encoder and head, the net's inputs and buffers."""
+
+    def __init__(self, encoder: nn.Module, probes: int, head: GraspHead):
+        super().__init__()
+        self.encoder = encoder
+        self.cloud = self.config = self.hand = self.squeeze = None
+        for key, part in _head_parts(encoder.embedding_size, probes, head).items():
+            setattr(self, key, part)
+
+
 class GraspNet(nn.Module):
     def __init__(
         self,
@@ -131,10 +165,16 @@ class GraspNet(nn.Module):
         probes: int = 0,
         head: GraspHead = "branched",
         probe_centre: tuple[float, float, float] = (0.0, 0.0, 0.0),
+        members: int = 1,
+        new_encoder: Callable[[], nn.Module] | None = None,
     ):
         """`probes`: the side of the hand-probe lattice (0: none), centred at `probe_centre` in the palm
-        frame (metres)."""
+        frame (metres). `members` > 1: an ensemble, `members - 1` more nets with encoders from `new_encoder`
+        and heads of their own, initialised after the first, whose logits the net averages (Scratch nets
+        only: a frozen encoder would give each the same embedding)."""
         super().__init__()
+        if members > 1 and (encoder is None or fixed or new_encoder is None):
+            raise ValueError("an ensemble grasp net needs an encoder of its own for each member")
         self.encoder, self.fixed = encoder, fixed and encoder is not None
         if self.fixed:
             for p in self.encoder.parameters():  # type: ignore[union-attr]
@@ -145,15 +185,13 @@ class GraspNet(nn.Module):
         self.register_buffer("probes", lattice, persistent=False)
         self.layout: GraspHead = head
         self.cloud = self.config = self.hand = self.squeeze = None
-        if head == "flat":
-            self.squeeze = nn.Sequential(nn.Dropout(0.5), _fc(e, 16)) if e else None
-            width = (16 if e else 0) + 3 + CONFIG_SIZE + probes**3
-            self.head = nn.Sequential(_fc(width, 128), nn.Dropout(0.1), _fc(128, 64), nn.Linear(64, 1))
-        else:
-            self.cloud = nn.Sequential(_fc(e + 3, 128), _fc(128, 64))
-            self.config = nn.Sequential(_fc(CONFIG_SIZE, 14), _fc(14, 8))
-            self.hand = nn.Sequential(_fc(probes**3, 64), _fc(64, 32)) if probes else None
-            self.head = nn.Sequential(_fc(64 + 8 + (32 if probes else 0), 64), _fc(64, 32), nn.Linear(32, 1))
+        for key, part in _head_parts(e, probes, head).items():  # the first member's: the names of before
+            setattr(self, key, part)
+        # the first member is built as a net of one: its initial weights are the same
+        self.extra = nn.ModuleList(
+            _Member(new_encoder(), probes, head)  # type: ignore[misc]
+            for _ in range(members - 1)
+        )
         self.register_buffer("config_mean", torch.zeros(CONFIG_SIZE))
         self.register_buffer("config_std", torch.ones(CONFIG_SIZE))
         self.register_buffer("extent_mean", torch.zeros(3))
@@ -182,16 +220,23 @@ class GraspNet(nn.Module):
         return self
 
     @property
+    def members(self) -> int:
+        return 1 + len(self.extra)
+
+    @property
     def embedding_size(self) -> int:
-        return 0 if self.encoder is None else int(self.encoder.embedding_size)  # type: ignore[arg-type]
+        """Numbers per cloud of `embed`: every member's embedding side by side."""
+        return 0 if self.encoder is None else int(self.encoder.embedding_size) * self.members  # type: ignore[arg-type]
 
     def embed(self, points: torch.Tensor, geometry: list[LayerGeometry] | None = None) -> torch.Tensor:
-        """[C, E] embeddings of clouds [C, N, 3] (E = 0 without an encoder)."""
+        """[C, E] embeddings of clouds [C, N, 3] (E = 0 without an encoder), the members' side by side: the
+        same encoder layout derives the same PointConv geometry from a cloud, so they share it."""
         if self.encoder is None:
             return points.new_zeros(len(points), 0)
         args = (points,) if geometry is None else (points, geometry)
         with torch.no_grad() if self.fixed else contextlib.nullcontext():
-            return self.encoder(*args)
+            embeddings = [self.encoder(*args)] + [m.encoder(*args) for m in self.extra]
+        return embeddings[0] if len(embeddings) == 1 else torch.cat(embeddings, -1)
 
     def forward(
         self,
@@ -202,13 +247,18 @@ class GraspNet(nn.Module):
         cloud: torch.Tensor | None = None,
         embedding: torch.Tensor | None = None,
         near: torch.Tensor | None = None,
+        per_member: bool = False,
     ) -> torch.Tensor:
         """Clouds points [C, N, 3] and extents [C, 3] (their size), attempts config [M, 14] -> success logits
         [M]; `cloud` [M] names each attempt's cloud (None: one attempt per cloud, M = C); `geometry`: a
         PointConv encoder's `LayerGeometry` of the clouds, or None; `embedding` [C, E]: the clouds' frozen
         embeddings, computed once (`data.embedding_cache`), in place of the encoder; `near` [M, K]: the
-        attempts' `probe_distances`, computed once (`data.probe_cache`), without gradients in the config."""
+        attempts' `probe_distances`, computed once (`data.probe_cache`), without gradients in the config.
+        `per_member`: each member's logits [M, members], which training weighs one by one so that each
+        member learns as a net of its own would."""
         emb = self.embed(points, geometry) if embedding is None else embedding
+        if per_member:
+            return self._logits(emb, extent, config, cloud, points, near)
         return self.from_embedding(emb, extent, config, cloud, points, near)
 
     def from_embedding(
@@ -222,7 +272,20 @@ class GraspNet(nn.Module):
     ) -> torch.Tensor:
         """Logits from clouds' embeddings [C, E], computed once when many configs are scored on one cloud;
         where the net has hand probes, the clouds' points [C, N, 3] too, or the attempts' probe distances
-        `near` [M, K]."""
+        `near` [M, K]. An ensemble's logit is its members' mean."""
+        logits = self._logits(emb, extent, config, cloud, points, near)
+        return logits[:, 0] if logits.shape[1] == 1 else logits.mean(1)
+
+    def _logits(
+        self,
+        emb: torch.Tensor,
+        extent: torch.Tensor,
+        config: torch.Tensor,
+        cloud: torch.Tensor | None,
+        points: torch.Tensor | None,
+        near: torch.Tensor | None,
+    ) -> torch.Tensor:
+        """[M, members] logits; the inputs are standardised and the probes featurised once for all."""
         if cloud is None:
             cloud = torch.arange(len(config), device=config.device)
         size = (extent[cloud] - self.extent_mean) / self.extent_std
@@ -234,19 +297,39 @@ class GraspNet(nn.Module):
                     raise ValueError("a grasp net with hand probes needs the clouds' points")
                 near = probe_distances(points[cloud], extent[cloud], config, self.probes)
             hand = probe_features(near.to(emb.dtype))
+        members: list[nn.Module] = [self, *self.extra]
+        chunks = emb.chunk(len(members), -1) if len(members) > 1 else (emb,)
+        return torch.stack(
+            [self._member_logit(m, e, cloud, size, pose, hand) for m, e in zip(members, chunks, strict=True)],
+            -1,
+        )
+
+    def _member_logit(
+        self,
+        member: nn.Module,
+        emb: torch.Tensor,
+        cloud: torch.Tensor,
+        size: torch.Tensor,
+        pose: torch.Tensor,
+        hand: torch.Tensor | None,
+    ) -> torch.Tensor:
+        """[M] logits of one member (the net itself, or one of `extra`) from its own embeddings [C, E]."""
         if self.layout == "flat":  # every input side by side
-            squeezed = emb if self.squeeze is None else self.squeeze(emb)
+            squeezed = emb if member.squeeze is None else member.squeeze(emb)
             parts = [squeezed[cloud], size, pose] + ([] if hand is None else [hand])
         else:
-            parts = [self.cloud(torch.cat([emb[cloud], size], -1)), self.config(pose)]  # type: ignore[misc]
+            parts = [member.cloud(torch.cat([emb[cloud], size], -1)), member.config(pose)]
             if hand is not None:
-                parts.append(self.hand(hand))  # type: ignore[misc]
-        return self.head(torch.cat(parts, -1))[:, 0]
+                parts.append(member.hand(hand))
+        return member.head(torch.cat(parts, -1))[:, 0]
 
     def calibrated(self, logits: torch.Tensor) -> torch.Tensor:
         """The Platt-scaled logit: its sigmoid is the probability of success."""
         return self.platt[0] * logits + self.platt[1]
 
     def loss(self, logits: torch.Tensor, labels: torch.Tensor) -> torch.Tensor:
-        """Binary cross-entropy with the classes weighed alike (`pos_weight`)."""
+        """Binary cross-entropy with the classes weighed alike (`pos_weight`); of members' logits [M, members]
+        (`member_logits`), the mean of each member's own."""
+        if logits.dim() == 2:
+            labels = labels[:, None].expand_as(logits)
         return F.binary_cross_entropy_with_logits(logits, labels, pos_weight=self.pos_weight)

@@ -19,6 +19,7 @@ from torch import nn
 from torch.utils.data import DataLoader, Dataset, DistributedSampler, Subset
 
 from recongen.store.records import write_json_atomic
+from recontrain.data.cloud_copies import WithCloudCopies
 from recontrain.data.embedding_cache import with_cache
 from recontrain.evaluation.classifiers import roc_auc
 from recontrain.models.factory import (
@@ -71,6 +72,12 @@ class TrainSettings:
     sdf_clamp: float = 0.0
     """> 0: PointSDF's loss is DeepSDF's clamped L1, |clamp(f, -d, d) - clamp(s, -d, d)| with d this, where a
     prediction beyond d on the wrong side of its label is not clamped (`loss_of`); 0: the authors' MSE."""
+    cloud_copies: int = 1
+    """> 1: a grasp net with an encoder trains on this many copies of each training cloud, the cloud itself
+    and copies thinned to a share in [cloud_keep, 1] of its points and jittered by `cloud_jitter` metres, one
+    drawn per cloud each epoch (`cloud_copies.WithCloudCopies`); 1: the clouds as seen."""
+    cloud_keep: float = 0.5
+    cloud_jitter: float = 0.002
 
 
 def _normalise_from(net: nn.Module, data: Dataset) -> None:
@@ -141,6 +148,8 @@ def train_network(
         _normalise_from(net, train_set)
         if average:
             average.net.load_state_dict(net.state_dict())
+    if s.cloud_copies > 1 and isinstance(net, GraspNet) and net.encoder is not None:
+        train_set = WithCloudCopies(train_set, s.cloud_copies, s.cloud_keep, s.cloud_jitter, s.seed)
     train_set, val_set = (with_cache(d, net, device, s.geometry) for d in (train_set, val_set))
     if main:
         write_json_atomic(model_dir / "settings.json", {"network": name, **asdict(s)})
@@ -258,10 +267,14 @@ def collate_of(data: Dataset) -> Any:
 
 
 def _train_loader(data: Dataset, s: TrainSettings, epoch: int) -> DataLoader:
-    """Shuffled batches, a new order every epoch; under DDP each rank gets an equal part of the epoch."""
+    """Shuffled batches, a new order every epoch; under DDP each rank gets an equal part of the epoch. Of a
+    dataset with copies of its clouds, an epoch takes the one copy of each that `epoch_items` draws."""
+    kw: dict[str, Any] = {"num_workers": s.workers, "collate_fn": collate_of(data)}
+    if hasattr(data, "epoch_items"):
+        data = Subset(data, data.epoch_items(epoch))
     n = len(data)  # type: ignore[arg-type]
-    drop_last = n > s.batch_size * distributed.world_size()  # batch norm cannot take a batch of one
-    kw = {"num_workers": s.workers, "drop_last": drop_last, "collate_fn": collate_of(data)}
+    # batch norm cannot take a batch of one
+    kw["drop_last"] = drop_last = n > s.batch_size * distributed.world_size()
     if distributed.world_size() > 1:
         sampler = DistributedSampler(data, shuffle=True, seed=s.seed, drop_last=drop_last)
         sampler.set_epoch(epoch)

@@ -16,10 +16,14 @@ def forward_of(name: str, net: nn.Module, batch: dict[str, torch.Tensor]) -> tor
         return net(batch["points"], batch["queries"], geometry)
     if name == "voxelcnn":
         return net(batch["points"])
-    # grasp nets: clouds and the attempts on them (`GraspClouds.collate`), with the frozen embeddings and the
-    # probe distances where cached
-    return net(batch["points"], batch["extent"], batch["config"], geometry, batch.get("cloud"),
-               batch.get("embedding"), batch.get("probe_distances"))  # fmt: skip
+    return net(*_grasp_inputs(batch))
+
+
+def _grasp_inputs(batch: dict[str, torch.Tensor]) -> tuple[torch.Tensor | None, ...]:
+    """A grasp net's inputs: clouds and the attempts on them (`GraspClouds.collate`), with the PointConv
+    geometry, the frozen embeddings and the probe distances where cached."""
+    return (batch["points"], batch["extent"], batch["config"], batch.get("geometry"), batch.get("cloud"),
+            batch.get("embedding"), batch.get("probe_distances"))  # fmt: skip
 
 
 def to_device(batch: dict[str, Any], device: torch.device) -> dict[str, Any]:
@@ -42,7 +46,11 @@ def loss_of(
     L1, |clamp(f) - clamp(s)|: the SDF's sign is what the meshes take, and under MSE the far uniform points,
     whose labels are 10-30 times the near-surface ones, outweigh the points that decide it
     (docs/experiments.md, "sdf_clamp 0.1 in the quickstart")."""
-    out = forward_of(name, net, batch).float()  # the loss in float32 under bfloat16 autocast
+    if name.startswith("grasp") and getattr(net, "module", net).members > 1:
+        # an ensemble learns as its members would apart: each member's logits in the loss, not their mean
+        out = net(*_grasp_inputs(batch), per_member=True).float()
+    else:
+        out = forward_of(name, net, batch).float()  # the loss in float32 under bfloat16 autocast
     return loss_from(name, net, out, batch, sdf_clamp)
 
 

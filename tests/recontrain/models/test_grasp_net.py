@@ -177,3 +177,54 @@ def test_the_two_heads_are_layouts_a_checkpoint_must_match_to_resume(tmp_path: P
     for name in ("grasp-pointsdf-scratch", "grasp-pointsdf-fixed", "grasp-voxelcnn-fixed", "grasp-blind"):
         assert layout_of(name, flat) != layout_of(name, branched)
     assert layout_of("pointsdf", flat) == layout_of("pointsdf", branched)
+
+
+@pytest.mark.parametrize("head", ["flat", "branched"])
+def test_an_ensemble_averages_members_whose_first_starts_as_a_net_of_one(tmp_path: Path, head: str) -> None:
+    arch = Architecture(hand_probes=2, grasp_head=head)  # type: ignore[arg-type]
+    torch.manual_seed(0)
+    single = build_network("grasp-voxelcnn-scratch", tmp_path, arch).eval()
+    torch.manual_seed(0)
+    ensemble = build_network("grasp-voxelcnn-scratch", tmp_path, Architecture(**{**asdict(arch),
+                             "grasp_members": 3})).eval()  # fmt: skip
+    assert ensemble.members == 3 and ensemble.embedding_size == 3 * single.embedding_size
+    own = ensemble.state_dict()
+    for key, value in single.state_dict().items():
+        assert torch.equal(own[key], value), key  # the first member: the single net's initial weights
+    w = "encoder.convs.0.0.weight"
+    assert not torch.equal(own[w], own[f"extra.0.{w}"]) and not torch.equal(
+        own[f"extra.0.{w}"], own[f"extra.1.{w}"]
+    )
+
+    points, extent = torch.rand(2, 300, 3) - 0.5, torch.rand(2, 3) * 0.1 + 0.05
+    config, cloud = torch.randn(5, 14), torch.tensor([0, 0, 1, 1, 1])
+    with torch.no_grad():
+        members = ensemble(points, extent, config, cloud=cloud, per_member=True)
+        assert members.shape == (5, 3)
+        torch.testing.assert_close(ensemble(points, extent, config, cloud=cloud), members.mean(1))
+        torch.testing.assert_close(members[:, 0], single(points, extent, config, cloud=cloud))
+        assert not torch.allclose(members[:, 0], members[:, 1])
+
+    # each member learns from its own logits: the loss is the mean of theirs, and every member has gradients
+    labels = torch.tensor([1.0, 0.0, 0.0, 1.0, 0.0])
+    ensemble.set_statistics(config, extent[cloud], labels)
+    ensemble.train()
+    logits = ensemble(points, extent, config, cloud=cloud, per_member=True)
+    loss = ensemble.loss(logits, labels)
+    each = [ensemble.loss(logits[:, m], labels) for m in range(3)]
+    assert loss.item() == pytest.approx(sum(x.item() for x in each) / 3)
+    loss.backward()
+    for prefix in ("encoder.", "extra.0.encoder.", "extra.1.head."):
+        grads = [p.grad for k, p in ensemble.named_parameters() if k.startswith(prefix)]
+        assert grads and all(g is not None and g.abs().sum() > 0 for g in grads), prefix
+
+
+def test_only_a_net_with_an_encoder_of_its_own_can_be_an_ensemble(tmp_path: Path) -> None:
+    with pytest.raises(ValueError, match="encoder of its own"):
+        GraspNet(None, members=2)
+    with pytest.raises(ValueError, match="encoder of its own"):
+        GraspNet(build_network("grasp-voxelcnn-scratch", tmp_path).encoder, fixed=True, members=2)
+    assert layout_of("grasp-voxelcnn-scratch", Architecture(grasp_members=3)) != layout_of(
+        "grasp-voxelcnn-scratch", Architecture()
+    )  # a checkpoint of one net is not resumed as an ensemble
+    assert architecture_of({"architecture": {}}).grasp_members == 1  # checkpoints of before: one net

@@ -133,6 +133,50 @@ def test_an_averaged_model_is_what_is_kept_and_resumed(tiny_run: Path, tmp_path:
     assert again["epoch"] == 1 and again["average_steps"] == again["step"] == 2 * ckpt["step"]
 
 
+def test_a_grasp_net_on_cloud_copies_resumes_as_if_never_stopped(tiny_run: Path, tmp_path: Path) -> None:
+    splits = split_of_meshes(tiny_run / "meshes")
+    clouds = [GraspClouds(tiny_run / "grasps", splits, s) for s in ("train", "val")]
+    models = tmp_path / "models"
+
+    def settings(epochs: int, copies: int) -> TrainSettings:
+        return TrainSettings(epochs, 4, 1e-3, bn_batches=2, cloud_copies=copies)
+
+    name = "grasp-voxelcnn-scratch"
+    train_network(name, *clouds, models / "plain", models, settings(2, 1))
+    train_network(name, *clouds, models / "straight", models, settings(2, 3))
+    train_network(name, *clouds, models / "resumed", models, settings(1, 3))  # stopped after one
+    train_network(name, *clouds, models / "resumed", models, settings(2, 3))
+    plain, straight, resumed = (
+        torch.load(models / d / "last.pt", weights_only=False)["model"]
+        for d in ("plain", "straight", "resumed")
+    )
+    for key, value in straight.items():
+        assert torch.equal(value, resumed[key]), key  # the same copies, the same draw of them each epoch
+    w = "encoder.convs.0.0.weight"
+    assert not torch.equal(plain[w], straight[w])  # the copies were trained on
+    # an epoch is one copy of each cloud, not all of them: as many steps as without copies
+    assert _metrics(models / "straight")[-1]["step"] == _metrics(models / "plain")[-1]["step"]
+
+
+def test_an_ensemble_is_trained_loaded_and_resumed_whole(tiny_run: Path, tmp_path: Path) -> None:
+    splits = split_of_meshes(tiny_run / "meshes")
+    clouds = [GraspClouds(tiny_run / "grasps", splits, s) for s in ("train", "val")]
+    models = tmp_path / "models"
+    arch = Architecture(grasp_head="flat", grasp_members=2)
+    name = "grasp-voxelcnn-scratch"
+    train_network(name, *clouds, models / name, models, TrainSettings(1, 4, 1e-3, architecture=arch))
+    first = torch.load(models / name / "last.pt", weights_only=False)["model"]
+    net = load_trained(name, models, torch.device("cpu"))  # rebuilt from the checkpoint's layout
+    assert net.members == 2 and torch.equal(net.state_dict()["extra.0.head.0.0.weight"],
+                                            first["extra.0.head.0.0.weight"])  # fmt: skip
+    train_network(name, *clouds, models / name, models, TrainSettings(2, 4, 1e-3, architecture=arch))
+    again = torch.load(models / name / "last.pt", weights_only=False)["model"]
+    assert not torch.equal(again["extra.0.head.0.0.weight"], first["extra.0.head.0.0.weight"])  # trained on
+    with pytest.raises(LayoutMismatch, match="remove it to retrain"):  # one net asked of an ensemble's run
+        train_network(name, *clouds, models / name, models,
+                      TrainSettings(3, 4, 1e-3, architecture=Architecture(grasp_head="flat")))  # fmt: skip
+
+
 def test_cosine_schedule_anneals_to_zero_over_the_epochs(tiny_run: Path, tmp_path: Path) -> None:
     splits = split_of_meshes(tiny_run / "meshes")
     views = [ViewsDataset(tiny_run / "views", splits, s, 32) for s in ("train", "val")]
