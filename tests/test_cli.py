@@ -126,6 +126,18 @@ def test_locked_run_is_refused(tmp_path: Path) -> None:
     assert sorted(p.name for p in (run / "meshes").iterdir()) == before
 
 
+def test_a_run_path_through_a_broken_link_is_one_line(tmp_path: Path) -> None:
+    (tmp_path / "runs").symlink_to(tmp_path / "gone")  # a link to a folder since removed
+    proc = recon_grasp("generate", "quickstart", "--run", str(tmp_path / "runs" / "a"), "--stage", "meshes",
+                       *_sets(builtin_set(2)))  # fmt: skip
+    assert_one_line_error(proc, "cannot make the run folder", "is not a folder")
+    (tmp_path / "file").write_text("not a folder")
+    proc = recon_grasp("generate", "quickstart", "--run", str(tmp_path / "file" / "a"), "--stage", "meshes",
+                       *_sets(builtin_set(2)))  # fmt: skip
+    assert_one_line_error(proc, "cannot make the run folder", "is not a folder")
+    assert (tmp_path / "file").read_text() == "not a folder"
+
+
 def test_changed_config_on_resume_names_the_keys(tmp_path: Path) -> None:
     run = tmp_path / "run"
     recon_grasp("generate", "quickstart", "--run", str(run), "--stage", "meshes", *_sets(builtin_set(2)))

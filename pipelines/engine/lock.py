@@ -19,7 +19,7 @@ import time
 from pathlib import Path
 from typing import Any
 
-from pipelines.errors import LockHeld
+from pipelines.errors import BadInput, LockHeld
 
 WHOLE = ".lock"
 SLICE_RE = re.compile(r"^\.lock\.slice-(\d+)-of-(\d+)$")
@@ -93,7 +93,11 @@ class RunLock:
         )
 
     def acquire(self) -> RunLock:
-        self.root.mkdir(parents=True, exist_ok=True)
+        try:
+            self.root.mkdir(parents=True, exist_ok=True)
+        except (FileExistsError, NotADirectoryError) as err:  # a file or a broken link on the run's path
+            where = err.filename
+            raise BadInput(f"cannot make the run folder {self.root}: {where} is not a folder") from None
         created = not self.path.exists()
         fd = _try_flock(self.path)
         if fd is None:

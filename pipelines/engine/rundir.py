@@ -72,7 +72,7 @@ class RunDir:
     def read_plan(self, stage: str) -> list[dict[str, Any]] | None:
         try:
             return json.loads(self.plan_path(stage).read_text())["shards"]
-        except FileNotFoundError:
+        except (FileNotFoundError, NotADirectoryError):  # no run yet, or a file on its path (`RunLock`)
             return None
 
     def write_plan(self, stage: str, cfg: PipelineConfig, shards: list[dict[str, Any]]) -> None:
