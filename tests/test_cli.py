@@ -131,6 +131,7 @@ def test_a_run_path_through_a_broken_link_is_one_line(tmp_path: Path) -> None:
     proc = recon_grasp("generate", "quickstart", "--run", str(tmp_path / "runs" / "a"), "--stage", "meshes",
                        *_sets(builtin_set(2)))  # fmt: skip
     assert_one_line_error(proc, "cannot make the run folder", "is not a folder")
+    assert not (tmp_path / "gone").exists()  # the link is not followed to make its folder
     (tmp_path / "file").write_text("not a folder")
     proc = recon_grasp("generate", "quickstart", "--run", str(tmp_path / "file" / "a"), "--stage", "meshes",
                        *_sets(builtin_set(2)))  # fmt: skip
