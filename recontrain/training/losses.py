@@ -9,21 +9,20 @@ import torch.nn.functional as F
 from torch import nn
 
 
-def forward_of(name: str, net: nn.Module, batch: dict[str, torch.Tensor]) -> torch.Tensor:
-    """The network's output on a batch: SDFs, occupancy logits or grasp logits."""
+def forward_of(
+    name: str, net: nn.Module, batch: dict[str, torch.Tensor], per_member: bool = False
+) -> torch.Tensor:
+    """The network's output on a batch: SDFs, occupancy logits or grasp logits (`per_member`: an ensemble
+    grasp net's logits of each member, [M, members])."""
     geometry = batch.get("geometry")  # `geometry_cache.WithGeometry`'s, where the data has it
     if name == "pointsdf":
         return net(batch["points"], batch["queries"], geometry)
     if name == "voxelcnn":
         return net(batch["points"])
-    return net(*_grasp_inputs(batch))
-
-
-def _grasp_inputs(batch: dict[str, torch.Tensor]) -> tuple[torch.Tensor | None, ...]:
-    """A grasp net's inputs: clouds and the attempts on them (`GraspClouds.collate`), with the PointConv
-    geometry, the frozen embeddings and the probe distances where cached."""
-    return (batch["points"], batch["extent"], batch["config"], batch.get("geometry"), batch.get("cloud"),
-            batch.get("embedding"), batch.get("probe_distances"))  # fmt: skip
+    # grasp nets: clouds and the attempts on them (`GraspClouds.collate`), with the frozen embeddings and the
+    # probe distances where cached
+    return net(batch["points"], batch["extent"], batch["config"], geometry, batch.get("cloud"),
+               batch.get("embedding"), batch.get("probe_distances"), per_member=per_member)  # fmt: skip
 
 
 def to_device(batch: dict[str, Any], device: torch.device) -> dict[str, Any]:
@@ -46,11 +45,9 @@ def loss_of(
     L1, |clamp(f) - clamp(s)|: the SDF's sign is what the meshes take, and under MSE the far uniform points,
     whose labels are 10-30 times the near-surface ones, outweigh the points that decide it
     (docs/experiments.md, "sdf_clamp 0.1 in the quickstart")."""
-    if name.startswith("grasp") and getattr(net, "module", net).members > 1:
-        # an ensemble learns as its members would apart: each member's logits in the loss, not their mean
-        out = net(*_grasp_inputs(batch), per_member=True).float()
-    else:
-        out = forward_of(name, net, batch).float()  # the loss in float32 under bfloat16 autocast
+    # an ensemble learns as its members would apart: each member's logits in the loss, not their mean
+    ensemble = name.startswith("grasp") and getattr(net, "module", net).members > 1
+    out = forward_of(name, net, batch, ensemble).float()  # the loss in float32 under bfloat16 autocast
     return loss_from(name, net, out, batch, sdf_clamp)
 
 
