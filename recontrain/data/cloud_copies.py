@@ -64,6 +64,14 @@ class WithCloudCopies(DatasetWrapper):
         item = self.data[i % self.clouds]
         return item if i < self.clouds else {**item, "points": self.points[i - self.clouds]}
 
+    def labels(self) -> np.ndarray:
+        """Every attempt's label in item order: the clouds' labels once for each copy."""
+        return np.tile(self.data.labels(), self.copies)  # type: ignore[attr-defined]
+
+    def mesh_ids(self) -> list[str]:
+        """Each attempt's mesh in item order, as `labels`."""
+        return list(self.data.mesh_ids()) * self.copies  # type: ignore[attr-defined]
+
     def epoch_items(self, epoch: int) -> list[int]:
         """One copy of each cloud, drawn anew each epoch from the seed: [N] item indices in cloud order."""
         rng = np.random.default_rng([self.seed, epoch])

@@ -64,6 +64,16 @@ def test_copies_keep_each_clouds_attempts_and_are_the_same_from_the_same_seed(cl
         WithCloudCopies(clouds, copies=2, keep=0.0, jitter=0.002, seed=7)
 
 
+def test_copies_give_their_attempts_labels_and_meshes_in_item_order(clouds: GraspClouds) -> None:
+    copies = WithCloudCopies(clouds, copies=3, keep=0.5, jitter=0.002, seed=0)
+    items = [copies[i] for i in range(len(copies))]
+    labels = torch.cat([item["label"] for item in items]).numpy()
+    assert len(copies.labels()) == len(labels) == 3 * len(clouds.labels())
+    assert (copies.labels() == labels).all()
+    meshes = copies.mesh_ids()
+    assert len(meshes) == len(labels) and meshes[: len(clouds.labels())] == clouds.mesh_ids()
+
+
 def test_an_epoch_takes_one_copy_of_every_cloud_drawn_anew(clouds: GraspClouds) -> None:
     n = len(clouds)
     copies = WithCloudCopies(clouds, copies=4, keep=0.5, jitter=0.002, seed=0)
