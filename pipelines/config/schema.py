@@ -377,6 +377,13 @@ class TrialConfig:
     link_candidates: int = bounded(4, lo=0, lo_open=True)
     """Reconstruction-Grasping: points per link where the learned SDF itself is asked at each solver step,
     those its coarse lattice puts nearest the object."""
+    sdf_lattice: int = bounded(16, lo=2)
+    """Reconstruction-Grasping: points a side of the lattice the learned SDF is sampled on once a plan, the
+    stand-in that picks each link's nearest points, the links within `exact_within`, and the rehearsal's
+    surface (`PlanSettings.sdf_grid`)."""
+    exact_within: float = bounded(0.03, lo=0)
+    """Reconstruction-Grasping: metres by the lattice within which a link asks the learned SDF itself at each
+    solver step; a link farther keeps the lattice's value (`PlanSettings.exact_within`)."""
     seeds_together: list[str] = field(default_factory=list)
     """The learned planners that, when a plan's first seed is not taken, solve all its other seeds at once,
     their SLSQP runs in lockstep and each evaluation batched over them, then take them in turn as if solved

@@ -30,10 +30,14 @@ def test_trials_take_the_split_they_are_told(tmp_path: Path) -> None:
 
 def test_trial_keys_become_the_synthesis_settings() -> None:
     sets = ["trial.alpha=0.25", "trial.solve_beta=-1", "trial.max_seeds=3", "trial.solve_ftol=0.01",
-            "trial.link_candidates=2", 'trial.seeds_together=["partial-view"]']  # fmt: skip
+            "trial.link_candidates=2", 'trial.seeds_together=["partial-view"]', "trial.sdf_lattice=12",
+            "trial.exact_within=0.02"]  # fmt: skip
     s = plan_settings(load_pipeline("quickstart", sets))
     assert (s.alpha, s.solve_beta, s.beta, s.max_seeds) == (0.25, -1.0, -2.0, 3)  # acceptance keeps Eq. 4's
     assert (s.ftol, s.candidates, s.seeds_together) == (0.01, 2, ("partial-view",))
+    assert (s.sdf_grid, s.exact_within) == (12, 0.02)
+    with pytest.raises(ConfigError, match="sdf_lattice"):  # the rehearsal meshes the lattice: it needs one
+        load_pipeline("quickstart", ["trial.sdf_lattice=0"])
     with pytest.raises(ConfigError, match="seeds_together"):  # the heuristic planner has no seeds to solve
         load_pipeline("quickstart", ['trial.seeds_together=["heuristic"]'])
     assert s.hull_slack is None  # the learned SDF uncarved unless asked
