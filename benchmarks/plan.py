@@ -64,32 +64,52 @@ def main() -> None:
     catalog = {m.mesh_id: m for m in read_catalog(args.run / "meshes")}
     scenes = grasp_scenes(args.run / "grasps", catalog)[: args.plans]
     print(f"{len(scenes)} held-out objects from {args.run}; torch threads {torch.get_num_threads()}")
-    variants = {"optimised": planners.plan} | ({} if args.no_baseline else {"naive": None})
+    processes = settings.processes or torch.get_num_threads()
+    # the same planner in one process: what the forked processes save, and a check that they change nothing
+    one = dataclasses.replace(settings, processes=1)
+    variants = (
+        ["optimised"] + (["one process"] if processes > 1 else []) + ([] if args.no_baseline else ["naive"])
+    )
+    print(f"optimised: seeds solved in {processes} processes (trial.plan_processes)")
     for method in METHODS:
-        for variant in variants:
-            times, per_seed, accepted, penetrating, depth = [], [], 0, 0, []
-            for i, s in enumerate(scenes):
+        stats = {
+            v: {"times": [], "per_seed": [], "accepted": 0, "penetrating": 0, "depth": []} for v in variants
+        }
+        differ = 0
+        for i, s in enumerate(scenes):  # the variants interleaved, scene by scene: the machine's speed drifts
+            plans = {}
+            for variant in variants:
                 rng = np.random.default_rng(i)
                 start = time.perf_counter()
                 if variant == "naive":
                     plan = naive_plan(planners, method, s.observation, rng, settings)
                 else:
-                    plan = planners.plan(method, s.observation, rng, settings)
-                times.append(time.perf_counter() - start)
-                per_seed.append(times[-1] / plan.seeds_tried)
+                    plan = planners.plan(
+                        method, s.observation, rng, one if variant == "one process" else settings
+                    )
+                st, plans[variant] = stats[variant], plan
+                st["times"].append(time.perf_counter() - start)
+                st["per_seed"].append(st["times"][-1] / plan.seeds_tried)
                 d = penetration(planners, plan.q, s.truth)
-                depth.append(d)
-                penetrating += d > 0.003
-                accepted += plan.accepted
+                st["depth"].append(d)
+                st["penetrating"] += d > 0.003
+                st["accepted"] += plan.accepted
                 iters = [int(x["iterations"]) for x in plan.diagnostics]  # type: ignore[call-overload]
-                print(f"  {method:>14} {variant:>9} {s.mesh_id:<28} {times[-1]:5.2f} s, {plan.seeds_tried} "
-                      f"seeds, iterations {iters}, h {plan.probability:.2f}, cost {plan.cost:.2f}, "
-                      f"accepted {plan.accepted}, penetrates {d > 0.003} ({d * 1000:.1f} mm)")  # fmt: skip
-            n = max(len(scenes), 1)
-            print(f"{method} {variant}: {np.mean(times):.2f} s per plan (median {np.median(times):.2f}; "
-                  f"{np.mean(per_seed):.2f} s per seed; target < 2 s per plan), accepted {accepted}/{n}, "
-                  f"penetrating the true object {penetrating}/{n} "
-                  f"(mean depth {np.mean(depth) * 1000:.1f} mm)")  # fmt: skip
+                print(f"  {method:>14} {variant:>11} {s.mesh_id:<28} {st['times'][-1]:5.2f} s, "
+                      f"{plan.seeds_tried} seeds, iterations {iters}, h {plan.probability:.2f}, "
+                      f"cost {plan.cost:.2f}, accepted {plan.accepted}, penetrates {d > 0.003} "
+                      f"({d * 1000:.1f} mm)")  # fmt: skip
+            if "one process" in plans:
+                differ += not np.array_equal(plans["optimised"].q, plans["one process"].q)
+        n = max(len(scenes), 1)
+        for variant, st in stats.items():
+            t = st["times"]
+            print(f"{method} {variant}: {np.mean(t):.2f} s per plan (median {np.median(t):.2f}; "
+                  f"{np.mean(st['per_seed']):.2f} s per seed; target < 2 s per plan), accepted "
+                  f"{st['accepted']}/{n}, penetrating the true object {st['penetrating']}/{n} "
+                  f"(mean depth {np.mean(st['depth']) * 1000:.1f} mm)")  # fmt: skip
+        if "one process" in stats:
+            print(f"{method}: {differ} of {n} plans differ between {processes} processes and one")
 
 
 if __name__ == "__main__":

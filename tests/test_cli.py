@@ -212,6 +212,7 @@ def test_run_end_to_end_writes_a_complete_report(tmp_path: Path) -> None:
     _trials_and_a_cloud_plan(run, recon)
     _heuristic_seeds(run)
     _one_embedding_for_reconstruction_grasping(run)
+    _seeds_made_ahead_in_helpers(run)
     _reconstruct_from_a_depth_frame(run)
     _a_report_made_under_two_configs_is_not_current(run)
 
@@ -324,6 +325,25 @@ def _heuristic_seeds(run: Path) -> None:
     scores = problem.seed_score(torch.as_tensor(np.stack(seeds)))
     assert scores[0] >= scores[1]
     assert 1 <= plan.seeds_tried <= 2 and plan.min_table_distance >= settings.margin - 1e-4
+
+
+def _seeds_made_ahead_in_helpers(run: Path) -> None:
+    """Plans whose seeds are solved in 3 processes (helpers forked from this one) are the plans made in one,
+    rehearsals and diagnostics included, whether a helper's part is taken or not."""
+    planners = Planners(run / "models", ArmHand(), arm_base())
+    scenes = grasp_scenes(run / "grasps", {m.mesh_id: m for m in read_catalog(run / "meshes")})
+    for method in ("reconstruction", "partial-view"):
+        for scene in scenes[:2]:
+            plans = [
+                planners.plan(method, scene.observation, np.random.default_rng(5),
+                              PlanSettings(max_seeds=4, rehearse=True, rehearsals=2, processes=processes))
+                for processes in (1, 3)
+            ]  # fmt: skip
+            assert np.array_equal(plans[0].q, plans[1].q) and plans[0].diagnostics == plans[1].diagnostics
+            assert plans[0].rehearsal == plans[1].rehearsal
+    assert len(planners._forked) == 2 and all(h.alive for h in planners._forked)
+    for helper in planners._forked:
+        helper.close()
 
 
 def _one_embedding_for_reconstruction_grasping(run: Path) -> None:

@@ -390,6 +390,10 @@ class TrialConfig:
     one by one: the plans that try every seed take about a quarter less time. Off in the quickstart: the
     median plan gains 7% and two-seed plans lose (docs/experiments.md, "The first seed alone, the others
     together")."""
+    plan_processes: int = bounded(0, lo=0)
+    """Processes each learned plan solves its seeds in, ahead of their turn: the same plans, faster where a
+    core is free. 0: one per thread a trial worker is given (cores / `--workers`): 1 in each of the 2
+    workers on 2 cores, 2 with `--workers 1` there (`PlanSettings.processes`)."""
     rehearse: bool = False
     """Reconstruction-Grasping sets each plan that meets the acceptance rule, closes and lifts it in pybullet
     on the reconstructed object (the learned SDF's surface, placed where it was seen) and goes on to the next

@@ -64,6 +64,7 @@ def plan_settings(cfg: PipelineConfig, trial: TrialConfig | None = None) -> Any:
     return PlanSettings(max_seeds=t.max_seeds, volume=volume_of(cfg), seed_grasps=t.seed_grasps,
                         alpha=t.alpha, solve_beta=t.solve_beta, rehearse=t.rehearse, ftol=t.solve_ftol,
                         candidates=t.link_candidates, seeds_together=tuple(t.seeds_together),
+                        processes=t.plan_processes,
                         sdf_grid=t.sdf_lattice, exact_within=t.exact_within,
                         rehearsal_hold=t.rehearsal_hold, rehearsals=t.rehearsals,
                         rehearsal_shift=tuple(t.rehearsal_shift),

@@ -6,9 +6,10 @@ that collected the data, as the reference."""
 from __future__ import annotations
 
 import contextlib
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import torch
@@ -20,6 +21,7 @@ from recongen.robots import KUKA_BASE
 from recontrain.evaluation.reconstruct import load_trained
 from recontrain.models.factory import same_state
 from recontrain.models.prior import TorchPrior
+from recontrain.planning import forked
 from recontrain.planning.collision import SampledSdf, learned_sdf, partial_view_sdf
 from recontrain.planning.frames import ObjectFrame
 from recontrain.planning.heuristic import heuristic_plan
@@ -74,6 +76,8 @@ class Planners:
         """Per method, whether its classifier froze PointSDF's encoder as it is: one embedding then serves
         both (the encoder is 0.1 s of a single-threaded plan)."""
         self.prior = TorchPrior.load(models_dir / "prior" / "prior.npz")
+        self._forked: list[forked.Helper] = []
+        """Helper processes for plans on more than one core (`PlanSettings.processes`)."""
 
     def _froze_pointsdf(self, net: torch.nn.Module) -> bool:
         encoder = getattr(net, "encoder", None)
@@ -162,18 +166,47 @@ class Planners:
         heuristic's grasps, the best scored of a pool (IK to the arm), then SLSQP from each until one is
         accepted. The heuristic: its grasp of the cloud, by the same IK."""
         settings = settings or PlanSettings()
+        processes = settings.processes or torch.get_num_threads()  # read before planning drops to one
         with single_threaded():
             if method == "heuristic":
                 return heuristic_plan(self.robot, self.base, obs.points, obs.frame, self.heuristic, rng,
                                       settings.margin)  # fmt: skip
+            together = method in settings.seeds_together
+            helpers = [] if together else self._helpers(min(processes, settings.max_seeds) - 1)
+            state = rng.bit_generator.state  # each helper draws the same seeds from the same state
+            shares = [h.start((method, obs, state, settings, k, len(helpers) + 1))
+                      for k, h in enumerate(helpers, start=1)]  # fmt: skip
             problem = self.problem(method, obs, settings)
-            if settings.seed_grasps == "heuristic":
-                seeds = self.heuristic_seeds(problem, obs, settings, rng)
-            else:
-                seeds = prior_seeds(self.prior, self.robot, obs.frame, self.base, settings.max_seeds, rng,
-                                    score=problem.seed_score, pool=settings.seed_pool,
-                                    component=-1 if settings.seed_grasps == "side" else None)  # fmt: skip
-            return problem.plan(seeds, together=method in settings.seeds_together)
+            return problem.plan(self._seeds(problem, obs, settings, rng), together, shares)
+
+    def _seeds(
+        self, problem: GraspProblem, obs: Observation, settings: PlanSettings, rng: np.random.Generator
+    ) -> list[np.ndarray]:
+        if settings.seed_grasps == "heuristic":
+            return self.heuristic_seeds(problem, obs, settings, rng)
+        return prior_seeds(self.prior, self.robot, obs.frame, self.base, settings.max_seeds, rng,
+                           score=problem.seed_score, pool=settings.seed_pool,
+                           component=-1 if settings.seed_grasps == "side" else None)  # fmt: skip
+
+    def _helpers(self, n: int) -> list[forked.Helper]:
+        """n helper processes, forked from this one when first wanted (and again if one died): each holds
+        these planners as they are, and plans alongside this process (`_serve`)."""
+        self._forked = [h for h in self._forked if h.alive]
+        while len(self._forked) < n:
+            self._forked.append(forked.Helper(self._serve))
+        return self._forked[:n]
+
+    def _serve(self, job: tuple[Any, ...], check: Callable[[], None]) -> Iterator[tuple[Plan, dict]]:
+        """A helper's part of a plan: the problem and seeds `plan` makes of the same observation, settings
+        and random state, then seed k, k + n, ... of them attempted (`GraspProblem.attempt`)."""
+        method, obs, state, settings, k, n = job
+        rng = np.random.Generator(getattr(np.random, state["bit_generator"])())
+        rng.bit_generator.state = state
+        problem = self.problem(method, obs, settings)
+        problem.check = check
+        starts = problem.starts(self._seeds(problem, obs, settings, rng))
+        for i in range(k, len(starts), n):
+            yield problem.attempt(i, starts[i])
 
     def heuristic_seeds(
         self, problem: GraspProblem, obs: Observation, settings: PlanSettings, rng: np.random.Generator

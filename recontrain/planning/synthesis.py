@@ -12,8 +12,9 @@ Eq. 4 is met; the acceptance rule always reads Eq. 4's cost.
 
 from __future__ import annotations
 
+import contextlib
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 from functools import cache, partial
 from typing import Any, NamedTuple
@@ -23,6 +24,7 @@ import torch
 from scipy.optimize import minimize
 
 from recongen.volume import DEFAULT_VOLUME, Volume
+from recontrain.planning import forked
 from recontrain.planning.frames import ObjectFrame, classifier_input
 from recontrain.planning.lockstep import in_lockstep
 from recontrain.planning.robot_model import ArmHand
@@ -85,6 +87,11 @@ class PlanSettings:
     `rehearsal_shift` (`rehearsal.shifts_of`)."""
     rehearsal_shift: tuple[float, float] = (0.004, 0.035)
     """Metres and radians the shape is moved and turned on the table for the rehearsals after the first."""
+    processes: int = 1
+    """Processes a plan's seeds are solved in, ahead of their turn (`GraspProblem.plan`; not for the planners
+    in `seeds_together`): the same plans, each in about the time of its seeds that fall to one process. 0:
+    one per thread the planning process is given (torch's threads outside planning, which plans on one):
+    both cores for `benchmarks/plan.py` on 2 cores, one in each of a trial stage's 2 workers there."""
     seeds_together: tuple[str, ...] = ()
     """The learned planners (`planners.METHODS`) that, when a plan's first seed is not taken, solve all its
     other seeds at once, their SLSQP runs in lockstep with each evaluation batched over them
@@ -172,6 +179,8 @@ class GraspProblem:
         # the arm's base link stands on the table: no joint moves it, so it is no constraint
         fixed = [not robot.arm.ancestors.get(n, [0]) for n in robot.link_names]
         self._fixed_links = torch.tensor(fixed)[:, None]
+        self.check: Callable[[], None] | None = None
+        """Called at each solver evaluation: a helper's problem raises there once its plan is made."""
 
     def _scores(
         self, q: torch.Tensor, palm: torch.Tensor | None = None, beta: float | None = None
@@ -298,6 +307,8 @@ class GraspProblem:
         cache: dict[bytes, Evaluation] = {}
 
         def at(x: np.ndarray) -> Evaluation:
+            if self.check is not None:
+                self.check()
             key = x.tobytes()
             if key not in cache:  # SLSQP asks for the values and the gradients at the same x separately
                 cache.clear()
@@ -354,50 +365,79 @@ class GraspProblem:
         clear = min(plan.min_object_distance, plan.min_table_distance) >= self.s.margin - 1e-4
         return clear, -plan.cost, plan.probability
 
-    def plan(self, seeds: list[np.ndarray], together: bool = False) -> Plan:
+    def _outcome(self, i: int, x: np.ndarray, info: dict[str, object]) -> tuple[Plan, dict[str, object]]:
+        """Seed i's solution x checked against the acceptance rule and, where it meets it and plans are
+        rehearsed, rehearsed; with its diagnostics (SLSQP's `info` and the rule's terms)."""
+        with torch.no_grad():
+            t = self.terms(torch.tensor(x[None], dtype=torch.float64))
+        near = {what: (t[what][0].min().item(), self.robot.link_names[int(t[what][0].argmin())])
+                for what in ("object", "table")}  # fmt: skip
+        h, cost = float(np.exp(t["log_h"][0].item())), t["cost"][0].item()
+        (d_object, link_object), (d_table, link_table) = near["object"], near["table"]
+        clear = min(d_object, d_table) >= self.s.margin - 1e-4
+        accepted = clear and h > self.s.accept_probability and cost < self.s.accept_cost
+        info |= {"probability": h, "cost": cost, "object_clearance_m": d_object,
+                 "object_nearest_link": link_object, "table_clearance_m": d_table,
+                 "table_nearest_link": link_table, "not_accepted": self._why_not(h, cost, near)}  # fmt: skip
+        plan = Plan(x, cost, h, t["log_g"][0].item(), d_object, d_table, accepted, 0.0, i + 1,
+                    rehearsal=self.unrehearsed)  # fmt: skip
+        if accepted and self.rehearse is not None:
+            plan.rehearsal, plan.rehearsals_passed = self.rehearse(x)
+            info["rehearsal"] = plan.rehearsal or "lifted"
+            info["rehearsals_passed"] = plan.rehearsals_passed
+        return plan, info
+
+    def starts(self, seeds: list[np.ndarray]) -> list[np.ndarray]:
+        """The seeds `plan` solves from: the first `max_seeds`, within the joint limits."""
+        return [np.clip(seed, self.robot.lower, self.robot.upper) for seed in seeds[: self.s.max_seeds]]
+
+    def attempt(self, i: int, start: np.ndarray) -> tuple[Plan, dict[str, object]]:
+        """Seed i solved from its start, checked and rehearsed (`_outcome`): a function of i and the start
+        alone, so another process holding this problem can make it ahead of its turn (`plan`'s shares)."""
+        return self._outcome(i, *self.solve(start))
+
+    def _outcomes(
+        self, starts: list[np.ndarray], together: bool, shares: list[forked.Share[Any]]
+    ) -> Iterator[tuple[Plan, dict[str, object]]]:
+        """Each seed's `_outcome`, in turn; `plan` stops taking them once one is taken."""
+        if not together:
+            yield from forked.in_order(lambda i: self.attempt(i, starts[i]), len(starts), shares)
+            return
+        solved: dict[int, tuple[np.ndarray, dict[str, object]]] = {}
+        for i, start in enumerate(starts):
+            if i == 1:  # the first seed was not taken: solve every other one at once
+                solved = dict(enumerate(self.solve_together(starts[1:]), start=1))
+            yield self._outcome(i, *(solved.pop(i) if i in solved else self.solve(start)))
+
+    def plan(
+        self, seeds: list[np.ndarray], together: bool = False, shares: list[forked.Share[Any]] | None = None
+    ) -> Plan:
         """Solve from each seed in turn until one is accepted (h above the threshold, cost below the bound and
         no collision) and, with `rehearse`, lifts the modelled object in its rehearsal; else the accepted one
         that passed the most of its rehearsals (the first of those), else the best feasible solution found,
         marked not accepted. `together`: the first seed is solved alone, as in turn; if it is not taken, all
         the others are solved at once (`solve_together`), then their solutions taken in turn as above. Each
         of those runs is the one it would be alone up to the batch's float rounding, which a rehearsal, like
-        any simulation, can turn into another outcome."""
+        any simulation, can turn into another outcome. `shares` (not with `together`): other processes holding
+        this problem and these seeds, each making its part of the `attempt`s ahead (`forked.in_order`: seed i
+        in process i % (len(shares) + 1), this one the 0th), taken in turn as above: the same plan, in about
+        the time of the seeds this process solves."""
         t0, best, dropped, diagnostics = time.perf_counter(), None, None, []
-        starts = [np.clip(seed, self.robot.lower, self.robot.upper) for seed in seeds[: self.s.max_seeds]]
-        solved: dict[int, tuple[np.ndarray, dict[str, object]]] = {}
-        for i, start in enumerate(starts):
-            if together and i == 1:  # the first seed was not taken: solve every other one at once
-                solved = dict(enumerate(self.solve_together(starts[1:]), start=1))
-            x, info = solved.pop(i) if i in solved else self.solve(start)
-            with torch.no_grad():
-                t = self.terms(torch.tensor(x[None], dtype=torch.float64))
-            near = {what: (t[what][0].min().item(), self.robot.link_names[int(t[what][0].argmin())])
-                    for what in ("object", "table")}  # fmt: skip
-            h, cost = float(np.exp(t["log_h"][0].item())), t["cost"][0].item()
-            (d_object, link_object), (d_table, link_table) = near["object"], near["table"]
-            clear = min(d_object, d_table) >= self.s.margin - 1e-4
-            accepted = clear and h > self.s.accept_probability and cost < self.s.accept_cost
-            why = self._why_not(h, cost, near)
-            info |= {"probability": h, "cost": cost, "object_clearance_m": d_object,
-                     "object_nearest_link": link_object, "table_clearance_m": d_table,
-                     "table_nearest_link": link_table, "not_accepted": why}  # fmt: skip
-            diagnostics.append(info)
-            plan = Plan(x, cost, h, t["log_g"][0].item(), d_object, d_table, accepted, 0.0, i + 1,
-                        rehearsal=self.unrehearsed)  # fmt: skip
-            if accepted and self.rehearse is not None:
-                plan.rehearsal, plan.rehearsals_passed = self.rehearse(x)
-                info["rehearsal"] = plan.rehearsal or "lifted"
-                info["rehearsals_passed"] = plan.rehearsals_passed
-                if plan.rehearsal:  # met the rule but dropped the object: keep it in hand, try the next seed
+        starts = self.starts(seeds)
+        with contextlib.closing(self._outcomes(starts, together, shares or [])) as outcomes:
+            for plan, info in outcomes:
+                diagnostics.append(info)
+                if plan.accepted and self.rehearse is not None and plan.rehearsal:
+                    # met the rule but dropped the object: keep it in hand, try the next seed
                     if dropped is None or plan.rehearsals_passed > dropped.rehearsals_passed:
                         dropped = plan  # the one that held the shape at more of its poses, first on ties
                     continue
-            if best is None or accepted or self._rank(plan) > self._rank(best):
-                best = plan
-            if accepted:
-                break
-        else:  # no seed both met the rule and passed its rehearsal
-            best = dropped if dropped is not None else best
+                if best is None or plan.accepted or self._rank(plan) > self._rank(best):
+                    best = plan
+                if plan.accepted:
+                    break
+            else:  # no seed both met the rule and passed its rehearsal
+                best = dropped if dropped is not None else best
         if best is None:
             raise ValueError("grasp synthesis needs at least one seed")
         best.seconds, best.diagnostics, best.seeds_tried = (

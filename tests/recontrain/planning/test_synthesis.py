@@ -3,7 +3,7 @@ optimisation from a colliding seed ends collision-free, within the joint limits,
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from functools import partial
 
 import numpy as np
@@ -12,11 +12,12 @@ import torch
 
 from recongen.volume import DEFAULT_VOLUME
 from recontrain.planning.collision import SampledSdf
+from recontrain.planning.forked import Helper
 from recontrain.planning.frames import ObjectFrame, classifier_input
 from recontrain.planning.planners import arm_base
 from recontrain.planning.robot_model import ArmHand
 from recontrain.planning.seeding import arm_ik
-from recontrain.planning.synthesis import Evaluation, GraspProblem, PlanSettings, Rehearsed
+from recontrain.planning.synthesis import Evaluation, GraspProblem, Plan, PlanSettings, Rehearsed
 
 
 @pytest.fixture(scope="module")
@@ -391,3 +392,29 @@ def test_seeds_solved_together_give_the_plan_of_seeds_solved_in_turn(robot: ArmH
     for start, (x, info) in zip(SEEDS, solved, strict=True):
         alone, alone_info = _ball_problem(robot, coarse=True).solve(start)
         assert np.allclose(x, alone, atol=1e-6) and info["iterations"] == alone_info["iterations"]
+
+
+def test_seeds_made_ahead_in_a_helper_give_the_plan_made_here(robot: ArmHand) -> None:
+    # a rehearsal that lifts only the third seed's solution, so that every seed is taken in turn
+    problem = _ball_problem(robot, True)
+    third = problem.solve(problem.starts(SEEDS)[2])[0]
+
+    def rehearse(q: np.ndarray) -> Rehearsed:
+        return Rehearsed("", 1) if np.array_equal(q, third) else Rehearsed("object not lifted", 0)
+
+    here = _ball_problem(robot, True, rehearse)
+
+    def serve(job: int, check: Callable[[], None]) -> Iterator[tuple[Plan, dict[str, object]]]:
+        starts = here.starts(SEEDS)
+        for i in range(job, len(starts), 2):
+            yield here.attempt(i, starts[i])
+
+    helper = Helper(serve)
+    try:
+        ahead = here.plan(SEEDS, shares=[helper.start(1)])  # seed 1 in the helper, 0 and 2 here
+    finally:
+        helper.close()
+    alone = _ball_problem(robot, True, rehearse).plan(SEEDS)
+    assert alone.seeds_tried == ahead.seeds_tried == 3 and alone.rehearsal == ahead.rehearsal == ""
+    assert np.array_equal(ahead.q, alone.q)
+    assert ahead.diagnostics == alone.diagnostics  # the helper's seed recorded as if solved here

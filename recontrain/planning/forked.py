@@ -1,0 +1,178 @@
+"""A plan's seeds solved on every core it is given: helper processes forked once from the planners' process
+(so they hold its networks without pickling them), each told every plan's observation and random state, so
+that it builds the same problem and seeds and solves its share of them ahead of their turn. Forked once
+rather than once a plan: a fork a plan cost 0.1-0.3 s of copied pages in the parent
+(docs/experiments.md, "A plan's seeds on both cores")."""
+
+from __future__ import annotations
+
+import contextlib
+import multiprocessing
+import os
+import pickle
+import signal
+import sys
+from collections.abc import Callable, Iterator
+from typing import Any, Protocol, TypeVar
+
+T = TypeVar("T")
+
+
+class Failed:
+    """What a share gives in place of a result its process could not make (it raised, or died)."""
+
+
+FAILED = Failed()
+
+_PARENT_ENDS: set[int] = set()
+"""The pipe ends this process holds to its helpers: a helper forked later closes its copies, else a helper
+would not see its pipe close while a younger one lived."""
+
+
+class Share(Protocol[T]):
+    def next(self) -> T | Failed:
+        """The next result of this share, waiting for it."""
+
+    def stop(self) -> None:
+        """No more of its results are wanted."""
+
+
+def in_order(work: Callable[[int], T], n: int, shares: list[Share[T]]) -> Iterator[T]:
+    """work(i) for i in range(n), yielded in order, with `shares` computing ahead: of P = len(shares) + 1
+    processes, this one computes every i with i % P == 0 and shares[k - 1] every i with i % P == k. Each
+    share must give what work(i) would; one that fails has the rest of its part computed here. Closing the
+    iterator stops the shares (use it in `contextlib.closing`)."""
+    live: dict[int, Share[T]] = dict(enumerate(shares, start=1))
+    processes = len(shares) + 1
+    try:
+        for i in range(n):
+            share = live.get(i % processes)
+            if share is not None:
+                got = share.next()
+                if not isinstance(got, Failed):
+                    yield got
+                    continue
+                live.pop(i % processes).stop()
+            yield work(i)
+    finally:
+        for share in live.values():
+            share.stop()
+
+
+class Cancelled(Exception):
+    """A helper's job was stopped: the plan it helped with is made."""
+
+
+Serve = Callable[[Any, Callable[[], None]], Iterator[Any]]
+"""A helper's work: (a job, a check that raises `Cancelled` once it is stopped) -> its results in turn."""
+
+
+class Helper:
+    """A forked copy of this process that runs `serve(job, check)` for each job it is sent, sending back each
+    result as it has it. One job at a time: `start` waits for the job before to end (a stopped one ends at
+    the next `check`)."""
+
+    def __init__(self, serve: Serve):
+        self._current = multiprocessing.RawValue("q", 0)  # the job wanted now; shared memory across the fork
+        self._jobs, self._sent, self.alive = 0, False, True
+        for stream in (sys.stdout, sys.stderr):  # else the child's exit would print their buffers again
+            stream.flush()
+        child_reads, parent_writes = os.pipe()  # (read end, write end)
+        parent_reads, child_writes = os.pipe()
+        pid = os.fork()
+        if pid == 0:  # the helper: never returns
+            for fd in (parent_writes, parent_reads, *_PARENT_ENDS):
+                os.close(fd)
+            torch = sys.modules.get("torch")
+            if torch is not None:  # libgomp's threads are not forked: a parallel region would wait for them
+                torch.set_num_threads(1)
+            code = 1
+            with contextlib.suppress(BaseException):
+                self._loop(serve, os.fdopen(child_reads, "rb"), os.fdopen(child_writes, "wb"))
+                code = 0
+            os._exit(code)  # no atexit handlers, no buffers of the parent's files flushed twice
+        os.close(child_reads)
+        os.close(child_writes)
+        _PARENT_ENDS.update((parent_writes, parent_reads))
+        self.pid = pid
+        self._out, self._in = os.fdopen(parent_writes, "wb"), os.fdopen(parent_reads, "rb")
+
+    def _loop(self, serve: Serve, jobs: Any, out: Any) -> None:
+        """The helper's life: each job to its end or until stopped, then 'done'; ends when the parent does."""
+        while True:
+            try:
+                number, job = pickle.load(jobs)
+            except EOFError:  # the parent closed the pipe, or died
+                return
+
+            def check(number: int = number) -> None:
+                if self._current.value != number:
+                    raise Cancelled
+
+            try:
+                for result in serve(job, check):
+                    check()
+                    pickle.dump(("result", result), out, protocol=pickle.HIGHEST_PROTOCOL)
+                    out.flush()
+            except Cancelled:
+                pass
+            except Exception:  # the parent does this share itself
+                pickle.dump(("failed", None), out)
+            pickle.dump(("done", None), out)
+            out.flush()
+
+    def _read(self) -> tuple[str, Any]:
+        try:
+            return pickle.load(self._in)
+        except (EOFError, pickle.UnpicklingError, OSError):
+            self.alive = False
+            return "dead", None
+
+    def start(self, job: Any) -> Share[Any]:
+        """Send it a job, once the one before has ended; its results come through the returned share."""
+        self.stop()
+        while self._sent:  # what is left of the job before, up to its 'done'
+            kind, _ = self._read()
+            self._sent = kind not in ("done", "dead")
+        self._jobs += 1
+        self._current.value = self._jobs
+        try:
+            pickle.dump((self._jobs, job), self._out, protocol=pickle.HIGHEST_PROTOCOL)
+            self._out.flush()
+        except OSError:  # it died: its shares fail, and their work is done here
+            self.alive = False
+        self._sent = self.alive
+        return _HelperShare(self)
+
+    def stop(self) -> None:
+        """Stop the job it is on (it ends at its next check)."""
+        self._current.value = 0
+
+    def close(self) -> None:
+        """End it, whatever it is doing."""
+        _PARENT_ENDS.difference_update((self._out.fileno(), self._in.fileno()))
+        with contextlib.suppress(ProcessLookupError):
+            os.kill(self.pid, signal.SIGKILL)
+        with contextlib.suppress(ChildProcessError):
+            os.waitpid(self.pid, 0)
+        with contextlib.suppress(OSError):  # what was left unsent to a dead helper
+            self._out.close()
+        self._in.close()
+        self.alive = False
+
+
+class _HelperShare:
+    def __init__(self, helper: Helper):
+        self.helper = helper
+
+    def next(self) -> Any:
+        if not self.helper.alive:
+            return FAILED
+        kind, value = self.helper._read()
+        if kind == "result":
+            return value
+        self.helper._sent = kind not in ("done", "dead")
+        return FAILED
+
+    def stop(self) -> None:
+        self.helper.stop()
