@@ -342,8 +342,7 @@ def _seeds_made_ahead_in_helpers(run: Path) -> None:
             assert np.array_equal(plans[0].q, plans[1].q) and plans[0].diagnostics == plans[1].diagnostics
             assert plans[0].rehearsal == plans[1].rehearsal
     assert len(planners._forked) == 2 and all(h.alive for h in planners._forked)
-    for helper in planners._forked:
-        helper.close()
+    planners.close()
 
 
 def _one_embedding_for_reconstruction_grasping(run: Path) -> None:

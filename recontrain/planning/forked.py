@@ -10,8 +10,11 @@ import contextlib
 import multiprocessing
 import os
 import pickle
+import select
 import signal
+import struct
 import sys
+import time
 from collections.abc import Callable, Iterator
 from typing import Any, Protocol, TypeVar
 
@@ -67,6 +70,41 @@ Serve = Callable[[Any, Callable[[], None]], Iterator[Any]]
 """A helper's work: (a job, a check that raises `Cancelled` once it is stopped) -> its results in turn."""
 
 
+WAIT_SECONDS = 120.0
+"""The longest a helper may take over one message before it is taken for stuck (a fork copies a lock that
+another thread held, say the one of stderr) and killed: its work is then done in this process, to the same
+result. A seed's solve and rehearsals take seconds."""
+
+
+def _send(fd: int, message: Any) -> None:
+    data = pickle.dumps(message, protocol=pickle.HIGHEST_PROTOCOL)
+    view = memoryview(struct.pack("<Q", len(data)) + data)  # its length first: the reader waits for it all
+    while view:
+        view = view[os.write(fd, view) :]
+
+
+def _receive(fd: int, seconds: float | None = None) -> Any:
+    """The next message on the pipe; EOFError once it is closed, TimeoutError after `seconds` (None: none)."""
+    deadline = None if seconds is None else time.monotonic() + seconds
+
+    def exactly(n: int) -> bytes:
+        chunks: list[bytes] = []
+        while n:
+            if deadline is not None:
+                wait = deadline - time.monotonic()
+                if wait <= 0 or not select.select([fd], [], [], wait)[0]:
+                    raise TimeoutError
+            chunk = os.read(fd, n)
+            if not chunk:
+                raise EOFError
+            chunks.append(chunk)
+            n -= len(chunk)
+        return b"".join(chunks)
+
+    (size,) = struct.unpack("<Q", exactly(8))
+    return pickle.loads(exactly(size))
+
+
 class Helper:
     """A forked copy of this process that runs `serve(job, check)` for each job it is sent, sending back each
     result as it has it. One job at a time: `start` waits for the job before to end (a stopped one ends at
@@ -74,7 +112,7 @@ class Helper:
 
     def __init__(self, serve: Serve):
         self._current = multiprocessing.RawValue("q", 0)  # the job wanted now; shared memory across the fork
-        self._jobs, self._sent, self.alive = 0, False, True
+        self._jobs, self._sent, self.alive, self.timed_out = 0, False, True, False
         for stream in (sys.stdout, sys.stderr):  # else the child's exit would print their buffers again
             stream.flush()
         child_reads, parent_writes = os.pipe()  # (read end, write end)
@@ -88,20 +126,20 @@ class Helper:
                 torch.set_num_threads(1)
             code = 1
             with contextlib.suppress(BaseException):
-                self._loop(serve, os.fdopen(child_reads, "rb"), os.fdopen(child_writes, "wb"))
+                self._loop(serve, child_reads, child_writes)
                 code = 0
             os._exit(code)  # no atexit handlers, no buffers of the parent's files flushed twice
         os.close(child_reads)
         os.close(child_writes)
         _PARENT_ENDS.update((parent_writes, parent_reads))
-        self.pid = pid
-        self._out, self._in = os.fdopen(parent_writes, "wb"), os.fdopen(parent_reads, "rb")
+        self.pid: int | None = pid
+        self._out, self._in = parent_writes, parent_reads
 
-    def _loop(self, serve: Serve, jobs: Any, out: Any) -> None:
+    def _loop(self, serve: Serve, jobs: int, out: int) -> None:
         """The helper's life: each job to its end or until stopped, then 'done'; ends when the parent does."""
         while True:
             try:
-                number, job = pickle.load(jobs)
+                number, job = _receive(jobs)
             except EOFError:  # the parent closed the pipe, or died
                 return
 
@@ -112,35 +150,36 @@ class Helper:
             try:
                 for result in serve(job, check):
                     check()
-                    pickle.dump(("result", result), out, protocol=pickle.HIGHEST_PROTOCOL)
-                    out.flush()
+                    _send(out, ("result", result))
             except Cancelled:
                 pass
             except Exception:  # the parent does this share itself
-                pickle.dump(("failed", None), out)
-            pickle.dump(("done", None), out)
-            out.flush()
+                _send(out, ("failed", None))
+            _send(out, ("done", None))
 
     def _read(self) -> tuple[str, Any]:
         try:
-            return pickle.load(self._in)
+            return _receive(self._in, WAIT_SECONDS)
+        except TimeoutError:
+            self.timed_out = True
+            self.close()
         except (EOFError, pickle.UnpicklingError, OSError):
             self.alive = False
-            return "dead", None
+        return "dead", None
 
     def start(self, job: Any) -> Share[Any]:
         """Send it a job, once the one before has ended; its results come through the returned share."""
         self.stop()
-        while self._sent:  # what is left of the job before, up to its 'done'
+        while self._sent and self.alive:  # what is left of the job before, up to its 'done'
             kind, _ = self._read()
             self._sent = kind not in ("done", "dead")
         self._jobs += 1
         self._current.value = self._jobs
-        try:
-            pickle.dump((self._jobs, job), self._out, protocol=pickle.HIGHEST_PROTOCOL)
-            self._out.flush()
-        except OSError:  # it died: its shares fail, and their work is done here
-            self.alive = False
+        if self.alive:
+            try:
+                _send(self._out, (self._jobs, job))
+            except OSError:  # it died: its shares fail, and their work is done here
+                self.alive = False
         self._sent = self.alive
         return _HelperShare(self)
 
@@ -150,15 +189,16 @@ class Helper:
 
     def close(self) -> None:
         """End it, whatever it is doing."""
-        _PARENT_ENDS.difference_update((self._out.fileno(), self._in.fileno()))
+        if self.pid is None:
+            return
         with contextlib.suppress(ProcessLookupError):
             os.kill(self.pid, signal.SIGKILL)
         with contextlib.suppress(ChildProcessError):
             os.waitpid(self.pid, 0)
-        with contextlib.suppress(OSError):  # what was left unsent to a dead helper
-            self._out.close()
-        self._in.close()
-        self.alive = False
+        for fd in (self._out, self._in):
+            _PARENT_ENDS.discard(fd)
+            os.close(fd)
+        self.pid, self.alive = None, False
 
 
 class _HelperShare:

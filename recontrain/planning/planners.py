@@ -78,6 +78,7 @@ class Planners:
         self.prior = TorchPrior.load(models_dir / "prior" / "prior.npz")
         self._forked: list[forked.Helper] = []
         """Helper processes for plans on more than one core (`PlanSettings.processes`)."""
+        self._stuck = False
 
     def _froze_pointsdf(self, net: torch.nn.Module) -> bool:
         encoder = getattr(net, "encoder", None)
@@ -164,7 +165,9 @@ class Planners:
     ) -> Plan:
         """A learned planner: seeds from the prior (its side grasps, or all of it: `seed_grasps`) or from the
         heuristic's grasps, the best scored of a pool (IK to the arm), then SLSQP from each until one is
-        accepted. The heuristic: its grasp of the cloud, by the same IK."""
+        accepted; with `settings.processes` over 1 (0: one per thread this process is given), helper
+        processes make the same problem and seeds and solve their share of the seeds ahead (`_serve`). The
+        heuristic: its grasp of the cloud, by the same IK."""
         settings = settings or PlanSettings()
         processes = settings.processes or torch.get_num_threads()  # read before planning drops to one
         with single_threaded():
@@ -179,9 +182,16 @@ class Planners:
             problem = self.problem(method, obs, settings)
             return problem.plan(self._seeds(problem, obs, settings, rng), together, shares)
 
+    def close(self) -> None:
+        """End the helper processes (they end with this process anyway)."""
+        for helper in self._forked:
+            helper.close()
+        self._forked = []
+
     def _seeds(
         self, problem: GraspProblem, obs: Observation, settings: PlanSettings, rng: np.random.Generator
     ) -> list[np.ndarray]:
+        """The seeds of a plan, drawn from `rng` (`plan`)."""
         if settings.seed_grasps == "heuristic":
             return self.heuristic_seeds(problem, obs, settings, rng)
         return prior_seeds(self.prior, self.robot, obs.frame, self.base, settings.max_seeds, rng,
@@ -191,6 +201,9 @@ class Planners:
     def _helpers(self, n: int) -> list[forked.Helper]:
         """n helper processes, forked from this one when first wanted (and again if one died): each holds
         these planners as they are, and plans alongside this process (`_serve`)."""
+        self._stuck = self._stuck or any(h.timed_out for h in self._forked)
+        if self._stuck:  # one hung once (`forked.WAIT_SECONDS`): plan here alone rather than wait again
+            return []
         self._forked = [h for h in self._forked if h.alive]
         while len(self._forked) < n:
             self._forked.append(forked.Helper(self._serve))
@@ -204,6 +217,7 @@ class Planners:
         rng.bit_generator.state = state
         problem = self.problem(method, obs, settings)
         problem.check = check
+        check()  # the plan may be made already
         starts = problem.starts(self._seeds(problem, obs, settings, rng))
         for i in range(k, len(starts), n):
             yield problem.attempt(i, starts[i])

@@ -5,8 +5,12 @@ from __future__ import annotations
 
 import contextlib
 import os
+import time
 from collections.abc import Callable, Iterator
 
+import pytest
+
+from recontrain.planning import forked
 from recontrain.planning.forked import Helper, in_order
 
 
@@ -86,3 +90,20 @@ def test_a_stopped_job_gives_nothing_to_the_next() -> None:
         assert [second.next(), second.next()] == ["second 0", "second 1"]
     finally:
         helper.close()
+
+
+def _stuck(job: int, check: Callable[[], None]) -> Iterator[int]:
+    time.sleep(60)  # as a helper blocked on a lock its fork copied held
+    yield job
+
+
+def test_a_stuck_helper_is_killed_and_its_part_done_here(monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setattr(forked, "WAIT_SECONDS", 0.5)
+    helper = Helper(_stuck)
+    pid = helper.pid
+    assert pid is not None
+    with contextlib.closing(in_order(_work, 4, [helper.start(1)])) as results:
+        assert list(results) == [_work(i) for i in range(4)]
+    assert helper.timed_out and not helper.alive
+    with pytest.raises(ChildProcessError):  # killed and reaped already
+        os.waitpid(pid, os.WNOHANG)
