@@ -158,13 +158,15 @@ class Helper:
             _send(out, ("done", None))
 
     def _read(self) -> tuple[str, Any]:
+        """Its next message; ('dead', None) once it died, broke the pipe or took too long (then it is reaped
+        or killed, and its pipes closed)."""
         try:
             return _receive(self._in, WAIT_SECONDS)
         except TimeoutError:
             self.timed_out = True
-            self.close()
         except (EOFError, pickle.UnpicklingError, OSError):
-            self.alive = False
+            pass
+        self.close()
         return "dead", None
 
     def start(self, job: Any) -> Share[Any]:
@@ -179,7 +181,7 @@ class Helper:
             try:
                 _send(self._out, (self._jobs, job))
             except OSError:  # it died: its shares fail, and their work is done here
-                self.alive = False
+                self.close()
         self._sent = self.alive
         return _HelperShare(self)
 

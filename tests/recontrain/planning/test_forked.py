@@ -65,7 +65,7 @@ def test_a_helper_that_raises_or_dies_leaves_its_part_to_this_process() -> None:
             with contextlib.closing(in_order(_work, 8, [helper.start((8, 1, 2))])) as results:
                 assert list(results) == [_work(i) for i in range(8)]
             if serve is _dying:
-                assert not helper.alive
+                assert not helper.alive and helper.pid is None  # reaped, its pipes closed
                 with contextlib.closing(in_order(_work, 3, [helper.start((3, 1, 2))])) as results:
                     assert list(results) == [_work(i) for i in range(3)]
         finally:
