@@ -33,7 +33,7 @@ from pipelines.errors import ConfigError
 from pipelines.stages.trials import plan_settings
 from recongen.meshes.catalog import read_catalog
 from recontrain.planning.observations import grasp_scenes
-from recontrain.planning.planners import METHODS, Planners
+from recontrain.planning.planners import METHODS, Planners, plan_processes
 from recontrain.planning.seeding import prior_seeds
 from recontrain.planning.synthesis import PlanSettings
 from recontrain.planning.trials import penetration
@@ -64,7 +64,7 @@ def main() -> None:
     catalog = {m.mesh_id: m for m in read_catalog(args.run / "meshes")}
     scenes = grasp_scenes(args.run / "grasps", catalog)[: args.plans]
     print(f"{len(scenes)} held-out objects from {args.run}; torch threads {torch.get_num_threads()}")
-    processes = settings.processes or torch.get_num_threads()
+    processes = plan_processes(settings)
     # the same planner in one process: what the forked processes save, and a check that they change nothing
     one = dataclasses.replace(settings, processes=1)
     variants = (

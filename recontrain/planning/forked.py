@@ -185,6 +185,16 @@ class Helper:
         self._sent = self.alive
         return _HelperShare(self)
 
+    def next_result(self) -> Any:
+        """The next result of its job, waiting for it; FAILED once the job ended without one, or it died."""
+        if not self.alive:
+            return FAILED
+        kind, value = self._read()
+        if kind == "result":
+            return value
+        self._sent = kind not in ("done", "dead")  # a 'failed' is still followed by its 'done'
+        return FAILED
+
     def stop(self) -> None:
         """Stop the job it is on (it ends at its next check)."""
         self._current.value = 0
@@ -204,17 +214,13 @@ class Helper:
 
 
 class _HelperShare:
+    """The results of the job a helper was last sent (`Helper.start`)."""
+
     def __init__(self, helper: Helper):
         self.helper = helper
 
     def next(self) -> Any:
-        if not self.helper.alive:
-            return FAILED
-        kind, value = self.helper._read()
-        if kind == "result":
-            return value
-        self.helper._sent = kind not in ("done", "dead")
-        return FAILED
+        return self.helper.next_result()
 
     def stop(self) -> None:
         self.helper.stop()

@@ -169,7 +169,7 @@ class Planners:
         processes make the same problem and seeds and solve their share of the seeds ahead (`_serve`). The
         heuristic: its grasp of the cloud, by the same IK."""
         settings = settings or PlanSettings()
-        processes = settings.processes or torch.get_num_threads()  # read before planning drops to one
+        processes = plan_processes(settings)  # read before planning drops to one thread
         with single_threaded():
             if method == "heuristic":
                 return heuristic_plan(self.robot, self.base, obs.points, obs.frame, self.heuristic, rng,
@@ -215,9 +215,9 @@ class Planners:
         method, obs, state, settings, k, n = job
         rng = np.random.Generator(getattr(np.random, state["bit_generator"])())
         rng.bit_generator.state = state
+        check()  # the plan may be made already: then build nothing
         problem = self.problem(method, obs, settings)
-        problem.check = check
-        check()  # the plan may be made already
+        problem.check = check  # and stop at the solver's next evaluation once it is
         starts = problem.starts(self._seeds(problem, obs, settings, rng))
         for i in range(k, len(starts), n):
             yield problem.attempt(i, starts[i])
@@ -233,6 +233,12 @@ class Planners:
         with torch.no_grad():
             values = problem.seed_score(torch.as_tensor(draws, dtype=torch.float64)).numpy()
         return list(draws[np.argsort(-values, kind="stable")[: settings.max_seeds]])
+
+
+def plan_processes(settings: PlanSettings) -> int:
+    """How many processes a plan with these settings solves its seeds in: `PlanSettings.processes`, or for 0
+    one per thread this process is given (torch's, read outside `single_threaded`)."""
+    return settings.processes or torch.get_num_threads()
 
 
 @contextlib.contextmanager

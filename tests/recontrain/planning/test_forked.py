@@ -15,7 +15,7 @@ from recontrain.planning.forked import Helper, in_order
 
 
 def _squares(job: tuple[int, int, int], check: Callable[[], None]) -> Iterator[tuple[int, int]]:
-    """A helper's part of job (n, k, P): (i, i * i) for i = k, k + P, ... below n, its process id aside."""
+    """A helper's part of job (n, k, P): (i, i * i) for i = k, k + P, ... below n."""
     n, k, processes = job
     for i in range(k, n, processes):
         check()
