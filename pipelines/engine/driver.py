@@ -3,8 +3,6 @@
 from __future__ import annotations
 
 import contextlib
-import os
-import socket
 from collections import deque
 from dataclasses import dataclass
 from pathlib import Path
@@ -17,7 +15,7 @@ from pipelines.engine.seeds import shard_seed
 from pipelines.engine.stage import ShardTask, Stage, progress_path, read_progress
 from pipelines.engine.worker import ShardResult
 from pipelines.errors import BadInput, StorageError, storage_errno, storage_faults
-from recongen.store.records import ShardRecord, is_intact, read_record, write_record
+from recongen.store.records import ShardRecord, is_intact, read_record, remove_stale_partials, write_record
 
 # Tasks in flight per worker: enough to hide IPC latency, few enough that Ctrl-C loses little queued work.
 IN_FLIGHT_PER_WORKER = 4
@@ -84,31 +82,6 @@ def ensure_plan(run: RunDir, stage: Stage, cfg: PipelineConfig) -> list[dict[str
         plan = stage.plan(cfg, run)
         run.write_plan(stage.name, cfg, plan)
     return plan
-
-
-def pid_alive(pid: int) -> bool:
-    """Whether a process of this host is running (a zombie counts as gone)."""
-    try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return False
-    except PermissionError:
-        return True
-    try:
-        return Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0] != "Z"
-    except (OSError, IndexError):
-        return True
-
-
-def _remove_stale_partials(folder: Path) -> None:
-    """Temporary files of this host's dead processes (e.g. after kill -9) are garbage."""
-    host = socket.gethostname()
-    for p in folder.glob("*.partial-*"):
-        owner = p.name.rsplit(".partial-", 1)[1]
-        h, _, pid = owner.rpartition("-")
-        if h == host and pid.isdigit() and not pid_alive(int(pid)):
-            with contextlib.suppress(OSError):
-                p.unlink()
 
 
 def _scan(run: RunDir, stage: str, indices: range, report: StageRun, progress: Progress) -> dict[int, int]:
@@ -185,8 +158,8 @@ def drive_stage(
         plan = ensure_plan(run, stage, cfg)
     indices = range(shard_slice[0], len(plan), shard_slice[1])
     report = StageRun(stage.name, len(indices))
-    _remove_stale_partials(sd)
-    _remove_stale_partials(run.root / "logs")
+    remove_stale_partials(sd)
+    remove_stale_partials(run.root / "logs")
     for stale in sd.glob("shard-*.progress"):  # no shard of this stage is in the making yet
         with contextlib.suppress(OSError):
             stale.unlink()

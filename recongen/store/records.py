@@ -58,6 +58,31 @@ def partial_path(final: Path) -> Path:
     return final.with_name(f"{final.name}.partial-{os.uname().nodename}-{os.getpid()}")
 
 
+def pid_alive(pid: int) -> bool:
+    """Whether a process of this host is running (a zombie counts as gone)."""
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    try:
+        return Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0] != "Z"
+    except (OSError, IndexError):
+        return True
+
+
+def remove_stale_partials(folder: Path) -> None:
+    """Remove the temporary files (`partial_path`) that this host's dead processes left in `folder`, as a
+    kill -9 mid-write does; a live writer's stay."""
+    host = os.uname().nodename
+    for p in folder.glob("*.partial-*"):
+        h, _, pid = p.name.rsplit(".partial-", 1)[1].rpartition("-")
+        if h == host and pid.isdigit() and not pid_alive(int(pid)):
+            with contextlib.suppress(OSError):
+                p.unlink()
+
+
 def fsync_path(path: Path) -> None:
     fd = os.open(path, os.O_RDONLY)
     try:

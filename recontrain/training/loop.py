@@ -18,7 +18,7 @@ import torch
 from torch import nn
 from torch.utils.data import DataLoader, Dataset, DistributedSampler, Subset
 
-from recongen.store.records import write_json_atomic
+from recongen.store.records import remove_stale_partials, write_json_atomic
 from recontrain.data.cloud_copies import WithCloudCopies
 from recontrain.data.embedding_cache import with_cache
 from recontrain.evaluation.classifiers import roc_auc
@@ -114,6 +114,7 @@ def train_network(
     main = distributed.is_main()
     if main:
         model_dir.mkdir(parents=True, exist_ok=True)
+        remove_stale_partials(model_dir)  # a checkpoint half written when a run was killed
     torch.manual_seed(s.seed)
     net = build_network(name, models_dir, s.architecture).to(device)
     opt = torch.optim.Adam([p for p in net.parameters() if p.requires_grad], lr=s.lr)

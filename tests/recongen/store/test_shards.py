@@ -1,10 +1,20 @@
+import os
+import subprocess
+import sys
 from pathlib import Path
 
 import h5py
 import numpy as np
 import pytest
 
-from recongen.store.records import ShardRecord, done_shard_paths, sha256_file, write_record
+from recongen.store.records import (
+    ShardRecord,
+    done_shard_paths,
+    partial_path,
+    remove_stale_partials,
+    sha256_file,
+    write_record,
+)
 from recongen.store.schema import SCHEMA_VERSION
 from recongen.store.shards import SchemaError, ShardFile, StageReader, write_shard
 
@@ -105,3 +115,16 @@ def test_a_column_newer_than_a_shard_reads_as_its_stand_in_there(tmp_path: Path)
     assert read["area"].tolist() == ["unknown", 0.06] and read["scale"].tolist() == [0.1, 0.1]
     with pytest.raises(KeyError):
         reader.columns(["area"])
+
+
+def test_a_dead_writers_partial_file_is_removed_and_a_live_ones_kept(tmp_path: Path) -> None:
+    dead = subprocess.Popen([sys.executable, "-c", "pass"])
+    dead.wait()  # reaped: its pid names no process (pids are not reused this soon)
+    host = os.uname().nodename
+    stale = tmp_path / f"last.pt.partial-{host}-{dead.pid}"
+    live = partial_path(tmp_path / "best.pt")  # this process's own, mid-write
+    elsewhere = tmp_path / f"last.pt.partial-another-host-{dead.pid}"  # another host's: not ours to judge
+    for p in (stale, live, elsewhere):
+        p.write_bytes(b"half a checkpoint")
+    remove_stale_partials(tmp_path)
+    assert not stale.exists() and live.exists() and elsewhere.exists()

@@ -17,9 +17,11 @@ glibc = pytest.mark.skipif(
 def test_freed_tensors_pages_are_reused() -> None:
     assert retain_freed_memory()
     assert retain_freed_memory()  # once per process: a second call changes nothing and says so
-    torch.ones(12_000_000).sum()  # 48 MB, above glibc's largest mmap threshold: the heap grows once
+    for _ in range(3):  # 48 MB, above glibc's largest mmap threshold: the heap grows, in one or two rounds
+        torch.ones(12_000_000).sum()
     before = resource.getrusage(resource.RUSAGE_SELF).ru_minflt
     for _ in range(5):
         torch.ones(12_000_000).sum()
     # mapped afresh, each would fault in its 11,700 pages again
-    assert resource.getrusage(resource.RUSAGE_SELF).ru_minflt - before < 2_000
+    faults = resource.getrusage(resource.RUSAGE_SELF).ru_minflt - before
+    assert faults < 2_000
