@@ -227,10 +227,11 @@ class ModelTrainConfig:
     float32 PointSDF epoch): where no early epoch is ever the best, their time is saved. The last epoch is
     always validated, and the weights are the same as validating every epoch."""
     members: int = bounded(1, lo=1)
-    """A Scratch grasp net as an ensemble of this many, each with its own encoder and head, trained side by
-    side on the same batches and their logits averaged (1: one net, the authors'; `GraspNet`). Members err
-    apart where one net's training seed moves its score (docs/experiments.md, "An ensemble of three
-    VoxelCNN-Scratch nets")."""
+    """A grasp net as an ensemble of this many heads, trained side by side on the same batches and their
+    logits averaged (1: one net, the authors'; `GraspNet`): a Scratch net's members with encoders of their
+    own, a Fixed or the blind net's on the one embedding. Members err apart where one net's training seed
+    moves its score (docs/experiments.md, "An ensemble of three VoxelCNN-Scratch nets", "The frozen
+    encoders' nets and the blind net as ensembles of five")."""
     cloud_copies: int = bounded(1, lo=1)
     """A grasp net with an encoder trains on this many copies of each training cloud: the cloud itself and
     copies thinned and jittered by `train.cloud_keep` and `train.cloud_jitter`, one drawn per cloud each epoch
@@ -311,9 +312,9 @@ class TrainConfig:
     """Metres: the standard deviation of the Gaussian noise each point of a thinned copy is moved by."""
 
     def check(self, key: str, cfg: PipelineConfig) -> None:
-        for name in ("pointsdf", "voxelcnn", "grasp_pointsdf_fixed", "grasp_voxelcnn_fixed", "grasp_blind"):
+        for name in ("pointsdf", "voxelcnn"):
             if getattr(self, name).members != 1:
-                raise ConfigError(f"{key}.{name}.members: only the Scratch grasp nets can be ensembles")
+                raise ConfigError(f"{key}.{name}.members: only the grasp nets can be ensembles")
         if len(self.probe_centre) != 3:
             raise ConfigError(f"{key}.probe_centre: give [x, y, z] in metres, got {self.probe_centre}")
         if self.local_neighbours > cfg.views.points_per_cloud:

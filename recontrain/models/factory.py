@@ -73,7 +73,7 @@ def layout_of(name: str, arch: Architecture) -> tuple[Any, ...]:
     if name == "grasp-pointsdf-scratch":
         return arch.encoder_head, *probes, arch.grasp_head, arch.grasp_members
     if name == "grasp-blind":
-        return (arch.grasp_head,)
+        return arch.grasp_head, arch.grasp_members
     return (*probes, arch.grasp_head, arch.grasp_members) if name.startswith("grasp-") else ()
 
 
@@ -92,8 +92,8 @@ def build_network(name: str, models_dir: Path, arch: Architecture = AUTHORS_ARCH
         return PointSDF(PointConvEncoder(head=arch.encoder_head), arch.query_dropout, arch.local_neighbours)
     if name == "voxelcnn":
         return VoxelCNN()
-    if name == "grasp-blind":
-        return GraspNet(None, head=arch.grasp_head)  # the grasp configuration and the cloud's extent alone
+    if name == "grasp-blind":  # the grasp configuration and the cloud's extent alone
+        return GraspNet(None, head=arch.grasp_head, members=arch.grasp_members)
     # the grasp net's own, not its encoder's checkpoint's
     probes, head, centre, members = arch.hand_probes, arch.grasp_head, arch.probe_centre, arch.grasp_members
     checkpoint: dict[str, Any] = {}
@@ -113,6 +113,6 @@ def build_network(name: str, models_dir: Path, arch: Architecture = AUTHORS_ARCH
         encoder.load_state_dict(
             {k[len("encoder.") :]: v for k, v in state.items() if k.startswith("encoder.")}
         )
-        return GraspNet(encoder, fixed=True, probes=probes, head=head, probe_centre=centre)
+        return GraspNet(encoder, fixed=True, probes=probes, head=head, probe_centre=centre, members=members)
     return GraspNet(encoder, probes=probes, head=head, probe_centre=centre, members=members,
                     new_encoder=new_encoder)  # fmt: skip

@@ -20,11 +20,13 @@ it meets the cloud; from a few thousand attempts that costs about 0.07 of test R
 256-wide embedding lets the head learn the few training objects by heart (docs/experiments.md, "Grasp-head
 layout", "A flat grasp head in the nets").
 
-With `members` > 1 (not the authors') a Scratch net is an ensemble: as many encoders and heads, trained side
-by side on the same batches, each on its own loss, and scored by the mean of their logits. One net's training
-seed alone moves VoxelCNN-Scratch's test ROC-AUC by up to 0.008; members that start apart err apart, and
-their mean ranks better than any of them (docs/experiments.md, "An ensemble of three VoxelCNN-Scratch nets",
-"VoxelCNN-Scratch as an ensemble of three").
+With `members` > 1 (not the authors') a net is an ensemble: as many heads, trained side by side on the same
+batches, each on its own loss, and scored by the mean of their logits. A Scratch net's members have encoders
+of their own; a Fixed net's share the one frozen embedding, and the blind net's have none, so theirs cost a
+head each. One net's training seed alone moves VoxelCNN-Scratch's test ROC-AUC by up to 0.008; members that
+start apart err apart, and their mean ranks better than any of them (docs/experiments.md, "An ensemble of
+three VoxelCNN-Scratch nets", "VoxelCNN-Scratch as an ensemble of three", "The frozen encoders' nets and the
+blind net as ensembles of five").
 
 The net carries what training learnt about its data beside its weights, as buffers: the input statistics,
 the positive-class weight of its loss, and the Platt scaling and decision threshold fitted on the
@@ -147,13 +149,14 @@ def _head_parts(e: int, probes: int, head: GraspHead) -> dict[str, nn.Module | N
 
 
 class _Member(nn.Module):
-    """A further member of an ensemble `GraspNet`: its own encoder and head, the net's inputs and buffers."""
+    """A further member of an ensemble `GraspNet`: its own head and, in a Scratch net, its own encoder (None
+    where the members share the net's embedding of `e` numbers); the net's inputs and buffers."""
 
-    def __init__(self, encoder: nn.Module, probes: int, head: GraspHead):
+    def __init__(self, encoder: nn.Module | None, e: int, probes: int, head: GraspHead):
         super().__init__()
         self.encoder = encoder
         self.cloud = self.config = self.hand = self.squeeze = None
-        for key, part in _head_parts(encoder.embedding_size, probes, head).items():
+        for key, part in _head_parts(e, probes, head).items():
             setattr(self, key, part)
 
 
@@ -169,13 +172,15 @@ class GraspNet(nn.Module):
         new_encoder: Callable[[], nn.Module] | None = None,
     ):
         """`probes`: the side of the hand-probe lattice (0: none), centred at `probe_centre` in the palm
-        frame (metres). `members` > 1: an ensemble, `members - 1` more nets with encoders from `new_encoder`
-        and heads of their own, initialised after the first, whose logits the net averages (Scratch nets
-        only: a frozen encoder would give each the same embedding)."""
+        frame (metres). `members` > 1: an ensemble, `members - 1` more heads, initialised after the first,
+        whose logits the net averages; in a Scratch net each with an encoder from `new_encoder`, in a Fixed
+        or blind net on the one embedding (a frozen encoder gives every member the same)."""
         super().__init__()
-        if members > 1 and (encoder is None or fixed or new_encoder is None):
-            raise ValueError("an ensemble grasp net needs an encoder of its own for each member")
         self.encoder, self.fixed = encoder, fixed and encoder is not None
+        self.shared = encoder is None or self.fixed
+        """The members take the one embedding: the frozen encoder's, or none."""
+        if members > 1 and not self.shared and new_encoder is None:
+            raise ValueError("an ensemble Scratch grasp net needs an encoder of its own for each member")
         if self.fixed:
             for p in self.encoder.parameters():  # type: ignore[union-attr]
                 p.requires_grad_(False)
@@ -189,7 +194,7 @@ class GraspNet(nn.Module):
             setattr(self, key, part)
         # the first member is built as a net of one: its initial weights are the same
         self.extra = nn.ModuleList(
-            _Member(new_encoder(), probes, head)  # type: ignore[misc]
+            _Member(None if self.shared else new_encoder(), e, probes, head)  # type: ignore[misc]
             for _ in range(members - 1)
         )
         self.register_buffer("config_mean", torch.zeros(CONFIG_SIZE))
@@ -225,17 +230,22 @@ class GraspNet(nn.Module):
 
     @property
     def embedding_size(self) -> int:
-        """Numbers per cloud of `embed`: every member's embedding side by side."""
-        return 0 if self.encoder is None else int(self.encoder.embedding_size) * self.members  # type: ignore[arg-type]
+        """Numbers per cloud of `embed`: every member's embedding side by side, or the one they share."""
+        if self.encoder is None:
+            return 0
+        return int(self.encoder.embedding_size) * (1 if self.shared else self.members)  # type: ignore[arg-type]
 
     def embed(self, points: torch.Tensor, geometry: list[LayerGeometry] | None = None) -> torch.Tensor:
-        """[C, E] embeddings of clouds [C, N, 3] (E = 0 without an encoder), the members' side by side: the
-        same encoder layout derives the same PointConv geometry from a cloud, so they share it."""
+        """[C, E] embeddings of clouds [C, N, 3] (E = 0 without an encoder), a Scratch ensemble's members'
+        side by side: the same encoder layout derives the same PointConv geometry from a cloud, so they share
+        it."""
         if self.encoder is None:
             return points.new_zeros(len(points), 0)
         args = (points,) if geometry is None else (points, geometry)
         with torch.no_grad() if self.fixed else contextlib.nullcontext():
-            embeddings = [self.encoder(*args)] + [m.encoder(*args) for m in self.extra]
+            embeddings = [self.encoder(*args)] + [
+                m.encoder(*args) for m in self.extra if m.encoder is not None
+            ]
         return embeddings[0] if len(embeddings) == 1 else torch.cat(embeddings, -1)
 
     def forward(
@@ -298,7 +308,9 @@ class GraspNet(nn.Module):
                 near = probe_distances(points[cloud], extent[cloud], config, self.probes)
             hand = probe_features(near.to(emb.dtype))
         members: list[nn.Module] = [self, *self.extra]
-        chunks = emb.chunk(len(members), -1) if len(members) > 1 else (emb,)
+        chunks = (
+            emb.chunk(len(members), -1) if len(members) > 1 and not self.shared else (emb,) * len(members)
+        )
         return torch.stack(
             [self._member_logit(m, e, cloud, size, pose, hand) for m, e in zip(members, chunks, strict=True)],
             -1,

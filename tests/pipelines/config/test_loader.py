@@ -85,8 +85,8 @@ def test_wrong_type_names_key_expected_type_and_value() -> None:
         load_pipeline("quickstart", ["train.val_iou_views=0"])
     with pytest.raises(ConfigError, match=r"train.voxelcnn.ema: must be in \[0, 1\), got 1.0"):
         load_pipeline("quickstart", ["train.voxelcnn.ema=1.0"])
-    with pytest.raises(ConfigError, match=r"train.grasp_pointsdf_fixed.members: only the Scratch grasp nets"):
-        load_pipeline("quickstart", ["train.grasp_pointsdf_fixed.members=3"])
+    with pytest.raises(ConfigError, match=r"train.pointsdf.members: only the grasp nets can be ensembles"):
+        load_pipeline("quickstart", ["train.pointsdf.members=3"])
     with pytest.raises(ConfigError, match=r"train.cloud_keep: must be in \(0, 1\], got 0.0"):
         load_pipeline("quickstart", ["train.cloud_keep=0.0"])
 

@@ -4,6 +4,7 @@ in one MLP, and a checkpoint of one head is not resumed as the other."""
 
 from __future__ import annotations
 
+import copy
 from dataclasses import asdict
 from pathlib import Path
 
@@ -219,12 +220,53 @@ def test_an_ensemble_averages_members_whose_first_starts_as_a_net_of_one(tmp_pat
         assert grads and all(g is not None and g.abs().sum() > 0 for g in grads), prefix
 
 
-def test_only_a_net_with_an_encoder_of_its_own_can_be_an_ensemble(tmp_path: Path) -> None:
+@pytest.mark.parametrize("encoder", ["fixed", "blind"])
+def test_a_fixed_or_blind_ensemble_shares_one_embedding_among_heads_of_their_own(
+    tmp_path: Path, encoder: str
+) -> None:
+    frozen = build_network("grasp-voxelcnn-scratch", tmp_path).encoder if encoder == "fixed" else None
+
+    def net(members: int) -> GraspNet:
+        torch.manual_seed(0)
+        enc = copy.deepcopy(frozen)
+        return GraspNet(enc, fixed=enc is not None, probes=2 if enc else 0, head="flat", members=members)
+
+    single, ensemble = net(1).eval(), net(3).eval()
+    assert ensemble.members == 3 and ensemble.embedding_size == single.embedding_size  # one embedding
+    own = ensemble.state_dict()
+    for key, value in single.state_dict().items():
+        assert torch.equal(own[key], value), key  # the first member: the single net's initial weights
+    assert not any(k.startswith("extra.") and ".encoder." in k for k in own)  # no encoder of their own
+    assert not torch.equal(own["head.0.0.weight"], own["extra.0.head.0.0.weight"])
+
+    points, extent = torch.rand(2, 300, 3) - 0.5, torch.rand(2, 3) * 0.1 + 0.05
+    config, cloud = torch.randn(5, 14), torch.tensor([0, 0, 1, 1, 1])
+    with torch.no_grad():
+        emb = ensemble.embed(points)
+        assert emb.shape == (2, single.embedding_size)
+        members = ensemble(points, extent, config, cloud=cloud, per_member=True)
+        assert members.shape == (5, 3) and not torch.allclose(members[:, 0], members[:, 1])
+        torch.testing.assert_close(members[:, 0], single(points, extent, config, cloud=cloud))
+        mean = ensemble.from_embedding(
+            emb, extent, config, cloud, points
+        )  # the planner's and the cache's way
+        torch.testing.assert_close(mean, members.mean(1))
+
+    labels = torch.tensor([1.0, 0.0, 0.0, 1.0, 0.0])
+    ensemble.set_statistics(config, extent[cloud], labels)
+    ensemble.train()
+    ensemble.loss(ensemble(points, extent, config, cloud=cloud, per_member=True), labels).backward()
+    for m in ("", "extra.0.", "extra.1."):
+        grads = [p.grad for k, p in ensemble.named_parameters() if k.startswith(f"{m}head.")]
+        assert grads and all(g is not None and g.abs().sum() > 0 for g in grads), m  # every head learns
+    assert all(p.grad is None for k, p in ensemble.named_parameters() if k.startswith("encoder."))
+
+
+def test_a_scratch_ensemble_needs_an_encoder_for_each_member(tmp_path: Path) -> None:
     with pytest.raises(ValueError, match="encoder of its own"):
-        GraspNet(None, members=2)
-    with pytest.raises(ValueError, match="encoder of its own"):
-        GraspNet(build_network("grasp-voxelcnn-scratch", tmp_path).encoder, fixed=True, members=2)
-    assert layout_of("grasp-voxelcnn-scratch", Architecture(grasp_members=3)) != layout_of(
-        "grasp-voxelcnn-scratch", Architecture()
-    )  # a checkpoint of one net is not resumed as an ensemble
+        GraspNet(build_network("grasp-voxelcnn-scratch", tmp_path).encoder, members=2)
+    for name in ("grasp-voxelcnn-scratch", "grasp-pointsdf-fixed", "grasp-blind"):
+        assert layout_of(name, Architecture(grasp_members=3)) != layout_of(
+            name, Architecture()
+        )  # a checkpoint of one net is not resumed as an ensemble
     assert architecture_of({"architecture": {}}).grasp_members == 1  # checkpoints of before: one net
