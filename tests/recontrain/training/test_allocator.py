@@ -17,11 +17,12 @@ glibc = pytest.mark.skipif(
 def test_freed_tensors_pages_are_reused() -> None:
     assert retain_freed_memory()
     assert retain_freed_memory()  # once per process: a second call changes nothing and says so
-    for _ in range(3):  # 48 MB, above glibc's largest mmap threshold: the heap grows, in one or two rounds
+    # 48 MB, above glibc's largest mmap threshold. The heap grows for a few rounds, as small blocks settle in
+    # the freed space (2-5 rounds here, with 1 or 2 threads), then every round reuses pages already there
+    rounds = []
+    for _ in range(12):
+        before = resource.getrusage(resource.RUSAGE_SELF).ru_minflt
         torch.ones(12_000_000).sum()
-    before = resource.getrusage(resource.RUSAGE_SELF).ru_minflt
-    for _ in range(5):
-        torch.ones(12_000_000).sum()
-    # mapped afresh, each would fault in its 11,700 pages again
-    faults = resource.getrusage(resource.RUSAGE_SELF).ru_minflt - before
-    assert faults < 2_000
+        rounds.append(resource.getrusage(resource.RUSAGE_SELF).ru_minflt - before)
+    # mapped afresh, each round would fault in its 11,700 pages again
+    assert sum(rounds[-4:]) < 2_000, rounds
