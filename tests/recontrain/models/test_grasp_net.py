@@ -247,9 +247,8 @@ def test_a_fixed_or_blind_ensemble_shares_one_embedding_among_heads_of_their_own
         members = ensemble(points, extent, config, cloud=cloud, per_member=True)
         assert members.shape == (5, 3) and not torch.allclose(members[:, 0], members[:, 1])
         torch.testing.assert_close(members[:, 0], single(points, extent, config, cloud=cloud))
-        mean = ensemble.from_embedding(
-            emb, extent, config, cloud, points
-        )  # the planner's and the cache's way
+        # the planner's and the embedding cache's way: the one embedding, given
+        mean = ensemble.from_embedding(emb, extent, config, cloud, points)
         torch.testing.assert_close(mean, members.mean(1))
 
     labels = torch.tensor([1.0, 0.0, 0.0, 1.0, 0.0])
