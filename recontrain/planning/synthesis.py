@@ -353,7 +353,7 @@ class GraspProblem:
     def _why_not(self, h: float, cost: float, near: dict[str, tuple[float, str]]) -> str:
         """Why a solution misses the acceptance rule, in words ('' when it meets it)."""
         why = [f"{link} {(self.s.margin - d) * 1000:.1f} mm inside the margin of the {what}"
-               for what, (d, link) in near.items() if d < self.s.margin - 1e-4]  # fmt: skip
+               for what, (d, link) in near.items() if not self._clear(d)]  # fmt: skip
         if h <= self.s.accept_probability:
             why.append(f"h {h:.2f} <= {self.s.accept_probability}")
         if cost >= self.s.accept_cost:
@@ -362,8 +362,13 @@ class GraspProblem:
 
     def _rank(self, plan: Plan) -> tuple[bool, float, float]:
         """Collision-free first, then lower cost, then higher success probability."""
-        clear = min(plan.min_object_distance, plan.min_table_distance) >= self.s.margin - 1e-4
+        clear = self._clear(plan.min_object_distance) and self._clear(plan.min_table_distance)
         return clear, -plan.cost, plan.probability
+
+    def _clear(self, distance: float) -> bool:
+        """Whether a link this far (m) from the object or table keeps the margin, to within the solver's
+        tolerance (0.1 mm)."""
+        return distance >= self.s.margin - 1e-4
 
     def _outcome(self, i: int, x: np.ndarray, info: dict[str, object]) -> tuple[Plan, dict[str, object]]:
         """Seed i's solution x checked against the acceptance rule and, where it meets it and plans are
@@ -374,7 +379,7 @@ class GraspProblem:
                 for what in ("object", "table")}  # fmt: skip
         h, cost = float(np.exp(t["log_h"][0].item())), t["cost"][0].item()
         (d_object, link_object), (d_table, link_table) = near["object"], near["table"]
-        clear = min(d_object, d_table) >= self.s.margin - 1e-4
+        clear = self._clear(d_object) and self._clear(d_table)
         accepted = clear and h > self.s.accept_probability and cost < self.s.accept_cost
         info |= {"probability": h, "cost": cost, "object_clearance_m": d_object,
                  "object_nearest_link": link_object, "table_clearance_m": d_table,
