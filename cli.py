@@ -17,6 +17,7 @@ from pipelines.config.loader import iter_keys
 from pipelines.console import RichProgress, TrainProgress, console, out
 from pipelines.engine.rundir import RunDir
 from pipelines.engine.status import problem_shards, run_status
+from pipelines.engine.timings import time_spent, time_summary
 from pipelines.errors import BadInput, StorageError
 from pipelines.inspect_file import describe_file
 from pipelines.jobs.generate import (
@@ -240,6 +241,9 @@ def run_cmd(
     if result.trials is not None and result.trials.failed:
         console.print(f"[red]trials[/]: {result.trials.failed} objects failed", highlight=False)
     out.print(f"report: {result.report}", highlight=False, soft_wrap=True)
+    out.print(
+        f"time spent: {time_summary(time_spent(result.generation.run.root))}", highlight=False, soft_wrap=True
+    )
     raise typer.Exit(1 if result.trials is not None and result.trials.failed else 0)
 
 
@@ -467,6 +471,8 @@ def status_cmd(
             f"{st.rate:.1f}",
         )
     out.print(table)
+    if spent := time_summary(time_spent(rd.root)):  # the stages' time column spans their records alone
+        out.print(f"time spent: {spent}", highlight=False, soft_wrap=True)
     for name in stages:
         for index, what, reason in problem_shards(rd, name, ("skipped", "failed")):
             out.print(

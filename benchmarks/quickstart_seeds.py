@@ -7,7 +7,7 @@ Each seed is a whole `recon-grasp run quickstart --set run.seed=S` (data, traini
 in its own run directory; a finished seed is only read again, so the script resumes where it stopped. Then
 the markdown table the README shows, and the planners compared on all the seeds' trial scenes pooled (each
 success rate's 95% interval, each two planners' paired difference and McNemar p-value); `--out` also writes
-them (and the numbers as JSON beside).
+them (and the numbers as JSON beside). The minutes of each part of a run come from its logs/timings.jsonl.
 """
 
 from __future__ import annotations
@@ -28,6 +28,7 @@ from typing import Any
 import numpy as np
 import torch
 
+from pipelines.engine.timings import time_spent
 from recontrain.planning.trial_report import METHOD_LABELS, paired_table, summarise_trials, trial_columns
 
 RECON = {"iou": "IoU", "chamfer_l1": "Chamfer-L1", "normal_consistency": "normal consistency"}
@@ -87,6 +88,12 @@ def figures(metrics: dict[str, Any]) -> dict[str, float]:
     return out
 
 
+def part_minutes(run: Path) -> dict[str, float]:
+    """Minutes of each part of the run (a stage, a model's training, the evaluation, the trials), from
+    its logs/timings.jsonl."""
+    return {f"minutes of {part}": seconds / 60 for part, seconds in time_spent(run).items()}
+
+
 def table(per_seed: list[dict[str, float]], seeds: list[int], seconds: list[float]) -> str:
     names = list(dict.fromkeys(k for f in per_seed for k in f))
     lines = [f"| figure | mean | range over seeds {', '.join(map(str, seeds))} |", "|---|---|---|"]
@@ -127,7 +134,8 @@ def main() -> None:
     parser.add_argument("--out", type=Path, default=None, help="also write the table here (and .json beside)")
     args = parser.parse_args()
     results = [run_seed(args.root, s) for s in args.seeds]
-    per_seed = [figures(m) for m, _ in results]
+    per_seed = [figures(m) | part_minutes(args.root / f"seed-{s}")
+                for (m, _), s in zip(results, args.seeds, strict=True)]  # fmt: skip
     text = f"Quickstart over seeds {', '.join(map(str, args.seeds))} on {cpu_name()}:\n\n"
     text += table(per_seed, args.seeds, [s for _, s in results])
     if trials := pooled_trials(args.root, args.seeds):

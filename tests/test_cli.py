@@ -17,7 +17,9 @@ import recontrain.evaluation.reconstruct as reconstruct_module
 from cli import app
 from pipelines.engine.lock import RunLock
 from pipelines.engine.rundir import RunDir
+from pipelines.engine.timings import time_spent
 from pipelines.jobs.evaluate import evaluate, report_is_current
+from pipelines.jobs.train import ORDER
 from recongen.meshes.catalog import read_catalog
 from recongen.meshes.fetch import ycb_archive
 from recongen.sensors.camera import CAMERAS
@@ -195,9 +197,16 @@ def test_run_end_to_end_writes_a_complete_report(tmp_path: Path) -> None:
         assert (run / "report" / figure).read_bytes()[:4] == b"\x89PNG", figure
     for model in ("pointsdf", "grasp-voxelcnn-fixed"):
         assert (run / "models" / model / "best.pt").is_file()
+    # where the time went: every stage, every model, the evaluation and the trials, in the order they ran
+    spent = time_spent(run)
+    assert list(spent) == ["meshes", "views", "grasps", *ORDER, "evaluate", "trials"]
+    assert all(seconds >= 0 for seconds in spent.values()) and spent["pointsdf"] > 0
+    assert f"time spent: {sum(spent.values()) / 60:.1f} min: meshes" in proc.stdout
     # the rest in this process: each fresh interpreter would cost seconds and test nothing more
     again = recon_grasp_here("run", "--run", str(run), "--workers", "2", *_sets(sets))
     assert again.returncode == 0 and f"report: {report}" in again.stdout  # all done: resumes to the end
+    assert list(time_spent(run)) == list(spent)  # the resumed parts add their seconds to the same parts
+    assert "time spent: " in recon_grasp_here("status", str(run)).stdout
     test_ids = sorted(m.mesh_id for m in read_catalog(run / "meshes") if m.split == "test")
     planned = recon_grasp_here("plan", "--run", str(run), "--trial-object", test_ids[0])
     assert planned.returncode == 0, planned.stderr[-2000:]  # that planning repeats: the trials below

@@ -13,6 +13,7 @@ from pipelines.config.loader import config_hash, with_overrides
 from pipelines.config.schema import PipelineConfig, volume_of
 from pipelines.engine.lock import RunLock
 from pipelines.engine.rundir import RunDir
+from pipelines.engine.timings import timed
 from pipelines.errors import BadInput, storage_faults
 from pipelines.jobs.train import check_pipeline, models_fingerprint, require_models, require_stage
 from recongen.meshes.catalog import CatalogMesh, read_catalog
@@ -75,7 +76,7 @@ def evaluate(
         require_stage(run, "grasps", "the grasp evaluation")
         require_models(run, GRASP_MODELS, "the grasp evaluation")
     out = run.root / "report"
-    with storage_faults(run.root / "report"), RunLock(run.root):
+    with storage_faults(run.root / "report"), RunLock(run.root), timed(run.root, "evaluate"):
         previous = previous_report(out)
         device = pick_device(cfg.train.device)
         if device.type == "cpu":

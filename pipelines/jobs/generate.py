@@ -13,6 +13,7 @@ from pipelines.engine.lock import RunLock
 from pipelines.engine.rundir import RunDir
 from pipelines.engine.stage import Stage
 from pipelines.engine.status import stage_status
+from pipelines.engine.timings import timed
 from pipelines.errors import BadInput, storage_faults
 from pipelines.stages import select_stages
 
@@ -85,7 +86,10 @@ def _drive(
                     result.notes.append(f"{s.name} waits for {waiting}; run again when it is complete")
                     result.blocked = True
                     break
-                result.stages.append(drive_stage(run, s, cfg, executor, shard_slice, opts.retries, progress))
+                with timed(run.root, s.name):
+                    result.stages.append(
+                        drive_stage(run, s, cfg, executor, shard_slice, opts.retries, progress)
+                    )
     finally:
         executor.shutdown()
     return result

@@ -17,6 +17,7 @@ from pipelines.config.schema import PipelineConfig, volume_of
 from pipelines.engine.lock import RunLock
 from pipelines.engine.rundir import RunDir
 from pipelines.engine.status import stage_status
+from pipelines.engine.timings import timed
 from pipelines.errors import BadInput, storage_faults
 from recongen.meshes.catalog import read_catalog
 from recongen.store.records import write_json_atomic
@@ -171,25 +172,39 @@ def train(
     with storage_faults(run.root / "models"), RunLock(run.root) if is_main() else contextlib.nullcontext():
         splits = split_of_meshes(run.stage_dir("meshes"))
         for name in names:
-            if name == "prior":
-                if is_main():  # a few seconds of scikit-learn: not worth splitting
-                    results[name] = _train_prior(run, splits, cfg)
-                continue
-            sets = train_and_val(run, splits, cfg, name)
-            if not len(sets[0]) or not len(sets[1]):
-                raise BadInput(f"{name}: the {_stage_of(name)} stage has no train or no val samples")
-            models = run.root / "models"
-            epoch_cb = (lambda m, _n=name: on_epoch(_n, m)) if on_epoch else None
-            step_cb = (lambda i, n, _n=name: on_step(_n, i, n)) if on_step else None
-            score = val_scorer(run, cfg) if name == "pointsdf" and cfg.train.select_by == "val_iou" else None
-            s = train_settings(cfg, name)
-            try:
-                results[name] = train_network(name, *sets, models / name, models, s, epoch_cb, step_cb, score)
-            except LayoutMismatch as err:
-                raise BadInput(str(err)) from None
-            if name.startswith("grasp") and is_main():
-                results[name] |= _calibrated(name, models, sets[1], s)
+            with timed(run.root, name) if is_main() else contextlib.nullcontext():
+                if (metrics := _train_one(run, cfg, splits, name, on_epoch, on_step)) is not None:
+                    results[name] = metrics
     return results
+
+
+def _train_one(
+    run: RunDir,
+    cfg: PipelineConfig,
+    splits: dict[str, str],
+    name: str,
+    on_epoch: Callable[[str, dict[str, Any]], None] | None,
+    on_step: Callable[[str, int, int], None] | None,
+) -> dict[str, Any] | None:
+    """Train (or resume) one model, and calibrate a grasp net; its last metrics (None: the prior on another
+    rank than the main one)."""
+    if name == "prior":  # a few seconds of scikit-learn: not worth splitting
+        return _train_prior(run, splits, cfg) if is_main() else None
+    sets = train_and_val(run, splits, cfg, name)
+    if not len(sets[0]) or not len(sets[1]):
+        raise BadInput(f"{name}: the {_stage_of(name)} stage has no train or no val samples")
+    models = run.root / "models"
+    epoch_cb = (lambda m: on_epoch(name, m)) if on_epoch else None
+    step_cb = (lambda i, n: on_step(name, i, n)) if on_step else None
+    score = val_scorer(run, cfg) if name == "pointsdf" and cfg.train.select_by == "val_iou" else None
+    s = train_settings(cfg, name)
+    try:
+        metrics = train_network(name, *sets, models / name, models, s, epoch_cb, step_cb, score)
+    except LayoutMismatch as err:
+        raise BadInput(str(err)) from None
+    if name.startswith("grasp") and is_main():
+        metrics |= _calibrated(name, models, sets[1], s)
+    return metrics
 
 
 def _calibrated(name: str, models: Path, val_set: GraspClouds, s: TrainSettings) -> dict[str, float]:

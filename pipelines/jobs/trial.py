@@ -14,6 +14,7 @@ from pipelines.engine.driver import Progress, StageRun, drive_stage
 from pipelines.engine.executors import make_executor
 from pipelines.engine.lock import RunLock
 from pipelines.engine.rundir import RunDir
+from pipelines.engine.timings import timed
 from pipelines.errors import BadInput, storage_faults
 from pipelines.jobs.evaluate import existing_figures, previous_report, run_info
 from pipelines.jobs.generate import ExecOptions
@@ -72,8 +73,9 @@ def trial(
                 if not specs:
                     raise BadInput("the run has no test-split objects to try")
                 run.write_plan(TRIALS.name, cfg, specs)
-            stage = drive_stage(run, TRIALS, cfg, executor, (0, 1), opts.retries, progress)
-            return TrialResult(stage, _report(run, cfg))
+            with timed(run.root, TRIALS.name):
+                stage = drive_stage(run, TRIALS, cfg, executor, (0, 1), opts.retries, progress)
+                return TrialResult(stage, _report(run, cfg))
     finally:
         executor.shutdown()
 
