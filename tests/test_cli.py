@@ -205,7 +205,8 @@ def test_run_end_to_end_writes_a_complete_report(tmp_path: Path) -> None:
     # the rest in this process: each fresh interpreter would cost seconds and test nothing more
     again = recon_grasp_here("run", "--run", str(run), "--workers", "2", *_sets(sets))
     assert again.returncode == 0 and f"report: {report}" in again.stdout  # all done: resumes to the end
-    assert list(time_spent(run)) == list(spent)  # the resumed parts add their seconds to the same parts
+    resumed = time_spent(run)  # the resumed parts add their seconds to the same parts
+    assert list(resumed) == list(spent) and resumed["trials"] > spent["trials"]
     assert "time spent: " in recon_grasp_here("status", str(run)).stdout
     test_ids = sorted(m.mesh_id for m in read_catalog(run / "meshes") if m.split == "test")
     planned = recon_grasp_here("plan", "--run", str(run), "--trial-object", test_ids[0])
