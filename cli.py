@@ -426,7 +426,10 @@ def fetch_cmd(
 @app.command("status")
 def status_cmd(
     run: Annotated[Path, typer.Argument(help="Run directory.")],
-    as_json: Annotated[bool, typer.Option("--json", help="Print machine-readable counts on stdout.")] = False,
+    as_json: Annotated[
+        bool,
+        typer.Option("--json", help="Print machine-readable counts and seconds spent per part on stdout."),
+    ] = False,
     verify: Annotated[
         bool, typer.Option("--verify", help="Also check every done shard's checksum (reads them all).")
     ] = False,
@@ -439,7 +442,8 @@ def status_cmd(
     stages = run_status(rd, [*GENERATION_STAGES, "trials"], verify)  # trials once `trial` planned them
     damaged = sum(len(st.damaged) for st in stages.values())
     if as_json:
-        print(json.dumps({"stages": {k: v.counts() for k, v in stages.items()}}, indent=1))
+        counts = {k: v.counts() for k, v in stages.items()}
+        print(json.dumps({"stages": counts, "seconds_spent": time_spent(rd.root)}, indent=1))
         raise typer.Exit(1 if verify and damaged else 0)
     table = Table(
         title=f"run {run}",

@@ -58,6 +58,7 @@ def test_generate_status_inspect(tmp_path: Path) -> None:
     assert proc.returncode == 0, proc.stderr
     status = recon_grasp("status", str(run), "--json")
     counts = json.loads(status.stdout)["stages"]["meshes"]
+    assert list(json.loads(status.stdout)["seconds_spent"]) == ["meshes"]  # the one part this run has had
     assert counts == {
         "shards": 4,
         "done": 4,
