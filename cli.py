@@ -434,8 +434,8 @@ def status_cmd(
         bool, typer.Option("--verify", help="Also check every done shard's checksum (reads them all).")
     ] = False,
 ) -> None:
-    """Shards done, failed, skipped and pending per stage, with samples and rate; --verify also finds damaged
-    shards (exit 1 when there are any)."""
+    """Shards done, failed, skipped and pending per stage, with samples and rate, and the time spent on each
+    part of the run; --verify also finds damaged shards (exit 1 when there are any)."""
     rd = RunDir(run)
     if not rd.exists():
         _fail(f"{run} is not a recon-grasp run (no pipeline.toml)")
