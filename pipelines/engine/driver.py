@@ -159,7 +159,7 @@ def drive_stage(
     indices = range(shard_slice[0], len(plan), shard_slice[1])
     report = StageRun(stage.name, len(indices))
     remove_stale_partials(sd)
-    remove_stale_partials(run.root / "logs")
+    remove_stale_partials(run.logs_dir)
     for stale in sd.glob("shard-*.progress"):  # no shard of this stage is in the making yet
         with contextlib.suppress(OSError):
             stale.unlink()

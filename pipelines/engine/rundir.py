@@ -39,8 +39,13 @@ class RunDir:
     def record_path(self, stage: str, index: int) -> Path:
         return record_path(self.stage_dir(stage), index)
 
+    @property
+    def logs_dir(self) -> Path:
+        """The shards' MCAP logs and the run's timings (`pipelines.engine.timings`)."""
+        return self.root / "logs"
+
     def log_path(self, stage: str, index: int) -> Path:
-        return self.root / "logs" / f"{stage}-{index:05d}.mcap"
+        return self.logs_dir / f"{stage}-{index:05d}.mcap"
 
     def load_config(self) -> PipelineConfig:
         """The config frozen into the run when it was created."""
@@ -77,7 +82,7 @@ class RunDir:
 
     def write_plan(self, stage: str, cfg: PipelineConfig, shards: list[dict[str, Any]]) -> None:
         self.stage_dir(stage).mkdir(parents=True, exist_ok=True)
-        (self.root / "logs").mkdir(exist_ok=True)
+        self.logs_dir.mkdir(exist_ok=True)
         write_json_atomic(
             self.plan_path(stage), {"stage": stage, "pipeline_hash": config_hash(cfg), "shards": shards}
         )

@@ -14,11 +14,13 @@ from contextlib import contextmanager, suppress
 from datetime import UTC, datetime
 from pathlib import Path
 
+from pipelines.engine.rundir import RunDir
+
 TIMINGS_FILE = "timings.jsonl"
 
 
 def timings_path(run_root: Path) -> Path:
-    return run_root / "logs" / TIMINGS_FILE
+    return RunDir(run_root).logs_dir / TIMINGS_FILE
 
 
 @contextmanager
